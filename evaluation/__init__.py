@@ -1,0 +1,1 @@
+"""Evaluation: the normalised error metric and experiments P1-P3."""

@@ -1,0 +1,1 @@
+"""Forward models of push-manipulated objects (KDE, KDEF, LWPR, tuned PyBullet)."""

@@ -1,0 +1,458 @@
+"""Vectorised rigid-body pose algebra on arrays of shape ``(..., 7)``.
+
+A *pose* (or rigid transform) is a float64 array ``[x, y, z, qx, qy, qz, qw]``: a position
+in metres followed by a scalar-last unit quaternion, the layout of PyBullet and of
+:class:`scipy.spatial.transform.Rotation`. Batches lead, so one push is ``(T+1, 7)`` and a
+batch of pushes ``(B, T+1, 7)``; every function here accepts a single pose ``(7,)`` as well
+and broadcasts leading dimensions with numpy rules.
+
+Read as a homogeneous matrix, pose ``a`` of frame ``A`` in frame ``I`` is ``T^{I,A}``, the map
+taking coordinates in ``A`` to coordinates in ``I``. Then
+
+* ``compose(a, b)`` is ``T_a T_b`` (apply ``b``, then ``a``);
+* ``inverse(a)`` is ``T_a^{-1}``;
+* ``relative(a, b)`` is ``T_a^{-1} T_b = T^{A,B}``, the pose of ``B`` expressed in ``A``.
+
+All rotation arithmetic is delegated to :class:`~scipy.spatial.transform.Rotation`
+(vectorised over the flattened batch); this module only does bookkeeping and quaternion sign
+handling. Functions that return poses return *canonical* quaternions (see
+:func:`canonical_quaternion`), so equal rotations give bitwise-comparable output.
+
+The algebra functions check only the trailing dimension (naming the offending argument) and
+treat quaternions as rotations (scipy normalises them). Use :func:`validate_poses` at public
+API boundaries to reject NaN and non-unit quaternions with a clear message.
+
+Eq. (1) of Kopicki et al.: learning uses motions expressed in the body frame of the moving
+object, ``T_body^{X_t,X_{t+1}} = (T^{I,X_t})^{-1} T_in^{X_t,X_{t+1}} T^{I,X_t}``; see
+:func:`body_motion`, :func:`apply_body_motion`, :func:`similarity_transform` and
+:func:`inertial_from_body`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+__all__ = [
+    "apply_body_motion",
+    "body_motion",
+    "canonical_quaternion",
+    "compose",
+    "from_matrix",
+    "identity_pose",
+    "inertial_from_body",
+    "inertial_motion",
+    "inverse",
+    "normalise_quaternions",
+    "relative",
+    "similarity_transform",
+    "to_matrix",
+    "transform_points",
+    "validate_poses",
+]
+
+POSE_DIM = 7
+"""Length of a pose vector ``[x, y, z, qx, qy, qz, qw]``."""
+
+
+# ----------------------------------------------------------------------------------------
+# Helpers
+# ----------------------------------------------------------------------------------------
+def _format_index(index: tuple[int, ...]) -> str:
+    return str(index[0]) if len(index) == 1 else str(index)
+
+
+def _as_poses(poses: ArrayLike, name: str) -> NDArray[np.float64]:
+    """Convert to float64 and check the trailing dimension is 7 (no value checks)."""
+    try:
+        arr = np.asarray(poses, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} could not be converted to a float64 array: {exc}") from exc
+    if arr.ndim == 0 or arr.shape[-1] != POSE_DIM:
+        raise ValueError(f"{name} has shape {arr.shape}, expected (..., {POSE_DIM})")
+    return arr
+
+
+def _rotations(quats: NDArray[np.float64]) -> Rotation:
+    """A flat :class:`Rotation` stack from quaternions of shape ``(N, 4)``, ``N >= 1``."""
+    return Rotation.from_quat(quats)
+
+
+def _apply(rot: Rotation, vectors: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``rot.apply`` on a private copy (scipy's Cython ``apply`` rejects read-only views)."""
+    return rot.apply(np.array(vectors, dtype=np.float64))
+
+
+def _broadcast_flat(*arrays: NDArray[np.float64]) -> tuple[tuple[int, ...], list[NDArray]]:
+    """Broadcast pose arrays together; return the batch shape and ``(N, 7)`` views."""
+    shape = np.broadcast_shapes(*(a.shape for a in arrays))
+    flat = [np.broadcast_to(a, shape).reshape(-1, POSE_DIM) for a in arrays]
+    return shape[:-1], flat
+
+
+def _canonical_flat(quats: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Canonical sign for quaternions of shape ``(..., 4)`` (scalar last)."""
+    # Components in the order (qw, qx, qy, qz): the first nonzero one is made positive.
+    ordered = quats[..., [3, 0, 1, 2]]
+    first = np.argmax(ordered != 0.0, axis=-1)
+    lead = np.take_along_axis(ordered, first[..., None], axis=-1)[..., 0]
+    # "+ 0.0" turns -0.0 into +0.0 so q and -q encode bitwise identically.
+    return np.where((lead < 0.0)[..., None], -quats, quats) + 0.0
+
+
+def _join(positions: NDArray[np.float64], quats: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.concatenate([positions, _canonical_flat(quats)], axis=-1)
+
+
+# ----------------------------------------------------------------------------------------
+# Validation and quaternion sign
+# ----------------------------------------------------------------------------------------
+def validate_poses(
+    poses: ArrayLike, name: str = "poses", *, atol: float = 1e-6
+) -> NDArray[np.float64]:
+    """Check that ``poses`` is a finite array of poses with unit quaternions.
+
+    Args:
+        poses: Array-like of shape ``(..., 7)``, ``[x, y, z, qx, qy, qz, qw]`` with positions
+            in metres.
+        name: Name of the argument, used in error messages.
+        atol: Tolerance on ``| |q| - 1 |``.
+
+    Returns:
+        ``poses`` as a float64 array of the same shape (no copy if it already is one).
+
+    Raises:
+        ValueError: If the array cannot be converted to float64, its shape is not
+            ``(..., 7)``, it contains NaN or infinity, or a quaternion is not unit norm
+            within ``atol``. The message names the argument and the first offending index,
+            e.g. ``"finger_poses contains NaN at index (4, 2)"``.
+    """
+    arr = _as_poses(poses, name)
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        value = arr[index]
+        kind = "NaN" if np.isnan(value) else ("inf" if value > 0 else "-inf")
+        n_bad = int(bad.sum())
+        extra = f" ({n_bad} non-finite entries in total)" if n_bad > 1 else ""
+        raise ValueError(f"{name} contains {kind} at index {_format_index(index)}{extra}")
+    norms = np.linalg.norm(arr[..., 3:], axis=-1)
+    off = np.abs(norms - 1.0) > atol
+    if off.any():
+        index = tuple(int(i) for i in np.argwhere(off)[0]) if off.ndim else ()
+        where = f" at index {_format_index(index)}" if index else ""
+        raise ValueError(
+            f"{name} quaternion not unit norm (|q|={norms[index]:.6g}{where}, atol={atol:g})"
+        )
+    return arr
+
+
+def normalise_quaternions(poses: ArrayLike) -> NDArray[np.float64]:
+    """Return a copy of ``poses`` with each quaternion scaled to unit norm.
+
+    Args:
+        poses: Poses ``(..., 7)``; positions are left unchanged. The quaternion sign is kept.
+
+    Returns:
+        Poses ``(..., 7)``, float64.
+
+    Raises:
+        ValueError: If the shape is not ``(..., 7)`` or a quaternion has zero (or non-finite)
+            norm.
+    """
+    arr = _as_poses(poses, "poses").copy()
+    norms = np.linalg.norm(arr[..., 3:], axis=-1, keepdims=True)
+    bad = ~(np.isfinite(norms[..., 0]) & (norms[..., 0] > 0.0))
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0]) if bad.ndim else ()
+        where = f" at index {_format_index(index)}" if index else ""
+        raise ValueError(f"poses has a zero or non-finite quaternion norm{where}")
+    arr[..., 3:] /= norms
+    return arr
+
+
+def canonical_quaternion(q: ArrayLike) -> NDArray[np.float64]:
+    """Make the sign of quaternions canonical, so that ``q`` and ``-q`` map to the same array.
+
+    Rule: ``qw >= 0``; if ``qw == 0`` the first nonzero of ``qx, qy, qz`` (in that order) is
+    made positive. Negative zeros are replaced by ``+0.0``, so the result is bitwise
+    identical for ``q`` and ``-q``. This is the same rule as scipy's
+    ``Rotation.as_quat(canonical=True)``. The norm is not changed.
+
+    Args:
+        q: Quaternions ``(..., 4)`` scalar-last ``[qx, qy, qz, qw]``, or poses ``(..., 7)``
+            (then only the quaternion part is changed).
+
+    Returns:
+        Array of the same shape, float64.
+
+    Raises:
+        ValueError: If the trailing dimension is neither 4 nor 7.
+    """
+    arr = np.asarray(q, dtype=np.float64)
+    if arr.ndim >= 1 and arr.shape[-1] == 4:
+        return _canonical_flat(arr)
+    if arr.ndim >= 1 and arr.shape[-1] == POSE_DIM:
+        return np.concatenate([arr[..., :3], _canonical_flat(arr[..., 3:])], axis=-1)
+    raise ValueError(f"q has shape {arr.shape}, expected (..., 4) or (..., 7)")
+
+
+# ----------------------------------------------------------------------------------------
+# Pose algebra
+# ----------------------------------------------------------------------------------------
+def identity_pose(shape: int | Sequence[int] = ()) -> NDArray[np.float64]:
+    """Identity poses ``[0, 0, 0, 0, 0, 0, 1]``.
+
+    Args:
+        shape: Batch shape; ``()`` gives a single pose.
+
+    Returns:
+        Array ``(*shape, 7)``, float64.
+    """
+    batch = (shape,) if isinstance(shape, (int, np.integer)) else tuple(shape)
+    out = np.zeros((*batch, POSE_DIM), dtype=np.float64)
+    out[..., 6] = 1.0
+    return out
+
+
+def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Compose rigid transforms, ``a ∘ b = T_a T_b``: apply ``b``, then ``a``.
+
+    If ``b`` is the pose of frame ``B`` in frame ``A`` and ``a`` the pose of ``A`` in ``I``,
+    the result is the pose of ``B`` in ``I``: ``p = p_a + R_a p_b``, ``R = R_a R_b``.
+
+    Args:
+        a: Poses ``(..., 7)``.
+        b: Poses ``(..., 7)``, broadcast against ``a``.
+
+    Returns:
+        Poses of the broadcast shape ``(..., 7)`` with canonical quaternions.
+    """
+    a = _as_poses(a, "a")
+    b = _as_poses(b, "b")
+    batch, (fa, fb) = _broadcast_flat(a, b)
+    if fa.shape[0] == 0:
+        return np.empty((*batch, POSE_DIM))
+    ra = _rotations(fa[:, 3:])
+    rb = _rotations(fb[:, 3:])
+    out = _join(fa[:, :3] + _apply(ra, fb[:, :3]), (ra * rb).as_quat())
+    return out.reshape(*batch, POSE_DIM)
+
+
+def inverse(a: ArrayLike) -> NDArray[np.float64]:
+    """Invert rigid transforms: ``T_a^{-1}``, i.e. ``p = -R_a^T p_a``, ``R = R_a^T``.
+
+    Args:
+        a: Poses ``(..., 7)``.
+
+    Returns:
+        Poses ``(..., 7)`` with canonical quaternions.
+    """
+    a = _as_poses(a, "a")
+    batch = a.shape[:-1]
+    flat = a.reshape(-1, POSE_DIM)
+    if flat.shape[0] == 0:
+        return np.empty((*batch, POSE_DIM))
+    r_inv = _rotations(flat[:, 3:]).inv()
+    out = _join(-_apply(r_inv, flat[:, :3]), r_inv.as_quat())
+    return out.reshape(*batch, POSE_DIM)
+
+
+def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """Relative transform ``T^{A,B} = T_a^{-1} T_b`` (= ``compose(inverse(a), b)``).
+
+    With ``a`` and ``b`` the poses of frames ``A`` and ``B`` in a common frame, the result
+    is the pose of ``B`` expressed in ``A``, so ``compose(a, relative(a, b)) == b``.
+
+    Args:
+        a: Poses ``(..., 7)``.
+        b: Poses ``(..., 7)``, broadcast against ``a``.
+
+    Returns:
+        Poses of the broadcast shape ``(..., 7)`` with canonical quaternions.
+    """
+    a = _as_poses(a, "a")
+    b = _as_poses(b, "b")
+    batch, (fa, fb) = _broadcast_flat(a, b)
+    if fa.shape[0] == 0:
+        return np.empty((*batch, POSE_DIM))
+    ra_inv = _rotations(fa[:, 3:]).inv()
+    rb = _rotations(fb[:, 3:])
+    out = _join(_apply(ra_inv, fb[:, :3] - fa[:, :3]), (ra_inv * rb).as_quat())
+    return out.reshape(*batch, POSE_DIM)
+
+
+def transform_points(pose: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
+    """Map points from the frame of ``pose`` to its parent frame: ``x' = R x + p``.
+
+    Args:
+        pose: Poses ``(..., 7)``.
+        points: Points in metres, ``(..., N, 3)`` or ``(N, 3)``; the leading dimensions
+            broadcast against those of ``pose``. A single point ``(3,)`` is also accepted.
+
+    Returns:
+        Points ``(..., N, 3)`` with the broadcast batch shape, or ``(..., 3)`` for a single
+        point.
+
+    Raises:
+        ValueError: If ``pose`` is not ``(..., 7)`` or ``points`` is not ``(..., 3)``.
+
+    Note:
+        A ``(B, 7)`` pose with ``(B, 3)`` points is read as ``B`` poses each applied to the
+        same ``B`` points (result ``(B, B, 3)``); pass ``points[:, None, :]`` to transform
+        one point per pose.
+    """
+    pose = _as_poses(pose, "pose")
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim == 0 or pts.shape[-1] != 3:
+        raise ValueError(f"points has shape {pts.shape}, expected (..., N, 3) or (3,)")
+    single = pts.ndim == 1
+    if single:
+        pts = pts[None, :]
+    matrices = _rotation_matrices(pose[..., 3:])
+    out = np.einsum("...ij,...nj->...ni", matrices, pts) + pose[..., None, :3]
+    return out[..., 0, :] if single else out
+
+
+def _rotation_matrices(quats: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrices ``(..., 3, 3)`` from quaternions ``(..., 4)``."""
+    batch = quats.shape[:-1]
+    flat = quats.reshape(-1, 4)
+    if flat.shape[0] == 0:
+        return np.empty((*batch, 3, 3))
+    return _rotations(flat).as_matrix().reshape(*batch, 3, 3)
+
+
+def to_matrix(poses: ArrayLike) -> NDArray[np.float64]:
+    """Homogeneous matrices of poses.
+
+    Args:
+        poses: Poses ``(..., 7)``.
+
+    Returns:
+        Array ``(..., 4, 4)`` with rotation block ``R`` and translation column ``p``.
+    """
+    poses = _as_poses(poses, "poses")
+    out = np.zeros((*poses.shape[:-1], 4, 4))
+    out[..., :3, :3] = _rotation_matrices(poses[..., 3:])
+    out[..., :3, 3] = poses[..., :3]
+    out[..., 3, 3] = 1.0
+    return out
+
+
+def from_matrix(matrices: ArrayLike) -> NDArray[np.float64]:
+    """Poses from homogeneous matrices (the inverse of :func:`to_matrix`).
+
+    Args:
+        matrices: Array ``(..., 4, 4)``; the rotation block is orthonormalised by scipy and
+            the last row is ignored.
+
+    Returns:
+        Poses ``(..., 7)`` with canonical quaternions.
+    """
+    m = np.asarray(matrices, dtype=np.float64)
+    if m.ndim < 2 or m.shape[-2:] != (4, 4):
+        raise ValueError(f"matrices has shape {m.shape}, expected (..., 4, 4)")
+    batch = m.shape[:-2]
+    flat = m.reshape(-1, 4, 4)
+    if flat.shape[0] == 0:
+        return np.empty((*batch, POSE_DIM))
+    quats = Rotation.from_matrix(flat[:, :3, :3]).as_quat()
+    return _join(flat[:, :3, 3], quats).reshape(*batch, POSE_DIM)
+
+
+# ----------------------------------------------------------------------------------------
+# Eq. (1): motions in the body frame
+# ----------------------------------------------------------------------------------------
+def body_motion(pose_t: ArrayLike, pose_t1: ArrayLike) -> NDArray[np.float64]:
+    """Motion ``T^{X_t,X_{t+1}}`` of a body between two poses, in the body frame at ``t``.
+
+    This is the learning representation of Kopicki et al. (Section 4, eq. 1):
+    ``T_body = (T^{I,X_t})^{-1} T_in T^{I,X_t} = (T^{I,X_t})^{-1} T^{I,X_{t+1}}``, i.e.
+    ``relative(pose_t, pose_t1)``. Because the inertial frame cancels, the same physical
+    motion seen from any world frame (a push here, or the same push shifted and turned on
+    the table) gives the same vector, which is what lets a learner generalise across
+    inertial frames.
+
+    Args:
+        pose_t: Poses ``(..., 7)`` of frame ``X_t`` in the inertial frame ``I``.
+        pose_t1: Poses ``(..., 7)`` of frame ``X_{t+1}`` in ``I``, broadcast against
+            ``pose_t``.
+
+    Returns:
+        Body-frame motions ``(..., 7)``; exact inverse of :func:`apply_body_motion`.
+    """
+    return relative(pose_t, pose_t1)
+
+
+def apply_body_motion(pose_t: ArrayLike, motion: ArrayLike) -> NDArray[np.float64]:
+    """Advance poses by a body-frame motion: ``T^{I,X_{t+1}} = T^{I,X_t} T^{X_t,X_{t+1}}``.
+
+    Args:
+        pose_t: Poses ``(..., 7)`` at time ``t`` in the inertial frame.
+        motion: Body-frame motions ``(..., 7)`` as returned by :func:`body_motion`.
+
+    Returns:
+        Poses ``(..., 7)`` at time ``t+1`` (``compose(pose_t, motion)``).
+    """
+    return compose(pose_t, motion)
+
+
+def inertial_motion(pose_t: ArrayLike, pose_t1: ArrayLike) -> NDArray[np.float64]:
+    """Motion ``T_in^{X_t,X_{t+1}}`` in the inertial frame: ``T^{I,X_{t+1}} (T^{I,X_t})^{-1}``.
+
+    It is the world-frame displacement that, left-multiplied, carries ``pose_t`` to
+    ``pose_t1``: ``compose(inertial_motion(a, b), a) == b``. Unlike :func:`body_motion` it
+    changes when the whole scene is moved.
+
+    Args:
+        pose_t: Poses ``(..., 7)`` at time ``t``.
+        pose_t1: Poses ``(..., 7)`` at time ``t+1``, broadcast against ``pose_t``.
+
+    Returns:
+        Inertial-frame motions ``(..., 7)``.
+    """
+    return compose(pose_t1, inverse(pose_t))
+
+
+def similarity_transform(pose_frame: ArrayLike, transform: ArrayLike) -> NDArray[np.float64]:
+    """Eq. (1): express an inertial-frame transform in a body frame.
+
+    ``T_body = (T^{I,X})^{-1} T_in T^{I,X}``. Learning in the body frame of the object
+    makes the training vectors independent of where the push happened in the world, which
+    Kopicki et al. call critical to generalisation across inertial frames.
+    ``similarity_transform(pose_t, inertial_motion(pose_t, pose_t1))`` equals
+    ``body_motion(pose_t, pose_t1)``.
+
+    Args:
+        pose_frame: ``T^{I,X}``, poses ``(..., 7)`` of the body frame in the inertial frame.
+        transform: ``T_in``, transforms ``(..., 7)`` in the inertial frame.
+
+    Returns:
+        ``T_body``, transforms ``(..., 7)`` in the body frame; inverse of
+        :func:`inertial_from_body`.
+    """
+    pose_frame = _as_poses(pose_frame, "pose_frame")
+    transform = _as_poses(transform, "transform")
+    return compose(inverse(pose_frame), compose(transform, pose_frame))
+
+
+def inertial_from_body(pose_frame: ArrayLike, transform: ArrayLike) -> NDArray[np.float64]:
+    """Inverse of eq. (1): ``T_in = T^{I,X} T_body (T^{I,X})^{-1}``.
+
+    Used at prediction time to turn a predicted body-frame motion back into the inertial
+    frame.
+
+    Args:
+        pose_frame: ``T^{I,X}``, poses ``(..., 7)`` of the body frame in the inertial frame.
+        transform: ``T_body``, transforms ``(..., 7)`` in the body frame.
+
+    Returns:
+        ``T_in``, transforms ``(..., 7)`` in the inertial frame.
+    """
+    pose_frame = _as_poses(pose_frame, "pose_frame")
+    transform = _as_poses(transform, "transform")
+    return compose(pose_frame, compose(transform, inverse(pose_frame)))

@@ -1,0 +1,480 @@
+"""The object library: shapes, mass properties and surface parameters of pushed objects.
+
+An :class:`ObjectSpec` is the one description of an object that every layer shares: the
+PyBullet scene builds its collision from :attr:`ObjectSpec.parts`, forward models query
+its geometry for contact frames, and the metric samples points on it.
+
+Object frame: the origin is the centre of mass of the object at uniform density and the
+axes are the shape's own (documented per object below). The *nominal* physical model is
+this uniform-density object with isotropic friction; the ``"realistic"`` reality profile
+of the environments perturbs it (see :mod:`push_envs.reality`).
+
+Surface parameters are taken from the grid of the paper's Table 2 so that a physics model
+tuned on that grid can recover them exactly in the ideal profile:
+restitution in {0.125, 0.1875, 0.25, 0.375, 0.5}, frictions in {0.25, 0.3125, 0.5, 0.75, 1.0}.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+import numpy.typing as npt
+import trimesh
+from scipy.spatial.transform import Rotation
+
+from push_envs.geometry import ConvexPart, contains
+
+__all__ = ["LIBRARY_NAMES", "ObjectSpec", "get", "names"]
+
+RESTITUTION_GRID = (0.125, 0.1875, 0.25, 0.375, 0.5)
+FRICTION_GRID = (0.25, 0.3125, 0.5, 0.75, 1.0)
+_IDENTITY = (0.0, 0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectSpec:
+    """A rigid object: convex parts, mass and surface parameters.
+
+    Build one with :func:`get` (the library), :meth:`from_parts` or :meth:`from_mesh`;
+    the constructor expects parts already centred on their uniform-density centre of mass.
+
+    Attributes:
+        name: identifier, used to pick a context in modular predictors.
+        parts: convex pieces with disjoint interiors, in the object frame (metres).
+        mass: kilograms.
+        friction: nominal object-table Coulomb friction coefficient.
+        finger_friction: nominal finger-object friction coefficient.
+        restitution: coefficient of restitution of the object's contacts.
+        rest_orientations: named object-to-world rotations (quaternions ``[x, y, z, w]``)
+            in which the object rests stably on a flat table; the first is the default.
+    """
+
+    name: str
+    parts: tuple[ConvexPart, ...]
+    mass: float
+    friction: float = 0.5
+    finger_friction: float = 0.5
+    restitution: float = 0.25
+    rest_orientations: Mapping[str, tuple[float, ...]] = field(
+        default_factory=lambda: MappingProxyType({"default": _IDENTITY})
+    )
+
+    def __post_init__(self) -> None:
+        if not self.parts:
+            raise ValueError(f"object {self.name!r} has no convex parts")
+        for label, value, upper in (
+            ("mass", self.mass, np.inf),
+            ("friction", self.friction, np.inf),
+            ("finger_friction", self.finger_friction, np.inf),
+            ("restitution", self.restitution, 1.0),
+        ):
+            if (
+                not np.isfinite(value)
+                or value < 0
+                or value > upper
+                or (label == "mass" and value == 0)
+            ):
+                raise ValueError(f"object {self.name!r}: {label}={value} is not physical")
+        if not self.rest_orientations:
+            raise ValueError(f"object {self.name!r} needs at least one rest orientation")
+        for key, quat in self.rest_orientations.items():
+            q = np.asarray(quat, dtype=float)
+            if q.shape != (4,) or abs(np.linalg.norm(q) - 1.0) > 1e-6:
+                raise ValueError(
+                    f"object {self.name!r}: rest orientation {key!r} is not a unit quaternion"
+                )
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_parts(
+        cls,
+        name: str,
+        parts: list[npt.ArrayLike] | tuple[ConvexPart, ...],
+        *,
+        mass: float | None = None,
+        density: float | None = None,
+        **surface: object,
+    ) -> ObjectSpec:
+        """An object from convex parts given as point clouds (or :class:`ConvexPart`).
+
+        The parts are moved so that the origin is their joint centre of mass at uniform
+        density. Give exactly one of ``mass`` (kg) or ``density`` (kg/m^3).
+        """
+        if (mass is None) == (density is None):
+            raise ValueError("give exactly one of mass= or density=")
+        convex = tuple(p if isinstance(p, ConvexPart) else ConvexPart.from_points(p) for p in parts)
+        volume, com, _ = _mass_properties(convex)
+        shift = np.eye(4)
+        shift[:3, 3] = -com
+        centred = tuple(p.transformed(shift) for p in convex)
+        if mass is None:
+            mass = float(density) * volume
+        return cls(name=name, parts=centred, mass=float(mass), **surface)  # type: ignore[arg-type]
+
+    @classmethod
+    def from_mesh(
+        cls,
+        path: str | Path,
+        *,
+        name: str | None = None,
+        mass: float | None = None,
+        density: float | None = None,
+        scale: float = 1.0,
+        parts: list[str | Path] | None = None,
+        convexity_tolerance: float = 0.01,
+        **surface: object,
+    ) -> ObjectSpec:
+        """Turn a user's mesh (OBJ, STL, PLY, ... in metres after ``scale``) into an object.
+
+        Collision geometry: the given convex ``parts`` meshes if any; otherwise the mesh
+        itself if it is convex (its volume within ``convexity_tolerance`` of its hull's);
+        otherwise PyBullet's V-HACD convex decomposition. A concave object is never
+        replaced by one convex hull.
+
+        Args:
+            path: the mesh file.
+            name: object name; defaults to the file stem.
+            mass, density: exactly one of them (kg, kg/m^3).
+            scale: multiplies the vertex coordinates (e.g. 0.001 for millimetres).
+            parts: optional mesh files of the convex parts, in the same frame.
+            convexity_tolerance: relative volume gap under which the mesh counts as convex.
+            **surface: ``friction``, ``finger_friction``, ``restitution``,
+                ``rest_orientations``.
+        """
+        path = Path(path)
+        mesh = _load_mesh(path, scale)
+        if parts:
+            point_sets = [_load_mesh(Path(p), scale).vertices for p in parts]
+        elif _is_convex(mesh, convexity_tolerance):
+            point_sets = [mesh.vertices]
+        else:
+            point_sets = _vhacd_parts(mesh)
+        return cls.from_parts(name or path.stem, point_sets, mass=mass, density=density, **surface)
+
+    # ----------------------------------------------------------------- derived geometry
+    @cached_property
+    def volume(self) -> float:
+        """Volume in m^3."""
+        return _mass_properties(self.parts)[0]
+
+    @cached_property
+    def inertia(self) -> np.ndarray:
+        """``(3, 3)`` inertia tensor about the centre of mass, object frame (kg m^2)."""
+        volume, _, unit_inertia = _mass_properties(self.parts)
+        return unit_inertia * (self.mass / volume)
+
+    @cached_property
+    def vertices(self) -> np.ndarray:
+        """``(V, 3)`` all part vertices (metres, object frame)."""
+        return np.concatenate([p.vertices for p in self.parts])
+
+    @cached_property
+    def half_extents(self) -> np.ndarray:
+        """``(3,)`` half sizes of the axis-aligned bounding box in the object frame."""
+        return 0.5 * (self.vertices.max(axis=0) - self.vertices.min(axis=0))
+
+    @cached_property
+    def mesh(self) -> trimesh.Trimesh:
+        """All parts as one triangle mesh (for display; internal faces are kept)."""
+        return trimesh.util.concatenate([p.to_trimesh() for p in self.parts])
+
+    @property
+    def default_orientation(self) -> str:
+        return next(iter(self.rest_orientations))
+
+    def orientation(self, orientation: str | npt.ArrayLike | None = None) -> np.ndarray:
+        """Resolve a rest-orientation name (or a quaternion) to a quaternion ``(4,)``."""
+        if orientation is None:
+            orientation = self.default_orientation
+        if isinstance(orientation, str):
+            if orientation not in self.rest_orientations:
+                raise ValueError(
+                    f"unknown orientation {orientation!r} for object {self.name!r}; "
+                    f"valid: {sorted(self.rest_orientations)} or a quaternion [x, y, z, w]"
+                )
+            return np.asarray(self.rest_orientations[orientation], dtype=np.float64)
+        q = np.asarray(orientation, dtype=np.float64)
+        if q.shape != (4,) or not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1) > 1e-6:
+            raise ValueError(
+                f"orientation must be a rest-orientation name or a unit quaternion, got {q}"
+            )
+        return q
+
+    def rest_pose(
+        self,
+        orientation: str | npt.ArrayLike | None = None,
+        *,
+        xy: npt.ArrayLike = (0.0, 0.0),
+        yaw: float = 0.0,
+    ) -> np.ndarray:
+        """The pose ``(7,)`` resting on the flat table ``z = 0`` at ``xy`` with extra ``yaw``."""
+        rot = Rotation.from_euler("z", yaw) * Rotation.from_quat(self.orientation(orientation))
+        lowest = (self.vertices @ rot.as_matrix().T)[:, 2].min()
+        x, y = np.asarray(xy, dtype=np.float64)
+        return np.array([x, y, -lowest, *rot.as_quat()])
+
+    def sample_points(
+        self, n: int, *, seed: int | np.random.Generator = 0, surface_fraction: float = 0.5
+    ) -> np.ndarray:
+        """``(n, 3)`` points rigidly attached to the object, on its surface and in its volume.
+
+        Surface points are area-uniform on the outer boundary (internal faces where parts
+        touch are excluded); volume points are uniform in the solid. Seeded.
+        """
+        rng = np.random.default_rng(seed)
+        n_surface = round(n * surface_fraction)
+        return np.concatenate(
+            [self._surface_points(n_surface, rng), self._volume_points(n - n_surface, rng)]
+        )
+
+    def _surface_points(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        out: list[np.ndarray] = []
+        mesh = self.mesh
+        while sum(len(o) for o in out) < n:
+            pts, face_idx = trimesh.sample.sample_surface(mesh, max(2 * n, 64), seed=rng)
+            normals = mesh.face_normals[face_idx]
+            # a point on a face shared by two parts lies inside the union just beyond it
+            outer = ~contains(self.parts, pts + 1e-6 * normals)
+            out.append(np.asarray(pts)[outer])
+        return np.concatenate(out)[:n]
+
+    def _volume_points(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        out: list[np.ndarray] = []
+        while sum(len(o) for o in out) < n:
+            pts = rng.uniform(lo, hi, size=(max(4 * n, 64), 3))
+            out.append(pts[contains(self.parts, pts)])
+        return np.concatenate(out)[:n]
+
+    # ----------------------------------------------------------------- storage
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Plain arrays (for HDF5 or ``.npz``) that :meth:`from_arrays` turns back into this object."""
+        meta = {
+            "name": self.name,
+            "mass": self.mass,
+            "friction": self.friction,
+            "finger_friction": self.finger_friction,
+            "restitution": self.restitution,
+            "rest_orientations": {
+                k: list(map(float, v)) for k, v in self.rest_orientations.items()
+            },
+            "n_parts": len(self.parts),
+        }
+        arrays = {"meta": np.array(json.dumps(meta))}
+        for i, part in enumerate(self.parts):
+            arrays[f"part{i}"] = part.vertices.copy()
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> ObjectSpec:
+        try:
+            raw = np.asarray(arrays["meta"])[()]
+            meta = json.loads(raw.decode() if isinstance(raw, bytes) else str(raw))
+            parts = tuple(
+                ConvexPart.from_points(np.asarray(arrays[f"part{i}"]))
+                for i in range(meta["n_parts"])
+            )
+            return cls(
+                name=meta["name"],
+                parts=parts,
+                mass=meta["mass"],
+                friction=meta["friction"],
+                finger_friction=meta["finger_friction"],
+                restitution=meta["restitution"],
+                rest_orientations=MappingProxyType(
+                    {k: tuple(v) for k, v in meta["rest_orientations"].items()}
+                ),
+            )
+        except (KeyError, TypeError, json.JSONDecodeError) as exc:
+            raise ValueError(
+                f"stored object description is incomplete or corrupted: {exc!r}"
+            ) from exc
+
+    def __repr__(self) -> str:
+        return (
+            f"ObjectSpec(name={self.name!r}, parts={len(self.parts)}, mass={self.mass:.3f} kg, "
+            f"friction={self.friction}, finger_friction={self.finger_friction}, "
+            f"restitution={self.restitution})"
+        )
+
+
+# --------------------------------------------------------------------- mass properties
+def _mass_properties(parts: tuple[ConvexPart, ...]) -> tuple[float, np.ndarray, np.ndarray]:
+    """Total volume, centre of volume and unit-density inertia about it."""
+    props = [p.to_trimesh().mass_properties for p in parts]
+    volumes = np.array([mp.volume for mp in props])
+    centres = np.array([mp.center_mass for mp in props])
+    volume = float(volumes.sum())
+    com = (volumes[:, None] * centres).sum(axis=0) / volume
+    inertia = np.zeros((3, 3))
+    for mp, v, c in zip(props, volumes, centres, strict=True):
+        r = c - com
+        inertia += np.asarray(mp.inertia) + v * (r @ r * np.eye(3) - np.outer(r, r))
+    return volume, com, inertia
+
+
+def _load_mesh(path: Path, scale: float) -> trimesh.Trimesh:
+    if not path.is_file():
+        raise ValueError(f"mesh file {str(path)!r} does not exist")
+    try:
+        loaded = trimesh.load(path, force="mesh")
+    except Exception as exc:  # trimesh raises many types for unreadable files
+        raise ValueError(f"cannot read mesh {str(path)!r}: {exc}") from exc
+    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
+        raise ValueError(f"mesh {str(path)!r} contains no triangles")
+    loaded.apply_scale(scale)
+    return loaded
+
+
+def _is_convex(mesh: trimesh.Trimesh, tolerance: float) -> bool:
+    hull_volume = mesh.convex_hull.volume
+    return bool(
+        mesh.is_watertight and abs(hull_volume - abs(mesh.volume)) <= tolerance * hull_volume
+    )
+
+
+def _vhacd_parts(mesh: trimesh.Trimesh) -> list[np.ndarray]:
+    """Convex decomposition with the V-HACD that ships inside PyBullet."""
+    import tempfile
+
+    import pybullet
+    from pybullet_utils import bullet_client
+
+    with tempfile.TemporaryDirectory() as tmp:
+        src, dst, log = (str(Path(tmp) / n) for n in ("in.obj", "out.obj", "log.txt"))
+        mesh.export(src)
+        client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        try:
+            client.vhacd(src, dst, log)
+        finally:
+            client.disconnect()
+        scene = trimesh.load(dst, force="scene", group_material=False, split_object=True)
+        geoms = list(scene.geometry.values()) if isinstance(scene, trimesh.Scene) else [scene]
+        parts = [g.vertices for g in geoms if len(g.vertices) >= 4]
+    if not parts:
+        raise ValueError("convex decomposition produced no parts; give parts= explicitly")
+    return parts
+
+
+# --------------------------------------------------------------------- the library
+def _prism(polygon_xz: npt.ArrayLike, depth: float) -> np.ndarray:
+    """Points of a prism: a convex polygon in the x-z plane extruded along y (centred)."""
+    poly = np.asarray(polygon_xz, dtype=np.float64)
+    ys = np.array([-depth / 2, depth / 2])
+    return np.array([[x, y, z] for y in ys for x, z in poly])
+
+
+def _cylinder(
+    radius: float, height: float, centre: tuple[float, float] = (0.0, 0.0), n: int = 32
+) -> np.ndarray:
+    angles = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    ring = np.stack(
+        [centre[0] + radius * np.cos(angles), centre[1] + radius * np.sin(angles)], axis=1
+    )
+    return np.concatenate([np.c_[ring, np.zeros(n)], np.c_[ring, np.full(n, height)]])
+
+
+def _box_points(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> np.ndarray:
+    return np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )
+
+
+def _polyflap() -> ObjectSpec:
+    # Two 70 x 70 x 4 mm plates at 90 degrees, a tent on its free edges, ridge along y.
+    # Each plate is the convex quad between its outer and inner faces, mitred at x = 0.
+    side, thick = 0.070, 0.004
+    c = side / np.sqrt(2.0)
+    drop = thick / np.sqrt(2.0)  # the square-cut free edge dips this far below the outer foot
+    left = [(-c, 0.0), (0.0, c), (0.0, c - thick * np.sqrt(2.0)), (-c + drop, -drop)]
+    right = [(-x, z) for x, z in left]
+    lift = np.array([0.0, 0.0, drop])
+    parts = [_prism(left, side) + lift, _prism(right, side) + lift]
+    return ObjectSpec.from_parts(
+        "polyflap", parts, density=700.0, friction=0.5, finger_friction=0.5, restitution=0.25
+    )
+
+
+def _box() -> ObjectSpec:
+    # 60 (x, the push direction) x 80 (y) x 120 (z) mm: tall enough to topple.
+    return ObjectSpec.from_parts(
+        "box",
+        [_box_points((-0.03, -0.04, 0.0), (0.03, 0.04, 0.12))],
+        mass=0.2,
+        friction=0.3125,
+        finger_friction=0.5,
+        restitution=0.1875,
+    )
+
+
+def _cylinder_object() -> ObjectSpec:
+    # Radius 40 mm, height 100 mm, axis z; "side" lies it down with the axis along y.
+    side = tuple(Rotation.from_euler("x", 90, degrees=True).as_quat())
+    return ObjectSpec.from_parts(
+        "cylinder",
+        [_cylinder(0.04, 0.10)],
+        mass=0.15,
+        friction=0.3125,
+        finger_friction=0.5,
+        restitution=0.25,
+        rest_orientations=MappingProxyType({"upright": _IDENTITY, "side": side}),
+    )
+
+
+def _lflap() -> ObjectSpec:
+    # An L in the x-z plane, 70 mm deep along y: a 100 mm base flap on the table
+    # (x from 0 to 0.1) and a 70 mm upright flap on its x = 0 edge; 4 mm thick.
+    thick, depth = 0.004, 0.070
+    upright = _prism([(0.0, 0.0), (thick, 0.0), (thick, 0.070), (0.0, 0.070)], depth)
+    base = _prism([(thick, 0.0), (0.100, 0.0), (0.100, thick), (thick, thick)], depth)
+    return ObjectSpec.from_parts(
+        "lflap",
+        [upright, base],
+        density=1000.0,
+        friction=0.5,
+        finger_friction=0.5,
+        restitution=0.25,
+    )
+
+
+def _double_cylinder() -> ObjectSpec:
+    # Two upright cylinders, radius 30 mm, height 100 mm, axes 60 mm apart along y.
+    return ObjectSpec.from_parts(
+        "double_cylinder",
+        [_cylinder(0.03, 0.10, (0.0, -0.03)), _cylinder(0.03, 0.10, (0.0, 0.03))],
+        mass=0.18,
+        friction=0.3125,
+        finger_friction=0.5,
+        restitution=0.25,
+    )
+
+
+_BUILDERS: dict[str, Callable[[], ObjectSpec]] = {
+    "polyflap": _polyflap,
+    "box": _box,
+    "cylinder": _cylinder_object,
+    "lflap": _lflap,
+    "double_cylinder": _double_cylinder,
+}
+LIBRARY_NAMES: tuple[str, ...] = tuple(_BUILDERS)
+_CACHE: dict[str, ObjectSpec] = {}
+
+
+def names() -> tuple[str, ...]:
+    """Names of the library objects."""
+    return LIBRARY_NAMES
+
+
+def get(name: str) -> ObjectSpec:
+    """A library object by name (built once, then shared: it is immutable)."""
+    if name not in _BUILDERS:
+        raise ValueError(f"unknown object {name!r}; valid: {list(LIBRARY_NAMES)}")
+    if name not in _CACHE:
+        _CACHE[name] = _BUILDERS[name]()
+    return _CACHE[name]

@@ -1,0 +1,347 @@
+"""The PyBullet scene of a push: ground, finger and object, in a client of its own.
+
+The scene owns a :class:`pybullet_utils.bullet_client.BulletClient` and never touches
+PyBullet's global state, so several scenes (an environment and a physics-based predictor)
+live side by side in one process.
+
+Timing: one :meth:`PushScene.step` is one control step of 1/15 s, simulated as 16
+internal substeps of 1/240 s inside a single ``stepSimulation`` call.
+
+The finger is a rod of radius 5 mm and length 0.1 m ending in a sphere of radius 15 mm
+(the tip, whose centre is the finger's frame A). It is a dynamic body held by a stiff
+fixed constraint whose pivot is moved to the planned position once per control step: the
+constraint solver pulls the finger there within the step (reaching it to well under a
+millimetre), while contacts with the object are resolved by the same solver. The finger is
+never teleported, and it does not collide with the ground.
+
+Surface parameters: PyBullet combines the friction of a contact pair as the product of
+the two bodies' coefficients, and restitution likewise. The ground has friction 1 and
+restitution 1, the object carries the object-table friction ``mu_t`` and the restitution
+``e``, and the finger carries ``mu_f / mu_t``: the object-table pair then has friction
+``mu_t`` and the finger-object pair ``mu_f``, both with restitution ``e``.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pybullet
+from pybullet_utils import bullet_client
+from scipy.spatial.transform import Rotation
+
+from push_envs.objects import ObjectSpec
+from push_envs.terrain import Terrain
+
+__all__ = ["CONTROL_HZ", "PHYSICS_HZ", "FingerGeometry", "PushScene"]
+
+CONTROL_HZ = 15
+PHYSICS_HZ = 240
+SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
+
+
+@dataclass(frozen=True)
+class FingerGeometry:
+    """The sphere-tipped rod (metres, kilograms, newtons)."""
+
+    tip_radius: float = 0.015
+    rod_radius: float = 0.005
+    rod_length: float = 0.1
+    mass: float = 0.2
+    max_force: float = 500.0
+
+
+@dataclass(frozen=True)
+class PhysicalObject:
+    """How the scene realises an object: true centre of mass and surface parameters."""
+
+    com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    anisotropic_friction: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    friction: float | None = None
+    finger_friction: float | None = None
+    restitution: float | None = None
+
+
+class PushScene:
+    """Ground, finger and one object in a private PyBullet client.
+
+    Args:
+        terrain: the ground.
+        finger: finger geometry.
+        solver_iterations: constraint solver iterations per substep.
+    """
+
+    def __init__(
+        self,
+        terrain: Terrain | None = None,
+        finger: FingerGeometry | None = None,
+        *,
+        solver_iterations: int = 20,
+    ) -> None:
+        self.terrain = terrain or Terrain("flat")
+        self.finger_geometry = finger or FingerGeometry()
+        self.solver_iterations = solver_iterations
+        self._client: bullet_client.BulletClient | None = bullet_client.BulletClient(
+            connection_mode=pybullet.DIRECT
+        )
+        self._cid = self._client._client
+        self._tmp = tempfile.TemporaryDirectory(prefix="push_envs_")
+        self._shape_cache: dict[int, tuple[int, int]] = {}
+        self.obj: ObjectSpec | None = None
+        self.object_id = -1
+        self.finger_id = -1
+        self._constraint = -1
+        self._inertial_to_link = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+        self._build_world()
+
+    # ----------------------------------------------------------------- lifecycle
+    @property
+    def client(self) -> bullet_client.BulletClient:
+        if self._client is None:
+            raise RuntimeError("the scene is closed")
+        return self._client
+
+    def close(self) -> None:
+        """Disconnect the client; safe to call more than once."""
+        if self._client is not None:
+            try:
+                self._client.disconnect()
+            except pybullet.error:
+                pass
+            self._client = None
+            self._tmp.cleanup()
+
+    def _build_world(self) -> None:
+        c = self.client
+        c.resetSimulation()
+        self._shape_cache.clear()
+        self._ghosts: list[int] = []
+        c.setGravity(0, 0, -9.81)
+        c.setPhysicsEngineParameter(
+            fixedTimeStep=1.0 / CONTROL_HZ,
+            numSubSteps=SUBSTEPS,
+            numSolverIterations=self.solver_iterations,
+            deterministicOverlappingPairs=1,
+        )
+        grey = [0.82, 0.82, 0.8, 1.0]
+        if self.terrain.is_flat:
+            col = c.createCollisionShape(pybullet.GEOM_PLANE)
+            vis = c.createVisualShape(
+                pybullet.GEOM_BOX,
+                halfExtents=[1.0, 1.0, 0.001],
+                visualFramePosition=[0, 0, -0.001],
+                rgbaColor=grey,
+            )
+        else:
+            vertices, faces = self.terrain.grid
+            col = c.createCollisionShape(
+                pybullet.GEOM_MESH,
+                vertices=vertices.tolist(),
+                indices=faces.ravel().tolist(),
+                flags=pybullet.GEOM_FORCE_CONCAVE_TRIMESH,
+            )
+            vis = c.createVisualShape(
+                pybullet.GEOM_MESH,
+                vertices=vertices.tolist(),
+                indices=faces.ravel().tolist(),
+                rgbaColor=grey,
+            )
+        self.ground_id = c.createMultiBody(0, col, vis)
+        c.changeDynamics(self.ground_id, -1, lateralFriction=1.0, restitution=1.0)
+        f = self.finger_geometry
+        self._finger_shapes = (
+            c.createCollisionShapeArray(
+                [pybullet.GEOM_SPHERE, pybullet.GEOM_CYLINDER],
+                radii=[f.tip_radius, f.rod_radius],
+                lengths=[0.0, f.rod_length],
+                collisionFramePositions=[[0, 0, 0], [0, 0, f.rod_length / 2]],
+            ),
+            c.createVisualShapeArray(
+                [pybullet.GEOM_SPHERE, pybullet.GEOM_CYLINDER],
+                radii=[f.tip_radius, f.rod_radius],
+                lengths=[0.0, f.rod_length],
+                visualFramePositions=[[0, 0, 0], [0, 0, f.rod_length / 2]],
+                rgbaColors=[[0.2, 0.35, 0.9, 1.0]] * 2,
+            ),
+        )
+
+    # ----------------------------------------------------------------- bodies
+    def _object_shapes(self, obj: ObjectSpec) -> tuple[int, int]:
+        """Collision and visual shape ids of ``obj`` (each convex part a hull)."""
+        key = id(obj)
+        if key in self._shape_cache:
+            return self._shape_cache[key]
+        c = self.client
+        files = []
+        for i, part in enumerate(obj.parts):
+            # PyBullet builds a compound of convex meshes only from files
+            path = Path(self._tmp.name) / f"{key}_{i}.obj"
+            if not path.exists():
+                lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in part.vertices]
+                lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in part.faces]
+                path.write_text("\n".join(lines) + "\n")
+            files.append(str(path))
+        n = len(files)
+        col = c.createCollisionShapeArray(
+            [pybullet.GEOM_MESH] * n, fileNames=files, meshScales=[[1, 1, 1]] * n
+        )
+        mesh = obj.mesh
+        vis = c.createVisualShape(
+            pybullet.GEOM_MESH,
+            vertices=np.asarray(mesh.vertices).tolist(),
+            indices=np.asarray(mesh.faces).ravel().tolist(),
+            rgbaColor=[0.85, 0.45, 0.2, 1.0],
+        )
+        if col < 0:
+            raise ValueError(f"PyBullet could not build the collision shape of {obj.name!r}")
+        self._shape_cache[key] = (col, vis)
+        return col, vis
+
+    def load(
+        self,
+        obj: ObjectSpec,
+        object_pose: npt.ArrayLike,
+        finger_position: npt.ArrayLike,
+        physical: PhysicalObject | None = None,
+    ) -> None:
+        """(Re)create the object at ``object_pose`` ``(7,)`` and the finger at ``finger_position``.
+
+        The world is rebuilt, so nothing survives from an earlier push: the same inputs
+        give bitwise-identical pushes.
+        """
+        c = self.client
+        physical = physical or PhysicalObject()
+        # A fresh world each push: body ids, collision filters, contact caches and solver
+        # warm starts all start from the same state (cheap next to a 150-step push).
+        self._build_world()
+        self.obj = obj
+        col, vis = self._object_shapes(obj)
+
+        # true mass distribution: inertia about the (possibly offset) centre of mass,
+        # in its principal axes, which PyBullet needs as the inertial frame
+        offset = np.asarray(physical.com_offset, dtype=np.float64)
+        inertia = obj.inertia + obj.mass * (offset @ offset * np.eye(3) - np.outer(offset, offset))
+        principal, axes = np.linalg.eigh(inertia)
+        if np.linalg.det(axes) < 0:
+            axes[:, 0] *= -1
+        axes_rot = Rotation.from_matrix(axes)
+        # PyBullet reports the inertial frame; keep the transform from it to the object frame
+        self._inertial_to_link = self.client.invertTransform(
+            offset.tolist(), axes_rot.as_quat().tolist()
+        )
+        pose = np.asarray(object_pose, dtype=np.float64)
+        self.object_id = c.createMultiBody(
+            baseMass=obj.mass,
+            baseCollisionShapeIndex=col,
+            baseVisualShapeIndex=vis,
+            # createMultiBody places the link frame; getBasePositionAndOrientation reports
+            # the inertial frame (see _inertial_to_object)
+            basePosition=pose[:3].tolist(),
+            baseOrientation=pose[3:].tolist(),
+            baseInertialFramePosition=offset.tolist(),
+            baseInertialFrameOrientation=axes_rot.as_quat().tolist(),
+        )
+        mu_t = obj.friction if physical.friction is None else physical.friction
+        mu_f = obj.finger_friction if physical.finger_friction is None else physical.finger_friction
+        e = obj.restitution if physical.restitution is None else physical.restitution
+        c.changeDynamics(
+            self.object_id,
+            -1,
+            lateralFriction=mu_t,
+            restitution=e,
+            localInertiaDiagonal=principal.tolist(),
+            anisotropicFriction=list(physical.anisotropic_friction),
+            activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING,
+        )
+        # the finger created afresh
+        f = self.finger_geometry
+        finger_col, finger_vis = self._finger_shapes
+        start = np.asarray(finger_position, dtype=np.float64)
+        self.finger_id = c.createMultiBody(
+            f.mass, finger_col, finger_vis, basePosition=start.tolist()
+        )
+        c.changeDynamics(
+            self.finger_id,
+            -1,
+            lateralFriction=mu_f / max(mu_t, 1e-9),
+            restitution=1.0,
+            activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING,
+        )
+        c.setCollisionFilterPair(self.finger_id, self.ground_id, -1, -1, 0)
+        self._constraint = c.createConstraint(
+            self.finger_id, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0], start.tolist()
+        )
+        c.changeConstraint(self._constraint, maxForce=f.max_force)
+        self.finger_target = start.copy()
+
+    # ----------------------------------------------------------------- pose conversion
+    # ----------------------------------------------------------------- stepping
+    def step(self, finger_target: npt.ArrayLike) -> None:
+        """Advance one control step with the finger driven to ``finger_target`` ``(3,)``."""
+        target = np.asarray(finger_target, dtype=np.float64)
+        self.finger_target = target
+        # module functions with the client id: the hot loop skips BulletClient's wrapper
+        cid = self._cid
+        pybullet.changeConstraint(
+            self._constraint,
+            jointChildPivot=target.tolist(),
+            maxForce=self.finger_geometry.max_force,
+            physicsClientId=cid,
+        )
+        pybullet.stepSimulation(physicsClientId=cid)
+
+    def object_pose(self) -> np.ndarray:
+        """True pose ``(7,)`` of the object frame in frame O."""
+        pos, orn = pybullet.getBasePositionAndOrientation(self.object_id, physicsClientId=self._cid)
+        pos, orn = pybullet.multiplyTransforms(
+            pos, orn, *self._inertial_to_link, physicsClientId=self._cid
+        )
+        return np.array([*pos, *orn])
+
+    def finger_pose(self) -> np.ndarray:
+        """Pose ``(7,)`` of the finger frame A (tip centre) in frame O."""
+        pos, orn = pybullet.getBasePositionAndOrientation(self.finger_id, physicsClientId=self._cid)
+        return np.array([*pos, *orn])
+
+    def in_contact(self) -> bool:
+        """Whether the finger touches the object now."""
+        return bool(
+            pybullet.getContactPoints(self.finger_id, self.object_id, physicsClientId=self._cid)
+        )
+
+    # ----------------------------------------------------------------- ghosts
+    def set_ghosts(
+        self, poses: npt.ArrayLike | None, rgba: tuple[float, ...] | None = None
+    ) -> None:
+        """Draw visual-only copies of the object at ``poses`` ``(K, 7)`` (``None`` clears).
+
+        Ghost bodies have no collision shape: they are invisible to the physics.
+        """
+        from push_envs.rendering import GHOST_RGBA
+
+        c = self.client
+        for ghost in self._ghosts:
+            c.removeBody(ghost)
+        self._ghosts = []
+        if poses is None or self.obj is None:
+            return
+        arr = np.asarray(poses, dtype=np.float64).reshape(-1, 7)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError("ghost poses contain NaN or infinite values")
+        mesh = self.obj.mesh
+        vis = c.createVisualShape(
+            pybullet.GEOM_MESH,
+            vertices=np.asarray(mesh.vertices).tolist(),
+            indices=np.asarray(mesh.faces).ravel().tolist(),
+            rgbaColor=list(rgba or GHOST_RGBA),
+        )
+        for pose in arr:
+            q = pose[3:] / np.linalg.norm(pose[3:])
+            self._ghosts.append(
+                c.createMultiBody(
+                    0, -1, vis, basePosition=pose[:3].tolist(), baseOrientation=q.tolist()
+                )
+            )
