@@ -15,7 +15,14 @@ import numpy.typing as npt
 import trimesh
 from scipy.spatial import ConvexHull
 
-__all__ = ["ConvexPart", "clip_line", "contains", "signed_distance_lower_bound"]
+__all__ = [
+    "ConvexPart",
+    "clip_line",
+    "closest_points",
+    "closest_points_on_triangles",
+    "contains",
+    "signed_distance_lower_bound",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,3 +157,115 @@ def clip_line(
     t_out = upper.min(axis=1)
     t_out = np.where(parallel_outside.any(axis=1), -np.inf, t_out)
     return t_in, t_out
+
+
+def closest_points_on_triangles(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Closest point on each triangle to each point (Ericson, *Real-Time Collision Detection* 5.1.5).
+
+    Args:
+        points: ``(N, 3)``.
+        triangles: ``(F, 3, 3)`` vertices ``a, b, c`` of each triangle.
+
+    Returns:
+        ``(N, F, 3)`` closest points.
+    """
+    a, b, c = triangles[:, 0], triangles[:, 1], triangles[:, 2]  # (F, 3)
+    p = points[:, None, :]  # (N, 1, 3)
+    ab, ac = b - a, c - a
+    ap, bp, cp = p - a, p - b, p - c
+
+    def dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.einsum("...k,...k->...", u, v)
+
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # interior of the face by default, then the edge and vertex regions override it
+        denom = va + vb + vc
+        v = vb / denom
+        w = vc / denom
+        out = a + v[..., None] * ab + w[..., None] * ac
+        # edge bc
+        w_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        m = (va <= 0) & ((d4 - d3) >= 0) & ((d5 - d6) >= 0)
+        out = np.where(m[..., None], b + w_bc[..., None] * (c - b), out)
+        # edge ac
+        w_ac = d2 / (d2 - d6)
+        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        out = np.where(m[..., None], a + w_ac[..., None] * ac, out)
+        # edge ab
+        v_ab = d1 / (d1 - d3)
+        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        out = np.where(m[..., None], a + v_ab[..., None] * ab, out)
+    # vertex regions
+    out = np.where(((d6 >= 0) & (d5 <= d6))[..., None], c, out)
+    out = np.where(((d3 >= 0) & (d4 <= d3))[..., None], b, out)
+    out = np.where(((d1 <= 0) & (d2 <= 0))[..., None], a, out)
+    return out
+
+
+def closest_points(
+    parts: tuple[ConvexPart, ...], points: npt.ArrayLike, *, chunk: int = 2048
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Closest surface points of the union of convex ``parts`` to ``points``.
+
+    Exact outside the object (the nearest point over every triangle of every part lies
+    on the union's boundary); inside, the nearest face of the deepest containing part.
+
+    Args:
+        parts: convex parts in a common frame.
+        points: ``(..., 3)`` queries (metres).
+        chunk: queries processed at once (bounds memory to ``chunk x triangles``).
+
+    Returns:
+        ``(closest (..., 3), signed_distance (...,), normal (..., 3))``: the distance is
+        negative inside; the normal is the unit outward surface normal at the closest
+        point (pointing from the surface toward outside queries).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    flat = pts.reshape(-1, 3)
+    triangles = np.concatenate([p.vertices[p.faces] for p in parts])
+    tri_normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    tri_normals /= np.linalg.norm(tri_normals, axis=1, keepdims=True)
+    closest = np.empty_like(flat)
+    normal = np.empty_like(flat)
+    distance = np.empty(len(flat))
+    for start in range(0, len(flat), chunk):
+        q = flat[start : start + chunk]
+        cand = closest_points_on_triangles(q, triangles)  # (n, F, 3)
+        d2 = np.einsum("nfk,nfk->nf", cand - q[:, None], cand - q[:, None])
+        best = np.argmin(d2, axis=1)
+        rows = np.arange(len(q))
+        c = cand[rows, best]
+        diff = q - c
+        dist = np.sqrt(d2[rows, best])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            n_out = np.where(dist[:, None] > 1e-12, diff / dist[:, None], tri_normals[best])
+        # inside: the nearest face plane of the deepest part gives depth and normal
+        depth = signed_distance_lower_bound(parts, q)
+        inside = depth < 0
+        if inside.any():
+            qi = q[inside]
+            best_val = np.full(len(qi), -np.inf)
+            best_plane = np.zeros((len(qi), 4))
+            for part in parts:
+                values = qi @ part.planes[:, :3].T + part.planes[:, 3]
+                in_part = np.all(values <= 0, axis=1)
+                idx = np.argmax(values, axis=1)
+                val = values[np.arange(len(qi)), idx]
+                # the deepest part is the one whose nearest face is farthest (most negative)
+                take = in_part & ((best_val == -np.inf) | (val < best_val))
+                best_val = np.where(take, val, best_val)
+                best_plane[take] = part.planes[idx[take]]
+            n_out[inside] = best_plane[:, :3]
+            c[inside] = qi - best_val[:, None] * best_plane[:, :3]
+            dist[inside] = best_val
+        closest[start : start + chunk] = c
+        normal[start : start + chunk] = n_out
+        distance[start : start + chunk] = dist
+    shape = pts.shape[:-1]
+    return closest.reshape(*shape, 3), distance.reshape(shape), normal.reshape(*shape, 3)

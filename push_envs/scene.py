@@ -41,6 +41,7 @@ __all__ = ["CONTROL_HZ", "PHYSICS_HZ", "FingerGeometry", "PushScene"]
 CONTROL_HZ = 15
 PHYSICS_HZ = 240
 SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
+COLLISION_MARGIN = 2e-4  # metres
 
 
 @dataclass(frozen=True)
@@ -125,6 +126,12 @@ class PushScene:
             numSubSteps=SUBSTEPS,
             numSolverIterations=self.solver_iterations,
             deterministicOverlappingPairs=1,
+            # Stiffer position correction than Bullet's 0.2: with the default a light, thin
+            # object wedged between the driven finger and the table (the polyflap) sinks
+            # into both by up to a centimetre; at 0.8 penetrations stay sub-millimetre.
+            erp=0.8,
+            contactERP=0.8,
+            frictionERP=0.2,
         )
         grey = [0.82, 0.82, 0.8, 1.0]
         if self.terrain.is_flat:
@@ -255,6 +262,9 @@ class PushScene:
             localInertiaDiagonal=principal.tolist(),
             anisotropicFriction=list(physical.anisotropic_friction),
             activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING,
+            # Bullet's default hull margin (~1 mm) would keep the object and finger a
+            # millimetre apart from what they touch; a small one keeps contacts tight
+            collisionMargin=COLLISION_MARGIN,
         )
         # the finger created afresh
         f = self.finger_geometry
