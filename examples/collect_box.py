@@ -36,7 +36,9 @@ def main() -> None:
                 touched = info["step"]
         end = info["object_pose_true"]
         moved = np.linalg.norm(end[:2] - start[:2])
-        tilt = np.degrees((Rotation.from_quat(end[3:]) * Rotation.from_quat(start[3:]).inv()).magnitude())
+        tilt = np.degrees(
+            (Rotation.from_quat(end[3:]) * Rotation.from_quat(start[3:]).inv()).magnitude()
+        )
         z_axis = Rotation.from_quat(end[3:]).apply([0.0, 0.0, 1.0])
         outcome = "toppled" if z_axis[2] < 0.5 else ("rotated" if tilt > 10 else "slid")
         print(

@@ -1,1 +1,29 @@
-"""Forward models of push-manipulated objects (KDE, KDEF, LWPR, tuned PyBullet)."""
+"""Forward models of push-manipulated objects (Kopicki et al.).
+
+Every predictor keeps the :class:`ForwardModel` contract (``fit`` and
+``predict_rollout``, see DESIGN.md) and is built by its paper name::
+
+    import forward_models
+    model = forward_models.make("Stationary").fit(dataset)
+    poses = model.predict_rollout(pose0, finger_poses)      # (T+1, 7)
+    model.save("model.npz"); same = forward_models.load("model.npz")
+"""
+
+from forward_models.base import BaseForwardModel, ForwardModel, NotFittedError, clone
+from forward_models.baselines import Stationary
+from forward_models.io import load_model as load
+from forward_models.modular import ModularPredictor
+from forward_models.registry import available, make, register
+
+__all__ = [
+    "BaseForwardModel",
+    "ForwardModel",
+    "ModularPredictor",
+    "NotFittedError",
+    "Stationary",
+    "available",
+    "clone",
+    "load",
+    "make",
+    "register",
+]

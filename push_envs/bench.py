@@ -4,7 +4,7 @@ Both are measured in one run on the same pushes (same seeds, so the same contact
 
 - *env*: ``env.step(action)`` of ``gym.make(...)`` (wrappers included), rendering off;
 - *raw*: only the ``stepSimulation`` calls (16 substeps of 1/240 s each) of the same
-  scene, with the finger constraint moved outside the timer;
+  scene, with the finger's motor command set outside the timer;
 
 then the wall time of collecting ``--collect`` box pushes over ``--workers`` processes.
 """
@@ -19,6 +19,7 @@ import gymnasium as gym
 
 import push_envs
 from push_envs.data import collect, episode_seeds
+from push_envs.scene import CONTROL_HZ
 
 
 def _env_rate(env_id: str, seeds: list[int]) -> tuple[float, float]:
@@ -48,9 +49,9 @@ def _raw_rate(env_id: str, seeds: list[int]) -> float:
     for seed in seeds:
         env.reset(seed=seed)
         scene = base.scene
-        client, constraint = scene.client, scene._constraint
+        client = scene.client
         for target in base.push.finger_positions[1:]:
-            client.changeConstraint(constraint, jointChildPivot=target.tolist(), maxForce=500.0)
+            scene._drive((target - scene._finger_position()) * CONTROL_HZ)
             t0 = time.perf_counter()
             client.stepSimulation()
             elapsed += time.perf_counter() - t0

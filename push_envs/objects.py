@@ -388,16 +388,18 @@ def _box_points(lo: tuple[float, float, float], hi: tuple[float, float, float]) 
 
 def _polyflap() -> ObjectSpec:
     # Two 70 x 70 x 4 mm plates at 90 degrees, a tent on its free edges, ridge along y.
-    # Each plate is the convex quad between its outer and inner faces, mitred at x = 0.
+    # Each plate is the convex quad between its outer and inner faces, mitred at x = 0,
+    # with its free edge cut level so that it stands on a 5.7 mm wide strip. Its frictions
+    # are low on purpose: with 0.5 at both the finger and the feet, a push on the 45-degree
+    # plate can wedge it against the table, and the simulator then lets the finger sink in.
     side, thick = 0.070, 0.004
     c = side / np.sqrt(2.0)
-    drop = thick / np.sqrt(2.0)  # the square-cut free edge dips this far below the outer foot
-    left = [(-c, 0.0), (0.0, c), (0.0, c - thick * np.sqrt(2.0)), (-c + drop, -drop)]
+    inner = c - thick * np.sqrt(2.0)
+    left = [(-c, 0.0), (0.0, c), (0.0, inner), (-inner, 0.0)]
     right = [(-x, z) for x, z in left]
-    lift = np.array([0.0, 0.0, drop])
-    parts = [_prism(left, side) + lift, _prism(right, side) + lift]
+    parts = [_prism(left, side), _prism(right, side)]
     return ObjectSpec.from_parts(
-        "polyflap", parts, density=700.0, friction=0.5, finger_friction=0.5, restitution=0.25
+        "polyflap", parts, density=700.0, friction=0.3125, finger_friction=0.25, restitution=0.25
     )
 
 

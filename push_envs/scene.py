@@ -8,11 +8,14 @@ Timing: one :meth:`PushScene.step` is one control step of 1/15 s, simulated as 1
 internal substeps of 1/240 s inside a single ``stepSimulation`` call.
 
 The finger is a rod of radius 5 mm and length 0.1 m ending in a sphere of radius 15 mm
-(the tip, whose centre is the finger's frame A). It is a dynamic body held by a stiff
-fixed constraint whose pivot is moved to the planned position once per control step: the
-constraint solver pulls the finger there within the step (reaching it to well under a
-millimetre), while contacts with the object are resolved by the same solver. The finger is
-never teleported, and it does not collide with the ground.
+(the tip, whose centre is the finger's frame A), carried by three prismatic joints (x, y,
+z) like a gantry. Each control step its joint motors are given the constant velocity that
+reaches the planned position at the end of the step (correcting any lag of the previous
+step), with a force limit far above what pushing needs: the finger tracks its plan to
+well under a millimetre while the solver resolves its contacts with the object in the same
+solve. It is never teleported, and it does not collide with the ground. (A fixed
+constraint dragged to each new target was tried first: it pulls the finger forward in
+bursts at the start of every step and kicks the object.)
 
 Surface parameters: PyBullet combines the friction of a contact pair as the product of
 the two bodies' coefficients, and restitution likewise. The ground has friction 1 and
@@ -42,6 +45,9 @@ CONTROL_HZ = 15
 PHYSICS_HZ = 240
 SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
 COLLISION_MARGIN = 2e-4  # metres
+_JOINTS = [0, 1, 2]
+_TIP_LINK = 2
+_UPRIGHT = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 @dataclass(frozen=True)
@@ -52,7 +58,7 @@ class FingerGeometry:
     rod_radius: float = 0.005
     rod_length: float = 0.1
     mass: float = 0.2
-    max_force: float = 500.0
+    max_force: float = 100.0
 
 
 @dataclass(frozen=True)
@@ -94,7 +100,6 @@ class PushScene:
         self.obj: ObjectSpec | None = None
         self.object_id = -1
         self.finger_id = -1
-        self._constraint = -1
         self._inertial_to_link = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
         self._build_world()
 
@@ -126,12 +131,6 @@ class PushScene:
             numSubSteps=SUBSTEPS,
             numSolverIterations=self.solver_iterations,
             deterministicOverlappingPairs=1,
-            # Stiffer position correction than Bullet's 0.2: with the default a light, thin
-            # object wedged between the driven finger and the table (the polyflap) sinks
-            # into both by up to a centimetre; at 0.8 penetrations stay sub-millimetre.
-            erp=0.8,
-            contactERP=0.8,
-            frictionERP=0.2,
         )
         grey = [0.82, 0.82, 0.8, 1.0]
         if self.terrain.is_flat:
@@ -266,42 +265,63 @@ class PushScene:
             # millimetre apart from what they touch; a small one keeps contacts tight
             collisionMargin=COLLISION_MARGIN,
         )
-        # the finger created afresh
+        # the finger created afresh: a gantry of three prismatic joints from the origin
         f = self.finger_geometry
         finger_col, finger_vis = self._finger_shapes
         start = np.asarray(finger_position, dtype=np.float64)
         self.finger_id = c.createMultiBody(
-            f.mass, finger_col, finger_vis, basePosition=start.tolist()
+            baseMass=0,
+            baseCollisionShapeIndex=-1,
+            baseVisualShapeIndex=-1,
+            linkMasses=[0.01, 0.01, f.mass],
+            linkCollisionShapeIndices=[-1, -1, finger_col],
+            linkVisualShapeIndices=[-1, -1, finger_vis],
+            linkPositions=[[0, 0, 0]] * 3,
+            linkOrientations=[[0, 0, 0, 1]] * 3,
+            linkInertialFramePositions=[[0, 0, 0]] * 3,
+            linkInertialFrameOrientations=[[0, 0, 0, 1]] * 3,
+            linkParentIndices=[0, 1, 2],
+            linkJointTypes=[pybullet.JOINT_PRISMATIC] * 3,
+            linkJointAxis=[[1, 0, 0], [0, 1, 0], [0, 0, 1]],
         )
+        for joint in range(3):
+            c.resetJointState(self.finger_id, joint, float(start[joint]))
+            c.changeDynamics(
+                self.finger_id, joint, linearDamping=0.0, angularDamping=0.0, jointDamping=0.0
+            )
         c.changeDynamics(
             self.finger_id,
-            -1,
+            _TIP_LINK,
             lateralFriction=mu_f / max(mu_t, 1e-9),
             restitution=1.0,
-            activationState=pybullet.ACTIVATION_STATE_DISABLE_SLEEPING,
         )
-        c.setCollisionFilterPair(self.finger_id, self.ground_id, -1, -1, 0)
-        self._constraint = c.createConstraint(
-            self.finger_id, -1, -1, -1, pybullet.JOINT_FIXED, [0, 0, 0], [0, 0, 0], start.tolist()
-        )
-        c.changeConstraint(self._constraint, maxForce=f.max_force)
+        c.setCollisionFilterPair(self.finger_id, self.ground_id, _TIP_LINK, -1, 0)
         self.finger_target = start.copy()
+        self._drive(np.zeros(3))
 
-    # ----------------------------------------------------------------- pose conversion
     # ----------------------------------------------------------------- stepping
+    def _drive(self, velocity: np.ndarray) -> None:
+        pybullet.setJointMotorControlArray(
+            self.finger_id,
+            _JOINTS,
+            pybullet.VELOCITY_CONTROL,
+            targetVelocities=velocity.tolist(),
+            forces=[self.finger_geometry.max_force] * 3,
+            physicsClientId=self._cid,
+        )
+
     def step(self, finger_target: npt.ArrayLike) -> None:
         """Advance one control step with the finger driven to ``finger_target`` ``(3,)``."""
         target = np.asarray(finger_target, dtype=np.float64)
         self.finger_target = target
         # module functions with the client id: the hot loop skips BulletClient's wrapper
-        cid = self._cid
-        pybullet.changeConstraint(
-            self._constraint,
-            jointChildPivot=target.tolist(),
-            maxForce=self.finger_geometry.max_force,
-            physicsClientId=cid,
-        )
-        pybullet.stepSimulation(physicsClientId=cid)
+        position = self._finger_position()
+        self._drive((target - position) * CONTROL_HZ)
+        pybullet.stepSimulation(physicsClientId=self._cid)
+
+    def _finger_position(self) -> np.ndarray:
+        states = pybullet.getJointStates(self.finger_id, _JOINTS, physicsClientId=self._cid)
+        return np.array([states[0][0], states[1][0], states[2][0]])
 
     def object_pose(self) -> np.ndarray:
         """True pose ``(7,)`` of the object frame in frame O."""
@@ -312,9 +332,8 @@ class PushScene:
         return np.array([*pos, *orn])
 
     def finger_pose(self) -> np.ndarray:
-        """Pose ``(7,)`` of the finger frame A (tip centre) in frame O."""
-        pos, orn = pybullet.getBasePositionAndOrientation(self.finger_id, physicsClientId=self._cid)
-        return np.array([*pos, *orn])
+        """Pose ``(7,)`` of the finger frame A (tip centre) in frame O (axes fixed)."""
+        return np.concatenate([self._finger_position(), _UPRIGHT])
 
     def in_contact(self) -> bool:
         """Whether the finger touches the object now."""

@@ -1,0 +1,327 @@
+"""The predictor contract (DESIGN.md) and the machinery every predictor shares.
+
+Consumers depend on the :class:`ForwardModel` protocol only. :class:`BaseForwardModel`
+is an optional base class that gives a predictor, scikit-learn style,
+
+- ``get_params`` / ``set_params`` / :func:`clone` from the keyword-only arguments of its
+  ``__init__`` (which only stores them); validation happens in ``fit``;
+- input checking and batching of ``predict_rollout`` (``(7,)`` or ``(B, 7)`` start poses,
+  ``(T+1, 7)`` or ``(B, T+1, 7)`` finger trajectories), seeded randomness, a clear error
+  before fitting;
+- the multi-step rollout by feeding each one-step prediction back (paper Section 5.2),
+  batched over rollouts, with no prediction before the first finger-object contact (the
+  object stays put until then, paper Section 8.3), for models that implement ``_step``;
+- ``save`` / :func:`forward_models.load` without pickle (:mod:`forward_models.io`).
+"""
+
+from __future__ import annotations
+
+import inspect
+from typing import Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from forward_models.poses import normalise_quaternions, relative, validate_poses
+from push_envs.data import PushDataset
+from push_envs.geometry import closest_points
+from push_envs.objects import ObjectSpec
+from push_envs.terrain import Terrain
+
+__all__ = ["BaseForwardModel", "ForwardModel", "NotFittedError", "clone"]
+
+TIP_RADIUS = 0.015
+CONTACT_DISTANCE = 1e-3  # finger surface within 1 mm of the object counts as contact
+
+
+@runtime_checkable
+class ForwardModel(Protocol):
+    """What model-based planners and the evaluation call (see DESIGN.md)."""
+
+    def fit(self, dataset: PushDataset) -> ForwardModel: ...
+
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | None = None,
+        n_samples: int | None = None,
+        random_state: int | np.random.Generator | None = None,
+    ) -> NDArray[np.float64]: ...
+
+
+class NotFittedError(ValueError, AttributeError):
+    """The predictor was used before ``fit``."""
+
+
+def clone(model: BaseForwardModel) -> BaseForwardModel:
+    """A new, unfitted model with the same hyperparameters."""
+    return type(model)(**model.get_params())
+
+
+def first_contact_mask(
+    obj: ObjectSpec,
+    object_poses: NDArray[np.float64],
+    finger_poses: NDArray[np.float64],
+    *,
+    tip_radius: float = TIP_RADIUS,
+    contact_distance: float = CONTACT_DISTANCE,
+) -> NDArray[np.bool_]:
+    """Whether the finger sphere touches the object, for poses ``(..., 7)``."""
+    local = relative(object_poses, finger_poses)[..., :3]
+    _, distance, _ = closest_points(obj.parts, local)
+    return distance <= tip_radius + contact_distance
+
+
+class BaseForwardModel:
+    """Shared machinery; subclasses implement ``_fit`` and ``_step`` (or ``_rollout``).
+
+    Class attributes:
+        is_density: draws ``n_samples`` stochastic rollouts.
+        accepts_several_objects: ``fit`` takes a dataset of several objects (pooled).
+    """
+
+    is_density: ClassVar[bool] = False
+    accepts_several_objects: ClassVar[bool] = False
+    accepts_several_terrains: ClassVar[bool] = False
+
+    # ----------------------------------------------------------------- parameters
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        sig = inspect.signature(cls.__init__)
+        return [p.name for p in sig.parameters.values() if p.kind is p.KEYWORD_ONLY]
+
+    def get_params(self, deep: bool = True) -> dict[str, Any]:
+        """The hyperparameters, as passed to ``__init__``."""
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    def set_params(self, **params: Any) -> BaseForwardModel:
+        """Change hyperparameters (unknown names raise ``ValueError``); returns ``self``."""
+        valid = self._param_names()
+        for name, value in params.items():
+            if name not in valid:
+                raise ValueError(f"{type(self).__name__} has no parameter {name!r}; valid: {valid}")
+            setattr(self, name, value)
+        return self
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({args})"
+
+    @property
+    def name(self) -> str:
+        """The paper's name of this variant (e.g. ``"KDEF-GAEq"``)."""
+        return type(self).__name__
+
+    # ----------------------------------------------------------------- fitting
+    def fit(self, dataset: PushDataset) -> BaseForwardModel:
+        """Learn from the pushes of ``dataset``; returns ``self``."""
+        if not isinstance(dataset, PushDataset):
+            raise ValueError(
+                f"fit expects a push_envs.data.PushDataset, got {type(dataset).__name__}"
+            )
+        if len(dataset) == 0:
+            raise ValueError(f"{self.name}: cannot fit on an empty dataset")
+        objects = dataset.objects
+        if len(objects) > 1 and not self.accepts_several_objects:
+            raise ValueError(
+                f"{self.name} is a single-context model but the dataset holds pushes of "
+                f"{[o.name for o in objects]}; fit one model per object (ModularPredictor) "
+                "or use a factorised model (KDEF-GA, KDEF-GAE) that pools objects"
+            )
+        terrains = {c.terrain for c in dataset.contexts}
+        if len(terrains) > 1 and not self.accepts_several_terrains:
+            raise ValueError(
+                f"{self.name}: the dataset mixes terrains {sorted(terrains)}; fit one model per terrain"
+            )
+        self._fit(dataset)
+        self.objects_ = objects
+        self.terrain_ = Terrain(sorted(terrains)[0])
+        self.n_train_pushes_ = len(dataset)
+        return self
+
+    def _fit(self, dataset: PushDataset) -> None:
+        raise NotImplementedError
+
+    @property
+    def is_fitted(self) -> bool:
+        return hasattr(self, "objects_")
+
+    def _check_fitted(self) -> None:
+        if not self.is_fitted:
+            raise NotFittedError(f"this {self.name} is not fitted yet: call fit(dataset) first")
+
+    def _resolve_object(self, obj: ObjectSpec | None) -> ObjectSpec:
+        if obj is None:
+            if len(self.objects_) != 1:
+                raise ValueError(
+                    f"{self.name} was fitted on {[o.name for o in self.objects_]}: pass obj= to choose"
+                )
+            return self.objects_[0]
+        if not isinstance(obj, ObjectSpec):
+            raise ValueError(f"obj must be an ObjectSpec, got {type(obj).__name__}")
+        return obj
+
+    # ----------------------------------------------------------------- prediction
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | None = None,
+        n_samples: int | None = None,
+        random_state: int | np.random.Generator | None = None,
+    ) -> NDArray[np.float64]:
+        """Predict the object's trajectory under a known finger trajectory.
+
+        Args:
+            object_pose0: ``(7,)`` or ``(B, 7)`` initial object poses (frame O).
+            finger_poses: ``(T+1, 7)`` or ``(B, T+1, 7)`` finger poses including the start.
+            obj: the object to predict for; ``None``: the fitted one. Another object is
+                shape transfer (P3).
+            n_samples: density models: draw this many stochastic rollouts per input.
+            random_state: seed or generator; the same value gives identical output.
+
+        Returns:
+            ``(..., T+1, 7)`` object poses whose first row is ``object_pose0`` (with
+            ``n_samples=k``: ``(..., k, T+1, 7)``).
+        """
+        self._check_fitted()
+        pose0 = validate_poses(object_pose0, "object_pose0")
+        finger = validate_poses(finger_poses, "finger_poses")
+        if finger.ndim not in (2, 3) or finger.shape[-2] < 2:
+            raise ValueError(
+                f"finger_poses has shape {finger.shape}, expected (T+1, 7) or (B, T+1, 7) with T >= 1"
+            )
+        if pose0.ndim not in (1, 2):
+            raise ValueError(f"object_pose0 has shape {pose0.shape}, expected (7,) or (B, 7)")
+        batched = pose0.ndim == 2 or finger.ndim == 3
+        b0 = pose0.reshape(-1, 7)
+        f0 = finger.reshape(-1, *finger.shape[-2:])
+        if len(b0) != len(f0):
+            if len(b0) == 1:
+                b0 = np.repeat(b0, len(f0), axis=0)
+            elif len(f0) == 1:
+                f0 = np.repeat(f0, len(b0), axis=0)
+            else:
+                raise ValueError(
+                    f"object_pose0 holds {len(b0)} poses but finger_poses {len(f0)} trajectories"
+                )
+        if n_samples is not None:
+            if not self.is_density:
+                raise ValueError(
+                    f"{self.name} is not a density model: n_samples is for KDE and KDEF models"
+                )
+            if not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
+                raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+        obj = self._resolve_object(obj)
+        rng = np.random.default_rng(random_state)
+        out = self._rollout(b0, f0, obj, n_samples, rng)
+        out = normalise_quaternions(out)
+        if n_samples is None:
+            out[:, 0] = b0
+        else:
+            out[:, :, 0] = b0[:, None]
+        return out if batched else out[0]
+
+    def predict_step(
+        self,
+        object_pose: ArrayLike,
+        finger_pose: ArrayLike,
+        finger_next: ArrayLike,
+        *,
+        obj: ObjectSpec | None = None,
+        random_state: int | np.random.Generator | None = None,
+    ) -> NDArray[np.float64]:
+        """One step ``B_t -> B_t+1`` for planners, batched: poses ``(7,)`` or ``(B, 7)``.
+
+        No contact gating: this is the learned one-step model itself.
+        """
+        self._check_fitted()
+        b = validate_poses(object_pose, "object_pose")
+        a = validate_poses(finger_pose, "finger_pose")
+        a1 = validate_poses(finger_next, "finger_next")
+        shape = np.broadcast_shapes(b.shape, a.shape, a1.shape)
+        if len(shape) > 2:
+            raise ValueError(
+                f"predict_step takes poses (7,) or (B, 7), got broadcast shape {shape}"
+            )
+        flat = [np.broadcast_to(v, shape).reshape(-1, 7) for v in (b, a, a1)]
+        obj = self._resolve_object(obj)
+        out = normalise_quaternions(
+            self._step(*flat, obj, np.random.default_rng(random_state), False)
+        )
+        return out.reshape(shape)
+
+    def _step(
+        self,
+        object_pose: NDArray[np.float64],
+        finger_pose: NDArray[np.float64],
+        finger_next: NDArray[np.float64],
+        obj: ObjectSpec,
+        rng: np.random.Generator,
+        sample: bool,
+    ) -> NDArray[np.float64]:
+        """Next object poses ``(n, 7)`` for ``n`` states (``sample``: draw, else arg-max)."""
+        raise NotImplementedError
+
+    def _rollout(
+        self,
+        pose0: NDArray[np.float64],
+        finger: NDArray[np.float64],
+        obj: ObjectSpec,
+        n_samples: int | None,
+        rng: np.random.Generator,
+    ) -> NDArray[np.float64]:
+        """Feed one-step predictions back, batched; the object waits for first contact."""
+        k = n_samples or 1
+        batch, steps = finger.shape[0], finger.shape[1]
+        b0 = np.repeat(pose0, k, axis=0)
+        fing = np.repeat(finger, k, axis=0)
+        poses = np.empty((batch * k, steps, 7))
+        poses[:, 0] = b0
+        touched = np.zeros(batch * k, dtype=bool)
+        for t in range(steps - 1):
+            current = poses[:, t]
+            waiting = ~touched
+            if waiting.any():
+                touched[waiting] = first_contact_mask(obj, current[waiting], fing[waiting, t])
+            nxt = current.copy()
+            if touched.any():
+                nxt[touched] = self._step(
+                    current[touched],
+                    fing[touched, t],
+                    fing[touched, t + 1],
+                    obj,
+                    rng,
+                    n_samples is not None,
+                )
+            poses[:, t + 1] = nxt
+        if n_samples is None:
+            return poses
+        return poses.reshape(batch, k, steps, 7)
+
+    # ----------------------------------------------------------------- storage
+    def _get_state(self) -> dict[str, NDArray]:
+        """Fitted state as plain arrays (keys without ``/``-prefix clashes)."""
+        return {}
+
+    def _set_state(self, arrays: dict[str, NDArray]) -> None:
+        """Restore what :meth:`_get_state` returned."""
+
+    def save(self, path: str) -> None:
+        """Write the model (hyperparameters and fitted state) to one ``.npz`` file."""
+        from forward_models.io import save_model
+
+        save_model(self, path)
+
+    @classmethod
+    def load(cls, path: str) -> BaseForwardModel:
+        """Read a model written by :meth:`save`; the file must hold a ``cls``."""
+        from forward_models.io import load_model
+
+        model = load_model(path)
+        if not isinstance(model, cls):
+            raise ValueError(f"{path!r} holds a {type(model).__name__}, not a {cls.__name__}")
+        return model

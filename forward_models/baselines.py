@@ -1,0 +1,41 @@
+"""Baselines: the object never moves."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from forward_models.base import BaseForwardModel
+from forward_models.io import register_model_class
+from forward_models.registry import register
+from push_envs.data import PushDataset
+from push_envs.objects import ObjectSpec
+
+__all__ = ["Stationary"]
+
+
+@register_model_class
+class Stationary(BaseForwardModel):
+    """Predicts that the object stays where it is: the reference of the normalised error.
+
+    Its normalised error is 1 on any push that moves the object (``E_t = R_t``).
+    """
+
+    accepts_several_objects = True
+
+    def __init__(self) -> None:
+        pass
+
+    def _fit(self, dataset: PushDataset) -> None:
+        pass
+
+    def _step(
+        self, object_pose, finger_pose, finger_next, obj: ObjectSpec, rng, sample
+    ) -> NDArray[np.float64]:
+        return object_pose.copy()
+
+    def _rollout(self, pose0, finger, obj, n_samples, rng) -> NDArray[np.float64]:
+        return np.repeat(pose0[:, None], finger.shape[1], axis=1)
+
+
+register("Stationary", Stationary)

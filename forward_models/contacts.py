@@ -1,0 +1,304 @@
+"""The information sets G, A and E of Kopicki et al. (Section 6, Fig. 5, Table 1).
+
+Every quantity is a rigid transform (a pose ``(..., 7)``) expressed in the frame of the
+body it is about (eq. 1), so what is learned does not depend on where the push happens.
+
+G (global), the quasi-static f_qs of eq. 3
+    inputs  ``T^{A_t,A_t+1}``, ``T^{A_t,B_t}``, ``T^{B_t,O}``;  output ``T^{B_t,B_t+1}``.
+
+A (agent-object contact)
+    local frames at the closest points of finger and object at time ``t``, computed from
+    the object's geometry at its current (possibly predicted) pose;
+    inputs ``T^{A^L_t,A^L_t+1}``, ``T^{A^L_t,B^L_t}``;  output ``T^{B^L_t,B^L_t+1}``.
+
+E (object-environment contacts), for each of N points ``B^Sk`` on the object
+    input ``T^{E^Sk_t,B^Sk_t}``;  output ``T^{B^Sk_t,B^Sk_t+1}``.
+
+Local frames move rigidly with their body during a step (``B^L_t+1`` is ``B^L_t`` carried
+by the object's motion, ``A^L_t+1`` by the finger's), so every factor's output is the
+object's motion seen from that factor's frame: ``y_f = F^{-1} y_G F`` for the frame ``F``
+of the factor in the object frame, the similarity transform of eq. 1.
+
+Orientation of the local frames (a design choice that decides what transfers):
+
+- ``B^L`` and ``A^L``: z along the object's outward surface normal at the contact, x along
+  the projection of the world's vertical on the tangent plane (the "up" direction of the
+  face), y completing the frame; ``A^L`` shares ``B^L``'s orientation and sits on the
+  finger sphere, so ``T^{A^L,B^L}`` is the finger-surface gap along the normal. A face is
+  then described by what matters to pushing it (its normal and its tilt against gravity),
+  not by where it is on the object or how the object is labelled, which is what lets a
+  contact model learned on one object apply to another (P3). On a horizontal face the
+  object's own x axis stands in for "up".
+- ``E^Sk``: at the nearest point of the ground, z along the ground normal, x along the
+  projection of the object's x axis on the ground plane; ``B^Sk`` has the object's
+  orientation. ``T^{E,B}`` then holds the point's height and the object's tilt but not its
+  heading on the table, which cannot matter to a flat ground contact.
+
+The environment points ``B^Sk`` are chosen from the geometry (the paper fixed them by
+hand): corners of the convex parts on the outer boundary, spread by farthest-point
+sampling from the lowest one. The same rule places them on a novel object for transfer.
+
+Applicability (the dynamic product of Fig. 7): the agent expert is on while the finger
+surface is within ``agent_distance`` of the object, an environment expert while its point
+is within ``env_distance`` of the ground.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from forward_models.poses import body_motion, compose, inverse, relative
+from push_envs.geometry import closest_points, contains
+from push_envs.objects import ObjectSpec
+from push_envs.terrain import Terrain, get_terrain
+
+__all__ = [
+    "INFO_SETS",
+    "ContactConfig",
+    "StepInformation",
+    "agent_local_frames",
+    "env_points",
+    "step_information",
+]
+
+INFO_SETS = ("G", "GA", "GAE")
+
+
+@dataclass(frozen=True)
+class ContactConfig:
+    """Parameters of the contact information.
+
+    Attributes:
+        n_env_points: number N of environment points on the object.
+        agent_distance: the agent expert applies while the finger surface is closer than
+            this to the object (metres).
+        env_distance: an environment expert applies while its point is closer than this to
+            the ground (metres).
+        tip_radius: finger tip radius (metres).
+    """
+
+    n_env_points: int = 8
+    agent_distance: float = 0.02
+    env_distance: float = 0.01
+    tip_radius: float = 0.015
+
+    def __post_init__(self) -> None:
+        if self.n_env_points < 1:
+            raise ValueError(f"n_env_points must be at least 1, got {self.n_env_points}")
+        for name in ("agent_distance", "env_distance", "tip_radius"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+
+
+class StepInformation(NamedTuple):
+    """The transforms of one or many steps ``(...)``; every field is a pose array.
+
+    ``global_x`` ``(..., 3, 7)``: ``T^{A_t,A_t+1}``, ``T^{A_t,B_t}``, ``T^{B_t,O}``.
+    ``agent_x`` ``(..., 2, 7)``: ``T^{A^L_t,A^L_t+1}``, ``T^{A^L_t,B^L_t}``.
+    ``env_x`` ``(..., N, 7)``: ``T^{E^Sk_t,B^Sk_t}``.
+    ``agent_frame`` ``(..., 7)`` and ``env_frames`` ``(N, 7)``: the local frames ``B^L``
+    and ``B^Sk`` in the object frame, which turn the object motion into each factor's
+    output (``y_f = F^{-1} y_G F``).
+    ``agent_on`` ``(...)`` and ``env_on`` ``(..., N)``: applicability flags.
+    ``finger_distance`` ``(...)``: finger surface to object distance (negative inside).
+    """
+
+    global_x: NDArray[np.float64]
+    agent_x: NDArray[np.float64]
+    env_x: NDArray[np.float64]
+    agent_frame: NDArray[np.float64]
+    env_frames: NDArray[np.float64]
+    agent_on: NDArray[np.bool_]
+    env_on: NDArray[np.bool_]
+    finger_distance: NDArray[np.float64]
+
+
+# --------------------------------------------------------------------- geometry helpers
+def _frames_from_axes(
+    origin: np.ndarray, z_axis: np.ndarray, x_hint: np.ndarray, x_fallback: np.ndarray
+) -> np.ndarray:
+    """Poses ``(..., 7)`` with z along ``z_axis`` and x along ``x_hint`` projected on its plane.
+
+    Where the hint is (nearly) along z, ``x_fallback`` is projected instead, and where both
+    are, the coordinate axis most orthogonal to z.
+    """
+    z = z_axis / np.linalg.norm(z_axis, axis=-1, keepdims=True)
+    last_resort = np.eye(3)[np.argmin(np.abs(z), axis=-1)]
+    x = np.zeros_like(z)
+    done = np.zeros(z.shape[:-1], dtype=bool)
+    for candidate in (x_hint, x_fallback, last_resort):
+        c = np.broadcast_to(candidate, z.shape)
+        proj = c - np.sum(c * z, axis=-1, keepdims=True) * z
+        ok = ~done & (np.linalg.norm(proj, axis=-1) > 0.3)
+        x[ok] = proj[ok]
+        done |= ok
+    x /= np.linalg.norm(x, axis=-1, keepdims=True)
+    y = np.cross(z, x)
+    matrices = np.stack([x, y, z], axis=-1)  # columns are the frame axes
+    quats = Rotation.from_matrix(matrices.reshape(-1, 3, 3)).as_quat().reshape(*z.shape[:-1], 4)
+    return np.concatenate([np.broadcast_to(origin, z.shape), quats], axis=-1)
+
+
+def env_points(obj: ObjectSpec, n: int) -> NDArray[np.float64]:
+    """``(n, 3)`` environment-contact points on ``obj`` (object frame), chosen automatically.
+
+    Candidates are the convex parts' corners that lie on the object's outer boundary;
+    farthest-point sampling from the lowest candidate spreads ``n`` of them (with fewer
+    candidates than ``n``, edge midpoints are added).
+    """
+    corners = np.unique(np.round(obj.vertices, 9), axis=0)
+    nudged = corners + 1e-6 * np.sign(corners)  # a shared corner lies inside a neighbour
+    outer = corners[~contains(obj.parts, nudged)] if len(obj.parts) > 1 else corners
+    candidates = outer if len(outer) >= n else corners
+    if len(candidates) < n:
+        edges = [
+            (p.vertices[f[i]] + p.vertices[f[(i + 1) % 3]]) / 2
+            for p in obj.parts
+            for f in p.faces
+            for i in range(3)
+        ]
+        candidates = np.unique(np.round(np.concatenate([candidates, edges]), 9), axis=0)
+    if len(candidates) < n:
+        raise ValueError(
+            f"object {obj.name!r} has only {len(candidates)} candidate points, asked for {n}"
+        )
+    chosen = [int(np.argmin(candidates[:, 2] + 1e-9 * np.arange(len(candidates))))]
+    dist = np.linalg.norm(candidates - candidates[chosen[0]], axis=1)
+    while len(chosen) < n:
+        nxt = int(np.argmax(dist))
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(candidates - candidates[nxt], axis=1))
+    return candidates[chosen].copy()
+
+
+def agent_local_frames(
+    obj: ObjectSpec, object_pose: ArrayLike, finger_pose: ArrayLike, tip_radius: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The contact frame ``B^L`` in the object frame and the finger-surface distance.
+
+    Args:
+        obj: the object.
+        object_pose: ``(..., 7)`` object poses ``B_t``.
+        finger_pose: ``(..., 7)`` finger poses ``A_t`` (the tip-sphere centre).
+        tip_radius: finger tip radius (metres).
+
+    Returns:
+        ``(frames (..., 7), distance (...))``: ``B^L`` as a pose in the object frame, and
+        the distance from the finger sphere to the object surface (negative inside).
+    """
+    b = np.asarray(object_pose, dtype=np.float64)
+    a = np.asarray(finger_pose, dtype=np.float64)
+    shape = np.broadcast_shapes(b.shape[:-1], a.shape[:-1])
+    local_finger = relative(np.broadcast_to(b, (*shape, 7)), np.broadcast_to(a, (*shape, 7)))[
+        ..., :3
+    ]
+    point, distance, normal = closest_points(obj.parts, local_finger)
+    world_up = _rotate(
+        np.broadcast_to(b[..., 3:], (*shape, 4)), np.array([0.0, 0.0, 1.0]), inverse=True
+    )
+    frames = _frames_from_axes(point, normal, world_up, np.array([1.0, 0.0, 0.0]))
+    return frames, distance - tip_radius
+
+
+def step_information(
+    obj: ObjectSpec,
+    object_pose: ArrayLike,
+    finger_pose: ArrayLike,
+    finger_next: ArrayLike,
+    *,
+    info: str = "GAE",
+    config: ContactConfig | None = None,
+    terrain: Terrain | str = "flat",
+    points: NDArray[np.float64] | None = None,
+) -> StepInformation:
+    """The input transforms and frames of steps ``t -> t+1`` (batched over ``...``).
+
+    Args:
+        obj: the object (its geometry places the contact frames).
+        object_pose: ``(..., 7)`` ``B_t`` (observed or predicted).
+        finger_pose: ``(..., 7)`` ``A_t``.
+        finger_next: ``(..., 7)`` ``A_t+1`` (the planned finger motion).
+        info: ``"G"``, ``"GA"`` or ``"GAE"``; unused sets are returned empty.
+        config: contact parameters.
+        terrain: the ground.
+        points: precomputed :func:`env_points` ``(N, 3)`` (else computed from ``config``).
+    """
+    if info not in INFO_SETS:
+        raise ValueError(f"unknown information set {info!r}; valid: {list(INFO_SETS)}")
+    config = config or ContactConfig()
+    terrain = get_terrain(terrain)
+    b = np.asarray(object_pose, dtype=np.float64)
+    a = np.asarray(finger_pose, dtype=np.float64)
+    a1 = np.asarray(finger_next, dtype=np.float64)
+    shape = np.broadcast_shapes(b.shape[:-1], a.shape[:-1], a1.shape[:-1])
+    b, a, a1 = (np.broadcast_to(v, (*shape, 7)) for v in (b, a, a1))
+    origin = np.array([0, 0, 0, 0, 0, 0, 1.0])
+
+    global_x = np.stack([body_motion(a, a1), relative(a, b), relative(b, origin)], axis=-2)
+
+    empty_agent = np.zeros((*shape, 0, 7))
+    agent_frame = np.broadcast_to(origin, (*shape, 7)).copy()
+    agent_on = np.zeros(shape, dtype=bool)
+    finger_distance = np.full(shape, np.nan)
+    agent_x = empty_agent
+    if "A" in info:
+        agent_frame, finger_distance = agent_local_frames(obj, b, a, config.tip_radius)
+        bl = compose(b, agent_frame)  # B^L_t in frame O
+        # A^L_t: on the finger sphere, facing the object along the inward normal, same axes
+        normal_world = _rotate(bl[..., 3:], np.array([0.0, 0.0, 1.0]))
+        al = bl.copy()
+        al[..., :3] = a[..., :3] - config.tip_radius * normal_world
+        al1 = compose(a1, relative(a, al))  # carried rigidly by the finger's motion
+        agent_x = np.stack([body_motion(al, al1), relative(al, bl)], axis=-2)
+        agent_on = finger_distance < config.agent_distance
+
+    env_x = np.zeros((*shape, 0, 7))
+    env_frames = np.zeros((0, 7))
+    env_on = np.zeros((*shape, 0), dtype=bool)
+    if "E" in info:
+        pts = env_points(obj, config.n_env_points) if points is None else np.asarray(points)
+        env_frames = np.concatenate([pts, np.tile([0.0, 0, 0, 1], (len(pts), 1))], axis=1)
+        bs = compose(b[..., None, :], env_frames)  # (..., N, 7) B^Sk_t in frame O
+        ground = terrain.nearest_points(bs[..., :3])
+        ground_normal = terrain.normal(ground[..., :2])
+        object_x = _rotate(b[..., 3:], np.array([1.0, 0.0, 0.0]))[..., None, :]
+        object_y = _rotate(b[..., 3:], np.array([0.0, 1.0, 0.0]))[..., None, :]
+        es = _frames_from_axes(
+            ground,
+            ground_normal,
+            np.broadcast_to(object_x, ground.shape),
+            np.broadcast_to(object_y, ground.shape),
+        )
+        env_x = relative(es, bs)
+        height = np.sum((bs[..., :3] - ground) * ground_normal, axis=-1)
+        env_on = height < config.env_distance
+    return StepInformation(
+        global_x, agent_x, env_x, agent_frame, env_frames, agent_on, env_on, finger_distance
+    )
+
+
+def _rotate(quats: np.ndarray, vector: np.ndarray, *, inverse: bool = False) -> np.ndarray:
+    """``vector`` ``(3,)`` rotated by each quaternion ``(..., 4)`` (or by its inverse)."""
+    flat = np.asarray(quats).reshape(-1, 4)
+    return Rotation.from_quat(flat).apply(vector, inverse=inverse).reshape(*np.shape(quats)[:-1], 3)
+
+
+def factor_outputs(object_motion: ArrayLike, frames: ArrayLike) -> NDArray[np.float64]:
+    """The object motion ``T^{B_t,B_t+1}`` ``(..., 7)`` seen from local ``frames`` ``(..., F, 7)``.
+
+    ``y_f = F^{-1} y_G F`` (eq. 1): the motion of a frame rigidly attached to the object
+    at ``F`` (object-frame pose), expressed in that frame.
+    """
+    y = np.asarray(object_motion, dtype=np.float64)[..., None, :]
+    f = np.asarray(frames, dtype=np.float64)
+    return compose(inverse(f), compose(y, f))
+
+
+def object_motion_targets(object_pose: ArrayLike, object_next: ArrayLike) -> NDArray[np.float64]:
+    """``T^{B_t,B_t+1}`` ``(..., 7)``, the object's motion in its own frame (the G output)."""
+    return body_motion(object_pose, object_next)

@@ -1,0 +1,134 @@
+"""Saving and loading predictors: one ``.npz`` file, plain arrays plus JSON, no pickle.
+
+Layout of the file:
+
+- ``__meta__``: a JSON string ``{"format": "forward_models.model", "version": 1,
+  "class": <class name>, "params": <hyperparameters>, "fitted": bool, "n_objects": n,
+  "terrain": <name>, "n_train_pushes": int}``;
+- ``object<i>/<key>``: the fitted objects (:meth:`ObjectSpec.to_arrays`);
+- ``state/<key>``: the model's own fitted arrays.
+
+Loading reads with ``allow_pickle=False``: a file can only ever yield numbers and text.
+"""
+
+from __future__ import annotations
+
+import json
+import zipfile
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from push_envs.objects import ObjectSpec
+from push_envs.terrain import Terrain
+
+if TYPE_CHECKING:
+    from forward_models.base import BaseForwardModel
+
+__all__ = ["MODEL_CLASSES", "load_model", "register_model_class", "save_model"]
+
+FORMAT = "forward_models.model"
+VERSION = 1
+MODEL_CLASSES: dict[str, type] = {}
+
+
+def register_model_class(cls: type) -> type:
+    """Class decorator: make ``cls`` loadable by :func:`load_model`."""
+    MODEL_CLASSES[cls.__name__] = cls
+    return cls
+
+
+def _jsonable(value: Any, where: str) -> Any:
+    try:
+        return json.loads(json.dumps(value))
+    except TypeError as exc:
+        raise ValueError(f"hyperparameter {where} = {value!r} cannot be saved as JSON") from exc
+
+
+def model_arrays(model: BaseForwardModel) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """The metadata and arrays that describe ``model`` (used for nesting models too)."""
+    params = {k: _jsonable(v, f"{type(model).__name__}.{k}") for k, v in model.get_params().items()}
+    meta: dict[str, Any] = {
+        "format": FORMAT,
+        "version": VERSION,
+        "class": type(model).__name__,
+        "params": params,
+        "fitted": model.is_fitted,
+    }
+    arrays: dict[str, np.ndarray] = {}
+    if model.is_fitted:
+        meta["n_objects"] = len(model.objects_)
+        meta["terrain"] = model.terrain_.name
+        meta["n_train_pushes"] = int(model.n_train_pushes_)
+        for i, obj in enumerate(model.objects_):
+            for key, value in obj.to_arrays().items():
+                arrays[f"object{i}/{key}"] = value
+        for key, value in model._get_state().items():
+            arrays[f"state/{key}"] = np.asarray(value)
+    return meta, arrays
+
+
+def model_from_arrays(
+    meta: dict[str, Any], arrays: dict[str, np.ndarray], source: str
+) -> BaseForwardModel:
+    """Rebuild a model from :func:`model_arrays` output."""
+    if meta.get("format") != FORMAT:
+        raise ValueError(f"{source}: not a forward-model file (format {meta.get('format')!r})")
+    if meta.get("version") != VERSION:
+        raise ValueError(f"{source}: model file version {meta.get('version')} is not {VERSION}")
+    name = meta.get("class")
+    if name not in MODEL_CLASSES:
+        raise ValueError(f"{source}: unknown model class {name!r}; known: {sorted(MODEL_CLASSES)}")
+    model = MODEL_CLASSES[name](**meta["params"])
+    if meta["fitted"]:
+        objects = []
+        for i in range(meta["n_objects"]):
+            prefix = f"object{i}/"
+            objects.append(
+                ObjectSpec.from_arrays(
+                    {k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)}
+                )
+            )
+        state = {k[len("state/") :]: v for k, v in arrays.items() if k.startswith("state/")}
+        model._set_state(state)
+        model.objects_ = tuple(objects)
+        model.terrain_ = Terrain(meta["terrain"])
+        model.n_train_pushes_ = meta["n_train_pushes"]
+    return model
+
+
+def save_model(model: BaseForwardModel, path: str | Path) -> None:
+    """Write ``model`` to ``path`` (``.npz``), atomically."""
+    meta, arrays = model_arrays(model)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, __meta__=np.array(json.dumps(meta)), **arrays)
+    tmp.replace(path)
+
+
+def load_model(path: str | Path) -> BaseForwardModel:
+    """Read a model written by :func:`save_model` (any registered class)."""
+    source = repr(str(path))
+    if not Path(path).is_file():
+        raise ValueError(f"model file {source} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            arrays = {k: data[k] for k in data.files}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise ValueError(
+            f"model file {source} is not a readable .npz file (corrupted?): {exc}"
+        ) from exc
+    if "__meta__" not in arrays:
+        raise ValueError(
+            f"model file {source} has no __meta__ entry: not written by forward_models"
+        )
+    try:
+        meta = json.loads(str(arrays.pop("__meta__")[()]))
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"model file {source} has corrupted metadata: {exc}") from exc
+    try:
+        return model_from_arrays(meta, arrays, source)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"model file {source} is incomplete or corrupted: {exc!r}") from exc

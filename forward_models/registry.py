@@ -1,0 +1,35 @@
+"""Building predictors by the paper's names: ``forward_models.make("KDEF-GAEq")``.
+
+Each predictor module registers its names at import. Names follow Table 3 of the paper
+(algorithm - information set) with the rotation parameterisation letter for density
+models (``e``, ``q``, ``v``), e.g. ``KDE-GAv``, ``KDEF-GAEq``, ``LWPR-GA``; plus
+``PyBullet`` (the tuned physics engine) and ``Stationary``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+__all__ = ["available", "make", "register"]
+
+_FACTORIES: dict[str, Callable[..., Any]] = {}
+
+
+def register(name: str, factory: Callable[..., Any]) -> None:
+    """Register ``factory(**kwargs) -> model`` under ``name``."""
+    if name in _FACTORIES and _FACTORIES[name] is not factory:
+        raise ValueError(f"a predictor named {name!r} is already registered")
+    _FACTORIES[name] = factory
+
+
+def available() -> list[str]:
+    """All registered names, sorted."""
+    return sorted(_FACTORIES)
+
+
+def make(name: str, **kwargs: Any) -> Any:
+    """A new, unfitted predictor by its paper name; ``kwargs`` override hyperparameters."""
+    if name not in _FACTORIES:
+        raise ValueError(f"unknown predictor {name!r}; valid: {available()}")
+    return _FACTORIES[name](**kwargs)

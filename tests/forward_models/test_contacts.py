@@ -1,0 +1,133 @@
+"""G/A/E information: dimensions (Table 1), frames by hand, invariances, extraction."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from forward_models.contacts import (
+    ContactConfig,
+    env_points,
+    factor_outputs,
+    object_motion_targets,
+    step_information,
+)
+from forward_models.features import training_transitions
+from forward_models.parameterisation import EULER, QUAT
+from forward_models.poses import body_motion, compose
+from push_envs import objects
+
+IDENTITY = np.array([0, 0, 0, 0, 0, 0, 1.0])
+
+
+def _pose(xyz, yaw_deg=0.0):
+    return np.array([*xyz, *Rotation.from_euler("z", yaw_deg, degrees=True).as_quat()])
+
+
+def test_dimensions_match_table_1():
+    box = objects.get("box")
+    b = box.rest_pose()[None].repeat(4, 0)
+    a = _pose([-0.05, 0, 0.05])[None].repeat(4, 0)
+    a1 = a.copy()
+    a1[:, 0] += 0.002
+    si = step_information(box, b, a, a1, info="GAE", config=ContactConfig(n_env_points=5))
+    assert EULER.encode(si.global_x).reshape(4, -1).shape[1] == 18
+    assert QUAT.encode(si.global_x).reshape(4, -1).shape[1] == 21
+    assert EULER.encode(si.agent_x).reshape(4, -1).shape[1] == 12
+    assert QUAT.encode(si.agent_x).reshape(4, -1).shape[1] == 14
+    assert EULER.encode(si.env_x).shape == (4, 5, 6)
+    assert QUAT.encode(si.env_x).shape == (4, 5, 7)
+
+
+def test_agent_frames_by_hand():
+    # box (half extents 30 x 40 x 60 mm) at the origin, finger 10 mm in front of its -x face
+    box = objects.get("box")
+    b = _pose([0.0, 0.0, 0.06])
+    gap = 0.010
+    a = _pose([-0.03 - 0.015 - gap, 0.01, 0.07])
+    a1 = compose(a, _pose([0.002, 0, 0]))
+    si = step_information(box, b, a, a1, info="GA")
+    frame = si.agent_frame  # B^L in the object frame
+    np.testing.assert_allclose(frame[:3], [-0.03, 0.01, 0.01], atol=1e-12)
+    axes = Rotation.from_quat(frame[3:]).as_matrix()
+    np.testing.assert_allclose(axes[:, 2], [-1, 0, 0], atol=1e-12)  # z: outward normal
+    np.testing.assert_allclose(axes[:, 0], [0, 0, 1], atol=1e-12)  # x: "up" on the face
+    np.testing.assert_allclose(si.finger_distance, gap, atol=1e-12)
+    assert si.agent_on
+    # T^{A^L,B^L}: B^L lies `gap` behind A^L along the shared z axis, no rotation
+    np.testing.assert_allclose(si.agent_x[1], [0, 0, -gap, 0, 0, 0, 1], atol=1e-12)
+    # T^{A^L_t, A^L_t+1}: the finger moves 2 mm along world +x = -z of the frame
+    np.testing.assert_allclose(si.agent_x[0], [0, 0, -0.002, 0, 0, 0, 1], atol=1e-12)
+    far = step_information(box, b, _pose([-0.2, 0, 0.07]), _pose([-0.198, 0, 0.07]), info="GA")
+    assert not far.agent_on
+
+
+def test_factor_outputs_are_motions_of_attached_frames():
+    rng = np.random.default_rng(0)
+    b = np.concatenate([rng.normal(size=(5, 3)) * 0.1, Rotation.random(5, random_state=1).as_quat()], axis=1)
+    b1 = compose(b, np.concatenate([rng.normal(size=(5, 3)) * 0.01, Rotation.random(5, random_state=2).as_quat()], 1))
+    frames = np.concatenate([rng.normal(size=(5, 3, 3)) * 0.05, Rotation.random(15, random_state=3).as_quat().reshape(5, 3, 4)], -1)
+    y = object_motion_targets(b, b1)
+    direct = body_motion(compose(b[:, None], frames), compose(b1[:, None], frames))
+    np.testing.assert_allclose(factor_outputs(y, frames), direct, atol=1e-12)
+
+
+def test_local_information_ignores_where_and_which_way_the_scene_is():
+    # turning and shifting the whole scene on the table changes T^{B,O} but neither the
+    # agent nor the environment information
+    box = objects.get("box")
+    b = _pose([0.0, 0.0, 0.06], 10)
+    a = _pose([-0.05, 0.02, 0.05])
+    a1 = compose(_pose([0.002, 0.001, 0]), a)
+    move = _pose([0.3, -0.2, 0.0], 37)
+    si = step_information(box, b, a, a1, info="GAE")
+    moved = step_information(box, compose(move, b), compose(move, a), compose(move, a1), info="GAE")
+    np.testing.assert_allclose(moved.agent_x, si.agent_x, atol=1e-12)
+    np.testing.assert_allclose(moved.env_x, si.env_x, atol=1e-12)
+    np.testing.assert_allclose(moved.global_x[..., :2, :], si.global_x[..., :2, :], atol=1e-12)
+    assert not np.allclose(moved.global_x[2], si.global_x[2])
+
+
+def test_env_points_and_applicability():
+    box = objects.get("box")
+    pts = env_points(box, 8)
+    np.testing.assert_allclose(np.sort(np.abs(pts), axis=0), np.tile([0.03, 0.04, 0.06], (8, 1)))
+    si = step_information(box, box.rest_pose(), _pose([-0.2, 0, 0.05]), _pose([-0.2, 0, 0.05]), info="GAE")
+    low = pts[:, 2] < 0
+    assert np.array_equal(si.env_on, low)  # the bottom corners touch the table, the top ones do not
+    np.testing.assert_allclose(si.env_x[low, 2], 0.0, atol=1e-12)  # height above the table
+    np.testing.assert_allclose(si.env_x[~low, 2], 0.12, atol=1e-12)
+    # the L: no point is the corner buried where the upright meets the base
+    lflap = objects.get("lflap")
+    from push_envs.geometry import contains
+
+    lpts = env_points(lflap, 8)
+    assert len(np.unique(lpts, axis=0)) == 8
+    assert not contains(lflap.parts, lpts + 1e-6 * np.sign(lpts)).any()
+    with pytest.raises(ValueError, match="n_env_points"):
+        ContactConfig(n_env_points=0)
+
+
+def test_training_transitions_start_at_contact_and_are_cached(box_pushes):
+    tr = training_transitions(box_pushes, info="GAE")
+    for i, ep in enumerate(box_pushes):
+        steps = tr.step[tr.episode == i]
+        assert steps.min() == int(np.argmax(ep.contacts)) and steps.max() == ep.n_steps - 1
+    assert training_transitions(box_pushes, info="GAE") is tr
+    np.testing.assert_allclose(compose(tr.object_pose, tr.global_y), tr.object_next, atol=1e-9)
+    assert tr.info.env_frames.shape == (len(tr.step), 8, 7)
+
+
+def test_extraction_is_vectorised(box_pushes):
+    # a few thousand transitions in well under a second (the paper-scale figure is in the bench)
+    from push_envs.data import PushDataset
+
+    big = PushDataset(box_pushes.episodes * 4)
+    t0 = time.perf_counter()
+    tr = training_transitions(big, info="GAE")
+    elapsed = time.perf_counter() - t0
+    assert len(tr.step) > 2000
+    assert elapsed < 5.0

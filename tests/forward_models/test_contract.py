@@ -1,0 +1,164 @@
+"""The predictor contract, for every name ``forward_models.make`` knows (STYLE.md 7)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import forward_models
+from forward_models import NotFittedError, clone
+from push_envs import objects
+
+NAMES = forward_models.available()
+
+
+@pytest.fixture(scope="module", params=NAMES)
+def fitted(request, box_pushes):
+    model = forward_models.make(request.param)
+    returned = model.fit(box_pushes)
+    assert returned is model, "fit must return self"
+    return model
+
+
+def _query(dataset, n=2):
+    eps = dataset[:n]
+    return np.stack([e.object_poses[0] for e in eps]), np.stack([e.finger_poses for e in eps])
+
+
+def test_output_shape_first_row_and_unit_quaternions(fitted, box_pushes):
+    pose0, finger = _query(box_pushes)
+    out = fitted.predict_rollout(pose0, finger, random_state=0)
+    assert out.shape == finger.shape
+    np.testing.assert_array_equal(out[:, 0], pose0)
+    np.testing.assert_allclose(np.linalg.norm(out[..., 3:], axis=-1), 1.0, atol=1e-9)
+    assert np.all(np.isfinite(out))
+
+
+def test_same_random_state_same_output(fitted, box_pushes):
+    pose0, finger = _query(box_pushes)
+    a = fitted.predict_rollout(pose0, finger, random_state=3)
+    b = fitted.predict_rollout(pose0, finger, random_state=3)
+    np.testing.assert_array_equal(a, b)
+
+
+def test_batch_of_one_equals_unbatched(fitted, box_pushes):
+    pose0, finger = _query(box_pushes, 1)
+    batched = fitted.predict_rollout(pose0, finger, random_state=1)
+    single = fitted.predict_rollout(pose0[0], finger[0], random_state=1)
+    assert single.shape == finger[0].shape
+    np.testing.assert_array_equal(batched[0], single)
+
+
+def test_save_load_identical_predictions(fitted, box_pushes, tmp_path):
+    pose0, finger = _query(box_pushes)
+    path = tmp_path / "model.npz"
+    fitted.save(path)
+    loaded = forward_models.load(path)
+    assert type(loaded) is type(fitted)
+    assert loaded.get_params() == fitted.get_params()
+    np.testing.assert_array_equal(
+        loaded.predict_rollout(pose0, finger, random_state=5), fitted.predict_rollout(pose0, finger, random_state=5)
+    )
+
+
+def test_params_clone_and_unfitted_error(fitted, box_pushes):
+    params = fitted.get_params()
+    fresh = clone(fitted)
+    assert fresh.get_params() == params and not fresh.is_fitted
+    pose0, finger = _query(box_pushes, 1)
+    with pytest.raises(NotFittedError, match="not fitted"):
+        fresh.predict_rollout(pose0[0], finger[0])
+    with pytest.raises(ValueError, match="no parameter"):
+        fresh.set_params(not_a_parameter=1)
+
+
+def test_n_samples_for_density_models_only(fitted, box_pushes):
+    pose0, finger = _query(box_pushes)
+    if fitted.is_density:
+        out = fitted.predict_rollout(pose0, finger, n_samples=3, random_state=0)
+        assert out.shape == (2, 3, *finger.shape[1:])
+    else:
+        with pytest.raises(ValueError, match="not a density model"):
+            fitted.predict_rollout(pose0, finger, n_samples=3)
+
+
+def test_bad_input_names_the_problem(fitted, box_pushes):
+    pose0, finger = _query(box_pushes)
+    with pytest.raises(ValueError, match="object_pose0"):
+        fitted.predict_rollout(pose0[:, :3], finger)
+    bad = finger.copy()
+    bad[0, 4, 2] = np.nan
+    with pytest.raises(ValueError, match="finger_poses"):
+        fitted.predict_rollout(pose0, bad)
+    with pytest.raises(ValueError, match="3 poses but finger_poses 2"):
+        fitted.predict_rollout(np.concatenate([pose0, pose0[:1]]), finger)
+    with pytest.raises(ValueError, match="ObjectSpec"):
+        fitted.predict_rollout(pose0, finger, obj="box")
+
+
+def test_fit_rejects_bad_datasets(box_pushes, cylinder_pushes):
+    from push_envs.data import PushDataset
+
+    for name in NAMES:
+        model = forward_models.make(name)
+        with pytest.raises(ValueError, match="empty"):
+            model.fit(PushDataset(()))
+        with pytest.raises(ValueError, match="PushDataset"):
+            model.fit([box_pushes[0]])
+        if not model.accepts_several_objects:
+            with pytest.raises(ValueError, match="single-context"):
+                model.fit(PushDataset.concatenate([box_pushes, cylinder_pushes]))
+
+
+def test_make_lists_valid_names():
+    with pytest.raises(ValueError, match="Stationary"):
+        forward_models.make("KDEF-XYZq")
+
+
+def test_stationary_never_moves(box_pushes):
+    model = forward_models.make("Stationary").fit(box_pushes)
+    ep = box_pushes[0]
+    out = model.predict_rollout(ep.object_poses[0], ep.finger_poses)
+    # every row is the start pose (predictions carry renormalised quaternions)
+    np.testing.assert_allclose(out, np.broadcast_to(ep.object_poses[0], out.shape), rtol=0, atol=1e-9)
+    other = model.predict_rollout(ep.object_poses[0], ep.finger_poses, obj=objects.get("cylinder"))
+    np.testing.assert_array_equal(other, out)
+
+
+def test_modular_selects_context_and_transfers(box_pushes, cylinder_pushes, tmp_path):
+    from push_envs.data import PushDataset
+
+    both = PushDataset.concatenate([box_pushes, cylinder_pushes])
+    model = forward_models.ModularPredictor(base="Stationary").fit(both)
+    assert sorted(model.contexts_) == [("box", "flat"), ("cylinder", "flat")]
+    assert model.predictor_for(objects.get("box")).objects_[0].name == "box"
+    assert model.predictor_for(objects.get("cylinder")).objects_[0].name == "cylinder"
+    # an unseen object goes to the pooled model (Stationary pools) and still predicts
+    novel = objects.get("double_cylinder")
+    assert model.predictor_for(novel) is model.transfer_model_
+    ep = box_pushes[0]
+    out = model.predict_rollout(ep.object_poses[0], ep.finger_poses, obj=novel)
+    assert out.shape == ep.finger_poses.shape
+    with pytest.raises(ValueError, match="pass obj="):
+        model.predict_rollout(ep.object_poses[0], ep.finger_poses)
+    model.save(tmp_path / "modular.npz")
+    loaded = forward_models.load(tmp_path / "modular.npz")
+    assert loaded.contexts_ == model.contexts_
+
+
+def test_loading_bad_files_fails_clearly(box_pushes, tmp_path):
+    model = forward_models.make("Stationary").fit(box_pushes)
+    path = tmp_path / "m.npz"
+    model.save(path)
+    with pytest.raises(ValueError, match="holds a Stationary, not a ModularPredictor"):
+        forward_models.ModularPredictor.load(path)
+    broken = tmp_path / "broken.npz"
+    broken.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
+    with pytest.raises(ValueError, match="broken.npz"):
+        forward_models.load(broken)
+    foreign = tmp_path / "foreign.npz"
+    np.savez(foreign, weights=np.zeros(3))
+    with pytest.raises(ValueError, match="no __meta__"):
+        forward_models.load(foreign)
+    with pytest.raises(ValueError, match="does not exist"):
+        forward_models.load(tmp_path / "missing.npz")
