@@ -154,11 +154,11 @@ def test_loading_bad_files_fails_clearly(box_pushes, tmp_path):
         forward_models.ModularPredictor.load(path)
     broken = tmp_path / "broken.npz"
     broken.write_bytes(path.read_bytes()[: len(path.read_bytes()) // 2])
-    with pytest.raises(ValueError, match="broken.npz"):
+    with pytest.raises(ValueError, match=r"broken\.npz"):
         forward_models.load(broken)
     foreign = tmp_path / "foreign.npz"
     np.savez(foreign, weights=np.zeros(3))
-    with pytest.raises(ValueError, match="no __meta__"):
+    with pytest.raises(ValueError, match=r"no __meta__"):
         forward_models.load(foreign)
     with pytest.raises(ValueError, match="does not exist"):
         forward_models.load(tmp_path / "missing.npz")
