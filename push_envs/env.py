@@ -255,7 +255,9 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode='rgb_array'")
             return None
-        return self.camera.render(self.scene.client, self.start_pose[:3])
+        # look a little ahead of the start, where pushed objects travel
+        target = self.start_pose[:3] + np.array([0.07, 0.0, 0.0])
+        return self.camera.render(self.scene.client, target)
 
     def set_ghosts(self, poses: npt.ArrayLike | None) -> None:
         """Draw ghosts of the object at ``poses`` ``(K, 7)`` in later renders (``None`` clears)."""

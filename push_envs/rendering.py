@@ -22,9 +22,9 @@ GHOST_RGBA = (0.1, 0.85, 0.2, 0.55)
 class Camera:
     """A look-at camera (metres, degrees, pixels)."""
 
-    distance: float = 0.55
-    yaw: float = -60.0
-    pitch: float = -30.0
+    distance: float = 0.42
+    yaw: float = 35.0
+    pitch: float = -32.0
     fov: float = 45.0
     width: int = 480
     height: int = 360
