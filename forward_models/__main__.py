@@ -1,0 +1,29 @@
+"""Command line: ``python -m forward_models bench [features|lwpr]``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m forward_models")
+    sub = parser.add_subparsers(dest="command", required=True)
+    bench = sub.add_parser("bench", help="speed figures of the forward models")
+    bench.add_argument("what", nargs="?", default="all", choices=["all", "features", "lwpr"])
+    bench.add_argument("--pushes", type=int, default=700, help="pushes for the feature extraction")
+    args = parser.parse_args(argv)
+
+    if args.what in ("all", "features"):
+        from forward_models.bench import bench_features
+
+        bench_features(n_pushes=args.pushes)
+    if args.what in ("all", "lwpr"):
+        from forward_models.lwpr.bench import run_bench
+
+        run_bench()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,573 @@
+"""Compiled (numba) kernels of the LWPR update and prediction.
+
+These loop over the RF table laid out by :class:`.receptive_field.RFLayout` and compute
+the same quantities, in the same order of steps, as the numpy implementation in
+:mod:`.receptive_field` and :meth:`.core.LWPR._predict_normalised`, which stay the
+reference ("slow twin") the tests compare these kernels with.  numpy alone is too slow
+for the speed targets (a numpy update costs ~300 array operations of ~1 us each whatever
+the number of RFs; see ``forward_models.lwpr.bench``).
+
+Importing this module fails without numba; :mod:`.core` then uses numpy only.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+# The kernels read the RF row through ``off``, the start column of each field listed
+# here (see ``RFLayout.offsets_for``).  The list is spelled out in this file because
+# numba's on-disk cache is invalidated only when this file changes.
+FIELDS = (
+    "c", "mean_x", "var_x", "M", "D", "alpha", "b", "h", "U", "P", "SXresYres", "SSXres",
+    "SSs2", "sum_w", "n_data", "lam", "beta", "SSYres", "H", "r", "sum_e_cv2", "beta0",
+    "sum_e2", "SSp", "trust", "R",
+)  # fmt: skip
+_I = {name: i for i, name in enumerate(FIELDS)}
+F_C = _I["c"]
+F_MEAN_X = _I["mean_x"]
+F_VAR_X = _I["var_x"]
+F_M = _I["M"]
+F_D = _I["D"]
+F_ALPHA = _I["alpha"]
+F_B = _I["b"]
+F_H = _I["h"]
+F_U = _I["U"]
+F_P = _I["P"]
+F_SXY = _I["SXresYres"]
+F_SSX = _I["SSXres"]
+F_SSS2 = _I["SSs2"]
+F_SUM_W = _I["sum_w"]
+F_N_DATA = _I["n_data"]
+F_LAM = _I["lam"]
+F_BETA = _I["beta"]
+F_SSY = _I["SSYres"]
+F_HH = _I["H"]
+F_R = _I["r"]
+F_SEC = _I["sum_e_cv2"]
+F_BETA0 = _I["beta0"]
+F_SUM_E2 = _I["sum_e2"]
+F_SSP = _I["SSp"]
+F_TRUST = _I["trust"]
+F_NPROJ = _I["R"]
+
+W_UPDATE_MIN = 0.001
+INIT_S2 = 1e-10
+#: LLVM fast-math flags: reassociation (vectorised sums) but no assumption of finiteness,
+#: so that NaN/inf checks keep working.
+_FAST = {"reassoc", "contract", "nsz", "arcp"}
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _activation(srow, xn, n, diag):
+    """q = (x - c)^T D (x - c) from a scan row ``[c, diag(D)]`` or ``[c, M.ravel()]``."""
+    q = 0.0
+    if diag:
+        for i in range(n):
+            d = xn[i] - srow[i]
+            q += srow[n + i] * d * d
+    else:
+        for a in range(n):
+            t = 0.0
+            for b in range(a, n):
+                t += srow[n + a * n + b] * (xn[b] - srow[b])
+            q += t * t
+    return q
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _kernel(q, kernel):
+    """(w, dw/dq, d2w/dq2); kernel 0 = Gaussian, 1 = bisquare."""
+    if kernel == 0:
+        w = math.exp(-0.5 * q)
+        return w, -0.5 * w, 0.25 * w
+    e = 1.0 - 0.25 * q
+    if e > 0.0:
+        return e * e, -0.5 * e, 0.125
+    return 0.0, 0.0, 0.0
+
+
+@njit(cache=True)
+def work_size(n, rcap):
+    """Length of the scratch buffer :func:`_update_rf` carves its temporaries from."""
+    return 8 * rcap + rcap * n + 5 * n + 5 * n * n
+
+
+@njit(cache=True, fastmath=_FAST)
+def _update_rf(
+    row, xn, y, w, dwdq, d2wdq2, off, n, rcap, diag, update_D, meta,
+    meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, work,
+):  # fmt: skip
+    """Update one RF row in place; returns (y_local, trustworthy).
+
+    ``work`` is a scratch buffer of :func:`work_size` floats (no allocation per RF).
+    """
+    R = int(row[off[F_NPROJ]])
+    lam = work[0:rcap]
+    nd = work[rcap : 2 * rcap]
+    s = work[2 * rcap : 3 * rcap]
+    e_cv = work[3 * rcap : 4 * rcap]
+    Ps = work[4 * rcap : 5 * rcap]
+    Pse = work[5 * rcap : 6 * rcap]
+    p = 8 * rcap
+    xres = work[p : p + rcap * n].reshape((rcap, n))
+    p += rcap * n
+    dxm = work[p : p + n]
+    z = work[p + n : p + 2 * n]
+    dx = work[p + 2 * n : p + 3 * n]
+    mdx = work[p + 3 * n : p + 4 * n]
+    rowsq = work[p + 4 * n : p + 5 * n]
+    p += 5 * n
+    nn = n * n
+    M_new = work[p : p + nn]
+    a_new = work[p + nn : p + 2 * nn]
+    b_new = work[p + 2 * nn : p + 3 * nn]
+    h_new = work[p + 3 * nn : p + 4 * nn]
+    D_new = work[p + 4 * nn : p + 5 * nn]
+    oU = off[F_U]
+    oP = off[F_P]
+    oSXY = off[F_SXY]
+    oSSX = off[F_SSX]
+    oSS2 = off[F_SSS2]
+    oSW = off[F_SUM_W]
+    oND = off[F_N_DATA]
+    oLAM = off[F_LAM]
+    oBETA = off[F_BETA]
+    oSSY = off[F_SSY]
+    oH = off[F_HH]
+    oR = off[F_R]
+    oSEC = off[F_SEC]
+    for j in range(R):
+        lam[j] = row[oLAM + j]
+        nd[j] = row[oND + j]
+    lam_last = lam[R - 1]
+
+    # running means
+    swl = row[oSW] * lam[0]
+    inv = 1.0 / (swl + w)
+    om = off[F_MEAN_X]
+    ov = off[F_VAR_X]
+    for i in range(n):
+        mx = (swl * row[om + i] + w * xn[i]) * inv
+        d = xn[i] - mx
+        dxm[i] = d
+        row[ov + i] = (swl * row[ov + i] + w * d * d) * inv
+        row[om + i] = mx
+    ob0 = off[F_BETA0]
+    beta0 = (swl * row[ob0] + w * y) * inv
+    row[ob0] = beta0
+    yc = y - beta0
+
+    # projections with the old U, P
+    z[:] = dxm
+    for j in range(R):
+        acc = 0.0
+        for i in range(n):
+            xres[j, i] = z[i]
+            acc += row[oU + j * n + i] * z[i]
+        s[j] = acc
+        if j + 1 < R:
+            for i in range(n):
+                z[i] -= row[oP + j * n + i] * acc
+    acc = 0.0
+    for j in range(R):
+        acc += row[oBETA + j] * s[j]
+        e_cv[j] = yc - acc
+
+    # PLS regression update
+    ssp_add = 0.0
+    for j in range(R):
+        yt = yc if j == 0 else e_cv[j - 1]
+        lj = lam[j]
+        row[oSW + j] = lj * row[oSW + j] + w
+        ls = 0.9 + 0.1 * lj
+        nrm2 = 0.0
+        for i in range(n):
+            v = ls * row[oSXY + j * n + i] + w * yt * xres[j, i]
+            row[oSXY + j * n + i] = v
+            nrm2 += v * v
+        if nrm2 > 1e-24:
+            inv_nrm = 1.0 / math.sqrt(nrm2)
+            for i in range(n):
+                row[oU + j * n + i] = row[oSXY + j * n + i] * inv_nrm
+        ss2 = lj * row[oSS2 + j] + w * s[j] * s[j]
+        row[oSS2 + j] = ss2
+        ssy = lj * row[oSSY + j] + w * yt * s[j]
+        row[oSSY + j] = ssy
+        row[oBETA + j] = ssy / ss2
+        inv_ss2 = 1.0 / ss2
+        for i in range(n):
+            v = lj * row[oSSX + j * n + i] + w * s[j] * xres[j, i]
+            row[oSSX + j * n + i] = v
+            row[oP + j * n + i] = v * inv_ss2
+        ssp_add += w * s[j] * (w * s[j]) / ss2
+    osp = off[F_SSP]
+    row[osp] = lam_last * row[osp] + ssp_add
+
+    # prediction with the new U, P
+    z[:] = dxm
+    for j in range(R):
+        acc = 0.0
+        for i in range(n):
+            acc += row[oU + j * n + i] * z[i]
+        s[j] = acc
+        if j + 1 < R:
+            for i in range(n):
+                z[i] -= row[oP + j * n + i] * acc
+    n_used = R if nd[R - 1] > 2 * n else R - 1
+    y_local = 0.0
+    for j in range(n_used):
+        y_local += row[oBETA + j] * s[j]
+    i_cv = max(n_used, 1) - 1
+    ecv = e_cv[i_cv]
+    e = yc - y_local
+    ose = off[F_SUM_E2]
+    if nd[0] * (1.0 - lam[0]) > 0.1:
+        row[ose] = lam_last * row[ose] + w * e * e
+        for j in range(R):
+            row[oSEC + j] = lam[j] * row[oSEC + j] + w * e_cv[j] * e_cv[j]
+    otr = off[F_TRUST]
+    trust = row[otr] > 0.5 or nd[0] > 2 * n
+    row[otr] = 1.0 if trust else 0.0
+    y_local += beta0
+
+    # distance metric
+    if update_D and nd[0] * (1.0 - lam[0]) > 0.1:
+        pen = penalty / n
+        lev = 0.0
+        for j in range(R):
+            Ps[j] = 0.0
+            Pse[j] = 0.0
+            if nd[j] * (1.0 - lam[0]) > 0.1:
+                Ps[j] = s[j] / row[oSS2 + j]
+                Pse[j] = e * Ps[j]
+                lev += Ps[j] * s[j]
+        lev *= w
+        W = row[oSW]
+        E = row[oSEC + i_cv]
+        T = min(1.0, row[ose] / (E + 1e-10)) ** 4
+        acc = 0.0
+        for j in range(R):
+            acc += 2.0 * Pse[j] * row[oH + j] + 2.0 * Ps[j] * Ps[j] * row[oR + j]
+        dJ1dw = (-E / W + ecv * ecv - acc) / W
+        d2J1dw2 = 0.0
+        if meta:
+            sPse = 0.0
+            for j in range(R):
+                sPse += s[j] * Pse[j]
+            acc = 0.0
+            for j in range(R):
+                acc += (Pse[j] / W + Ps[j] * sPse) * row[oH + j]
+            d2J1dw2 = (2.0 * (e * e * lev / w - ecv * ecv / W) + E / (W * W) + 4.0 * acc) / W
+        wW = w / W
+        oc = off[F_C]
+        oM = off[F_M]
+        oD = off[F_D]
+        oA = off[F_ALPHA]
+        ob = off[F_B]
+        oh = off[F_H]
+        for i in range(n):
+            dx[i] = xn[i] - row[oc + i]
+        msize = n if diag else n * n
+        max_m = 0.0
+        for t in range(msize):
+            max_m = max(max_m, abs(row[oM + t]))
+        good = True
+        if diag:
+            for i in range(n):
+                m = row[oM + i]
+                dd = row[oD + i]
+                dqdM = 2.0 * m * dx[i] * dx[i]
+                dwdM = dwdq * dqdM
+                dJdM = wW * (4.0 * pen * dd * m) + dwdM * dJ1dw
+                alpha = row[oA + i]
+                b_new[i] = row[ob + i]
+                h_new[i] = row[oh + i]
+                if meta:
+                    d2wdM2 = d2wdq2 * dqdM * dqdM + 2.0 * dwdq * dx[i] * dx[i]
+                    d2J2dM2 = 2.0 * pen * (2.0 * dd + 4.0 * m * m)
+                    d2JdM2 = wW * d2J2dM2 + d2wdM2 * dJ1dw + dwdM * dwdM * d2J1dw2
+                    step = min(0.1, max(-0.1, meta_rate * T * dJdM * row[oh + i]))
+                    bb = min(10.0, max(-10.0, row[ob + i] - step))
+                    alpha = math.exp(bb)
+                    b_new[i] = bb
+                    h_new[i] = row[oh + i] * max(0.0, 1.0 - alpha * d2JdM2 * T) - alpha * T * dJdM
+                dM = alpha * T * dJdM
+                if not math.isfinite(dM):
+                    good = False
+                if dM > 0.1 * max_m:
+                    a_new[i] = 0.5 * alpha
+                    M_new[i] = m
+                else:
+                    a_new[i] = alpha
+                    M_new[i] = m - dM
+        else:
+            for a in range(n):
+                mdx[a] = 0.0
+                rowsq[a] = 0.0
+                for b in range(a, n):
+                    mdx[a] += row[oM + a * n + b] * dx[b]
+                    rowsq[a] += row[oM + a * n + b] ** 2
+            for a in range(n):
+                for b in range(n):
+                    t = a * n + b
+                    m = row[oM + t]
+                    alpha = row[oA + t]
+                    b_new[t] = row[ob + t]
+                    h_new[t] = row[oh + t]
+                    if b < a:
+                        a_new[t] = alpha
+                        M_new[t] = m
+                        continue
+                    md = 0.0  # (M D)_ab
+                    for i in range(a, n):
+                        md += row[oM + a * n + i] * row[oD + i * n + b]
+                    dqdM = 2.0 * mdx[a] * dx[b]
+                    dwdM = dwdq * dqdM
+                    dJdM = wW * (4.0 * pen * md) + dwdM * dJ1dw
+                    if meta:
+                        d2wdM2 = d2wdq2 * dqdM * dqdM + 2.0 * dwdq * dx[b] * dx[b]
+                        d2J2dM2 = 4.0 * pen * (row[oD + b * n + b] + rowsq[a] + m * m)
+                        d2JdM2 = wW * d2J2dM2 + d2wdM2 * dJ1dw + dwdM * dwdM * d2J1dw2
+                        step = min(0.1, max(-0.1, meta_rate * T * dJdM * row[oh + t]))
+                        bb = min(10.0, max(-10.0, row[ob + t] - step))
+                        alpha = math.exp(bb)
+                        b_new[t] = bb
+                        h_new[t] = row[oh + t] * max(0.0, 1.0 - alpha * d2JdM2 * T) - (
+                            alpha * T * dJdM
+                        )
+                    dM = alpha * T * dJdM
+                    if not math.isfinite(dM):
+                        good = False
+                    if dM > 0.1 * max_m:
+                        a_new[t] = 0.5 * alpha
+                        M_new[t] = m
+                    else:
+                        a_new[t] = alpha
+                        M_new[t] = m - dM
+        if diag:
+            for i in range(n):
+                D_new[i] = M_new[i] * M_new[i]
+        else:
+            for i in range(n):
+                for k in range(n):
+                    acc = 0.0
+                    for t in range(min(i, k) + 1):
+                        acc += M_new[t * n + i] * M_new[t * n + k]
+                    D_new[i * n + k] = acc
+        for t in range(msize):
+            if not math.isfinite(D_new[t]):
+                good = False
+        if good:
+            for t in range(msize):
+                row[oM + t] = M_new[t]
+                row[oD + t] = D_new[t]
+                row[oA + t] = a_new[t]
+                if meta:
+                    row[ob + t] = b_new[t]
+                    row[oh + t] = h_new[t]
+            denom = 1.0 - lev
+            if abs(denom) <= 1e-12:
+                denom = 1e-12
+            gain = w / denom * T
+            for j in range(R):
+                if nd[j] * (1.0 - lam[0]) > 0.1:
+                    row[oH + j] = lam[j] * row[oH + j] + gain * s[j] * ecv
+                    row[oR + j] = lam[j] * row[oR + j] + gain * w * (ecv * ecv) * s[j] * s[j]
+
+    # test for one more projection direction (old n_data, lambda)
+    add = False
+    if R < n and R >= 2 and R < rcap:
+        mse_last = row[oSEC + R - 1] / row[oSW + R - 1] + 1e-10
+        mse_prev = row[oSEC + R - 2] / row[oSW + R - 2] + 1e-10
+        add = (
+            mse_last < add_threshold * mse_prev
+            and nd[R - 1] > 0.99 * nd[0]
+            and nd[R - 1] * (1.0 - lam_last) > 0.5
+        )
+    # forgetting-factor schedule
+    for j in range(R):
+        row[oND + j] = lam[j] * nd[j] + 1.0
+        row[oLAM + j] = tau_lambda * lam[j] + final_lambda * (1.0 - tau_lambda)
+    if add:
+        j = R
+        for i in range(n):
+            row[oU + j * n + i] = 0.0
+            row[oP + j * n + i] = 0.0
+            row[oSXY + j * n + i] = 0.0
+            row[oSSX + j * n + i] = 0.0
+        row[oU + j * n + j] = 1.0
+        row[oP + j * n + j] = 1.0
+        row[oBETA + j] = 0.0
+        row[oSSY + j] = 0.0
+        row[oH + j] = 0.0
+        row[oR + j] = 0.0
+        row[oSEC + j] = 0.0
+        row[oND + j] = 0.0
+        row[oSS2 + j] = INIT_S2
+        row[oSW + j] = 1e-10
+        row[oLAM + j] = init_lambda
+        row[osp] = 0.0
+        row[off[F_NPROJ]] = R + 1
+    return y_local, trust
+
+
+@njit(cache=True, fastmath=_FAST)
+def update_model(
+    table, scan, count, xn, yn, off, n, rcap, diag, update_D, meta, meta_rate, penalty,
+    init_lambda, final_lambda, tau_lambda, add_threshold, kernel,
+    y_pred, w_top, i_top,
+):  # fmt: skip
+    """One LWPR update of every output's RFs, in place.
+
+    Parameters
+    ----------
+    table : (n_out, k_cap, width) RF table; count : (n_out,) RFs per output.
+    scan : (n_out, k_cap, n + msize) contiguous copy of each RF's ``c`` and ``diag(D)``
+        (``diag``) or ``M`` (full), which every update reads for every RF; kept in sync.
+    xn : (n,) normalised input; yn : (n_out,) normalised target.
+    y_pred : (n_out,) out, the prediction (normalised units).
+    w_top, i_top : (n_out, 2) out, the two largest activations per output and their
+        indices (-1 if absent), measured before the update.
+
+    Returns
+    -------
+    int
+        The largest R of the updated RFs.
+    """
+    n_out = table.shape[0]
+    width = table.shape[2]
+    backup = np.empty(width)
+    work = np.empty(work_size(n, rcap))
+    q_all = np.empty(table.shape[1])
+    # activation > W_UPDATE_MIN  <=>  q < q_active (slightly larger bound, rechecked)
+    q_active = -2.0 * math.log(W_UPDATE_MIN) * 1.0001 if kernel == 0 else 4.0
+    r_max = 0
+    for k in range(n_out):
+        # pass 1: distances of all RFs (a tight loop over the contiguous scan table); the
+        # activation decreases with q, so the two most active RFs have the smallest q
+        q1 = np.inf
+        q2 = np.inf
+        i1 = -1
+        i2 = -1
+        for i in range(count[k]):
+            q = _activation(scan[k, i], xn, n, diag)
+            q_all[i] = q
+            if q < q1:
+                q2, i2 = q1, i1
+                q1, i1 = q, i
+            elif q < q2:
+                q2, i2 = q, i
+        w1 = _kernel(q1, kernel)[0] if i1 >= 0 else 0.0
+        w2 = _kernel(q2, kernel)[0] if i2 >= 0 else 0.0
+        if w1 <= 0.0:
+            i1 = -1
+        if w2 <= 0.0:
+            i2 = -1
+        # pass 2: update the active RFs
+        sw = 0.0
+        swy = 0.0
+        for i in range(count[k]):
+            if not q_all[i] < q_active:
+                continue
+            w, dwdq, d2wdq2 = _kernel(q_all[i], kernel)
+            if not w > W_UPDATE_MIN:
+                continue
+            row = table[k, i]
+            backup[:] = row
+            y_local, trust = _update_rf(
+                row, xn, yn[k], w, dwdq, d2wdq2, off, n, rcap, diag, update_D, meta,
+                meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, work,
+            )  # fmt: skip
+            total = y_local
+            for t in range(width):
+                total += row[t]
+            if not math.isfinite(total):  # the RF keeps its previous state
+                row[:] = backup
+                continue
+            srow = scan[k, i]
+            om = off[F_D] if diag else off[F_M]
+            for t in range(srow.shape[0] - n):
+                srow[n + t] = row[om + t]
+            r_max = max(r_max, int(row[off[F_NPROJ]]))
+            if trust:
+                sw += w
+                swy += w * y_local
+        y_pred[k] = swy / sw if sw > 0.0 else 0.0
+        w_top[k, 0] = w1
+        w_top[k, 1] = w2
+        i_top[k, 0] = i1
+        i_top[k, 1] = i2
+    return r_max
+
+
+@njit(cache=True, fastmath=_FAST)
+def predict_rows(
+    Xn, c, metric, mean_x, Wp, beta, beta0, SSs2, sigma2, n_used, g, g0, start, diag, kernel,
+    cutoff, want_conf, Y, C,
+):  # fmt: skip
+    """Batched prediction from the compacted trustworthy RFs (see ``_PredictCache``).
+
+    ``Wp`` (T, rm, n) are the effective projection directions (``s_j = Wp_j . (x - mean_x)``),
+    ``start`` (n_out + 1,) the first RF of each output, ``metric`` (T, 1, n) the diagonals
+    of D (``diag``) or (T, n, n) the factors M.  Without ``want_conf`` each local model is
+    evaluated as ``g0 + g . x`` (its PLS regression collapsed into one linear map).
+    Writes ``Y`` and ``C`` (B, n_out).
+    """
+    B, n = Xn.shape
+    n_out = len(start) - 1
+    z = np.empty(n)
+    for b in range(B):
+        x = Xn[b]
+        for k in range(n_out):
+            sw = 0.0
+            swy = 0.0
+            swy2 = 0.0
+            sws = 0.0
+            for t in range(start[k], start[k + 1]):
+                q = 0.0
+                if diag:
+                    for i in range(n):
+                        d = x[i] - c[t, i]
+                        q += d * d * metric[t, 0, i]
+                else:
+                    for a in range(n):
+                        acc = 0.0
+                        for i in range(a, n):
+                            acc += metric[t, a, i] * (x[i] - c[t, i])
+                        q += acc * acc
+                w, _, _ = _kernel(q, kernel)
+                if not w > cutoff:
+                    continue
+                if not want_conf:
+                    yk = g0[t]
+                    for i in range(n):
+                        yk += g[t, i] * x[i]
+                    sw += w
+                    swy += w * yk
+                    continue
+                for i in range(n):
+                    z[i] = x[i] - mean_x[t, i]
+                yk = beta0[t]
+                lev = 0.0
+                for j in range(n_used[t]):
+                    s = 0.0
+                    for i in range(n):
+                        s += Wp[t, j, i] * z[i]
+                    yk += beta[t, j] * s
+                    lev += s * s / SSs2[t, j]
+                sw += w
+                swy += w * yk
+                if want_conf:
+                    swy2 += w * yk * yk
+                    sws += w * sigma2[t] * (1.0 + w * lev)
+            if sw > 0.0:
+                Y[b, k] = swy / sw
+                if want_conf:
+                    C[b, k] = math.sqrt(abs(sws + swy2 - swy * swy / sw)) / sw
+            else:
+                Y[b, k] = 0.0
+                if want_conf:
+                    C[b, k] = 1e20
