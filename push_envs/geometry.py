@@ -20,6 +20,7 @@ __all__ = [
     "clip_line",
     "closest_points",
     "closest_points_on_triangles",
+    "closest_points_reference",
     "contains",
     "signed_distance_lower_bound",
 ]
@@ -208,10 +209,94 @@ def closest_points_on_triangles(points: np.ndarray, triangles: np.ndarray) -> np
     return out
 
 
+def _soup(parts: tuple[ConvexPart, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # the cache holds the parts themselves, so their ids cannot be reused while cached
+    key = tuple(id(p) for p in parts)
+    cached = _SOUPS.get(key)
+    if cached is None:
+        triangles = np.ascontiguousarray(np.concatenate([p.vertices[p.faces] for p in parts]))
+        normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        offsets = -np.einsum("ij,ij->i", normals, triangles[:, 0])
+        cached = (tuple(parts), (triangles, np.ascontiguousarray(normals), offsets))
+        if len(_SOUPS) > 64:
+            _SOUPS.clear()
+        _SOUPS[key] = cached
+    return cached[1]
+
+
+_SOUPS: dict[
+    tuple[int, ...], tuple[tuple[ConvexPart, ...], tuple[np.ndarray, np.ndarray, np.ndarray]]
+] = {}
+
+
 def closest_points(
-    parts: tuple[ConvexPart, ...], points: npt.ArrayLike, *, chunk: int = 2048
+    parts: tuple[ConvexPart, ...], points: npt.ArrayLike
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closest surface points of the union of convex ``parts`` to ``points``.
+
+    Exact outside the object (the nearest point over every triangle of every part lies
+    on the union's boundary); inside, the nearest face of the deepest containing part.
+    Compiled (:mod:`push_envs._closest_jit`); :func:`closest_points_reference` is its
+    numpy twin.
+
+    Args:
+        parts: convex parts in a common frame.
+        points: ``(..., 3)`` queries (metres).
+
+    Returns:
+        ``(closest (..., 3), signed_distance (...,), normal (..., 3))``: the distance is
+        negative inside; the normal is the unit outward surface normal at the closest
+        point (pointing from the surface toward outside queries).
+    """
+    from push_envs._closest_jit import closest_on_soup
+
+    pts = np.asarray(points, dtype=np.float64)
+    flat = np.ascontiguousarray(pts.reshape(-1, 3))
+    triangles, normals, offsets = _soup(parts)
+    closest, d2, tri = closest_on_soup(flat, triangles, normals, offsets)
+    dist = np.sqrt(d2)
+    diff = flat - closest
+    with np.errstate(divide="ignore", invalid="ignore"):
+        normal = np.where(dist[:, None] > 1e-12, diff / dist[:, None], normals[tri])
+    _inside_correction(parts, flat, closest, dist, normal)
+    shape = pts.shape[:-1]
+    return closest.reshape(*shape, 3), dist.reshape(shape), normal.reshape(*shape, 3)
+
+
+def _inside_correction(
+    parts: tuple[ConvexPart, ...],
+    q: np.ndarray,
+    closest: np.ndarray,
+    dist: np.ndarray,
+    normal: np.ndarray,
+) -> None:
+    """Inside the object: depth and normal from the nearest face of the deepest part (in place)."""
+    depth = signed_distance_lower_bound(parts, q)
+    inside = depth < 0
+    if not inside.any():
+        return
+    qi = q[inside]
+    best_val = np.full(len(qi), -np.inf)
+    best_plane = np.zeros((len(qi), 4))
+    for part in parts:
+        values = qi @ part.planes[:, :3].T + part.planes[:, 3]
+        in_part = np.all(values <= 0, axis=1)
+        idx = np.argmax(values, axis=1)
+        val = values[np.arange(len(qi)), idx]
+        # the deepest part is the one whose nearest face is farthest (most negative)
+        take = in_part & ((best_val == -np.inf) | (val < best_val))
+        best_val = np.where(take, val, best_val)
+        best_plane[take] = part.planes[idx[take]]
+    normal[inside] = best_plane[:, :3]
+    closest[inside] = qi - best_val[:, None] * best_plane[:, :3]
+    dist[inside] = best_val
+
+
+def closest_points_reference(
+    parts: tuple[ConvexPart, ...], points: npt.ArrayLike, *, chunk: int = 2048
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Numpy twin of :func:`closest_points` (all query-triangle pairs broadcast).
 
     Exact outside the object (the nearest point over every triangle of every part lies
     on the union's boundary); inside, the nearest face of the deepest containing part.
