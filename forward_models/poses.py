@@ -86,6 +86,33 @@ def _apply(rot: Rotation, vectors: NDArray[np.float64]) -> NDArray[np.float64]:
     return rot.apply(np.array(vectors, dtype=np.float64))
 
 
+def _unit(quats: NDArray[np.float64]) -> NDArray[np.float64]:
+    # a zero quaternion becomes NaN here and is rejected by Rotation.from_quat below
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return quats / np.linalg.norm(quats, axis=-1, keepdims=True)
+
+
+def _quat_multiply(qa: NDArray[np.float64], qb: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Hamilton product of scalar-last quaternions ``(..., 4)``.
+
+    Written out because ``Rotation.__mul__`` of SciPy 1.17 costs ~1-2 us per element
+    (0.11-0.26 s for 100k products here, against 0.018 s for this broadcast); composing
+    every frame of a 700-push dataset went from ~18 s to a few seconds. The slow twin in
+    the tests is ``Rotation.as_matrix`` products.
+    """
+    x1, y1, z1, w1 = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
+    x2, y2, z2, w2 = qb[..., 0], qb[..., 1], qb[..., 2], qb[..., 3]
+    return np.stack(
+        [
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+        ],
+        axis=-1,
+    )
+
+
 def _broadcast_flat(*arrays: NDArray[np.float64]) -> tuple[tuple[int, ...], list[NDArray]]:
     """Broadcast pose arrays together; return the batch shape and ``(N, 7)`` views."""
     shape = np.broadcast_shapes(*(a.shape for a in arrays))
@@ -236,9 +263,8 @@ def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     batch, (fa, fb) = _broadcast_flat(a, b)
     if fa.shape[0] == 0:
         return np.empty((*batch, POSE_DIM))
-    ra = _rotations(fa[:, 3:])
-    rb = _rotations(fb[:, 3:])
-    out = _join(fa[:, :3] + _apply(ra, fb[:, :3]), (ra * rb).as_quat())
+    qa = _unit(fa[:, 3:])
+    out = _join(fa[:, :3] + _apply(_rotations(qa), fb[:, :3]), _quat_multiply(qa, _unit(fb[:, 3:])))
     return out.reshape(*batch, POSE_DIM)
 
 
@@ -279,9 +305,10 @@ def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     batch, (fa, fb) = _broadcast_flat(a, b)
     if fa.shape[0] == 0:
         return np.empty((*batch, POSE_DIM))
-    ra_inv = _rotations(fa[:, 3:]).inv()
-    rb = _rotations(fb[:, 3:])
-    out = _join(_apply(ra_inv, fb[:, :3] - fa[:, :3]), (ra_inv * rb).as_quat())
+    qa_inv = _unit(fa[:, 3:]) * np.array([-1.0, -1.0, -1.0, 1.0])
+    out = _join(
+        _apply(_rotations(qa_inv), fb[:, :3] - fa[:, :3]), _quat_multiply(qa_inv, _unit(fb[:, 3:]))
+    )
     return out.reshape(*batch, POSE_DIM)
 
 
