@@ -67,9 +67,22 @@ def test_agent_frames_by_hand():
 
 def test_factor_outputs_are_motions_of_attached_frames():
     rng = np.random.default_rng(0)
-    b = np.concatenate([rng.normal(size=(5, 3)) * 0.1, Rotation.random(5, random_state=1).as_quat()], axis=1)
-    b1 = compose(b, np.concatenate([rng.normal(size=(5, 3)) * 0.01, Rotation.random(5, random_state=2).as_quat()], 1))
-    frames = np.concatenate([rng.normal(size=(5, 3, 3)) * 0.05, Rotation.random(15, random_state=3).as_quat().reshape(5, 3, 4)], -1)
+    b = np.concatenate(
+        [rng.normal(size=(5, 3)) * 0.1, Rotation.random(5, random_state=1).as_quat()], axis=1
+    )
+    b1 = compose(
+        b,
+        np.concatenate(
+            [rng.normal(size=(5, 3)) * 0.01, Rotation.random(5, random_state=2).as_quat()], 1
+        ),
+    )
+    frames = np.concatenate(
+        [
+            rng.normal(size=(5, 3, 3)) * 0.05,
+            Rotation.random(15, random_state=3).as_quat().reshape(5, 3, 4),
+        ],
+        -1,
+    )
     y = object_motion_targets(b, b1)
     direct = body_motion(compose(b[:, None], frames), compose(b1[:, None], frames))
     np.testing.assert_allclose(factor_outputs(y, frames), direct, atol=1e-12)
@@ -95,7 +108,9 @@ def test_env_points_and_applicability():
     box = objects.get("box")
     pts = env_points(box, 8)
     np.testing.assert_allclose(np.sort(np.abs(pts), axis=0), np.tile([0.03, 0.04, 0.06], (8, 1)))
-    si = step_information(box, box.rest_pose(), _pose([-0.2, 0, 0.05]), _pose([-0.2, 0, 0.05]), info="GAE")
+    si = step_information(
+        box, box.rest_pose(), _pose([-0.2, 0, 0.05]), _pose([-0.2, 0, 0.05]), info="GAE"
+    )
     low = pts[:, 2] < 0
     assert np.array_equal(si.env_on, low)  # the bottom corners touch the table, the top ones do not
     np.testing.assert_allclose(si.env_x[low, 2], 0.0, atol=1e-12)  # height above the table

@@ -57,7 +57,8 @@ def test_save_load_identical_predictions(fitted, box_pushes, tmp_path):
     assert type(loaded) is type(fitted)
     assert loaded.get_params() == fitted.get_params()
     np.testing.assert_array_equal(
-        loaded.predict_rollout(pose0, finger, random_state=5), fitted.predict_rollout(pose0, finger, random_state=5)
+        loaded.predict_rollout(pose0, finger, random_state=5),
+        fitted.predict_rollout(pose0, finger, random_state=5),
     )
 
 
@@ -120,7 +121,9 @@ def test_stationary_never_moves(box_pushes):
     ep = box_pushes[0]
     out = model.predict_rollout(ep.object_poses[0], ep.finger_poses)
     # every row is the start pose (predictions carry renormalised quaternions)
-    np.testing.assert_allclose(out, np.broadcast_to(ep.object_poses[0], out.shape), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        out, np.broadcast_to(ep.object_poses[0], out.shape), rtol=0, atol=1e-9
+    )
     other = model.predict_rollout(ep.object_poses[0], ep.finger_poses, obj=objects.get("cylinder"))
     np.testing.assert_array_equal(other, out)
 
