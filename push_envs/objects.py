@@ -21,7 +21,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
-from types import MappingProxyType
 
 import numpy as np
 import numpy.typing as npt
@@ -62,7 +61,7 @@ class ObjectSpec:
     finger_friction: float = 0.5
     restitution: float = 0.25
     rest_orientations: Mapping[str, tuple[float, ...]] = field(
-        default_factory=lambda: MappingProxyType({"default": _IDENTITY})
+        default_factory=lambda: {"default": _IDENTITY}
     )
 
     def __post_init__(self) -> None:
@@ -234,7 +233,7 @@ class ObjectSpec:
         )
 
     def _surface_points(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        out: list[np.ndarray] = []
+        out: list[np.ndarray] = [np.empty((0, 3))]
         mesh = self.mesh
         while sum(len(o) for o in out) < n:
             pts, face_idx = trimesh.sample.sample_surface(mesh, max(2 * n, 64), seed=rng)
@@ -246,7 +245,7 @@ class ObjectSpec:
 
     def _volume_points(self, n: int, rng: np.random.Generator) -> np.ndarray:
         lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
-        out: list[np.ndarray] = []
+        out: list[np.ndarray] = [np.empty((0, 3))]
         while sum(len(o) for o in out) < n:
             pts = rng.uniform(lo, hi, size=(max(4 * n, 64), 3))
             out.append(pts[contains(self.parts, pts)])
@@ -287,9 +286,7 @@ class ObjectSpec:
                 friction=meta["friction"],
                 finger_friction=meta["finger_friction"],
                 restitution=meta["restitution"],
-                rest_orientations=MappingProxyType(
-                    {k: tuple(v) for k, v in meta["rest_orientations"].items()}
-                ),
+                rest_orientations=dict({k: tuple(v) for k, v in meta["rest_orientations"].items()}),
             )
         except (KeyError, TypeError, json.JSONDecodeError) as exc:
             raise ValueError(
@@ -354,9 +351,9 @@ def _vhacd_parts(mesh: trimesh.Trimesh) -> list[np.ndarray]:
             client.vhacd(src, dst, log)
         finally:
             client.disconnect()
-        scene = trimesh.load(dst, force="scene", group_material=False, split_object=True)
-        geoms = list(scene.geometry.values()) if isinstance(scene, trimesh.Scene) else [scene]
-        parts = [g.vertices for g in geoms if len(g.vertices) >= 4]
+        # V-HACD writes one OBJ object per hull; they are disconnected pieces of one mesh
+        hulls = trimesh.load(dst, force="mesh").split(only_watertight=False)
+        parts = [np.asarray(h.vertices) for h in hulls if len(h.vertices) >= 4]
     if not parts:
         raise ValueError("convex decomposition produced no parts; give parts= explicitly")
     return parts
@@ -425,7 +422,7 @@ def _cylinder_object() -> ObjectSpec:
         friction=0.3125,
         finger_friction=0.5,
         restitution=0.25,
-        rest_orientations=MappingProxyType({"upright": _IDENTITY, "side": side}),
+        rest_orientations={"upright": _IDENTITY, "side": side},
     )
 
 

@@ -133,30 +133,19 @@ class PushScene:
             deterministicOverlappingPairs=1,
         )
         grey = [0.82, 0.82, 0.8, 1.0]
-        if self.terrain.is_flat:
-            col = c.createCollisionShape(pybullet.GEOM_PLANE)
-            vis = c.createVisualShape(
-                pybullet.GEOM_BOX,
-                halfExtents=[1.0, 1.0, 0.001],
-                visualFramePosition=[0, 0, -0.001],
-                rgbaColor=grey,
-            )
-        else:
-            vertices, faces = self.terrain.grid
-            col = c.createCollisionShape(
-                pybullet.GEOM_MESH,
-                vertices=vertices.tolist(),
-                indices=faces.ravel().tolist(),
-                flags=pybullet.GEOM_FORCE_CONCAVE_TRIMESH,
-            )
-            vis = c.createVisualShape(
-                pybullet.GEOM_MESH,
-                vertices=vertices.tolist(),
-                indices=faces.ravel().tolist(),
-                rgbaColor=grey,
-            )
-        self.ground_id = c.createMultiBody(0, col, vis)
-        c.changeDynamics(self.ground_id, -1, lateralFriction=1.0, restitution=1.0)
+        col = c.createCollisionShape(pybullet.GEOM_PLANE)
+        vis = c.createVisualShape(
+            pybullet.GEOM_BOX,
+            halfExtents=[1.0, 1.0, 0.001],
+            visualFramePosition=[0, 0, -0.001],
+            rgbaColor=grey,
+        )
+        self.ground_ids = [c.createMultiBody(0, col, vis)]
+        if self.terrain.parts:
+            col, vis = self._convex_shapes("terrain", self.terrain.parts, [0.7, 0.72, 0.68, 1.0])
+            self.ground_ids.append(c.createMultiBody(0, col, vis))
+        for ground in self.ground_ids:
+            c.changeDynamics(ground, -1, lateralFriction=1.0, restitution=1.0)
         f = self.finger_geometry
         self._finger_shapes = (
             c.createCollisionShapeArray(
@@ -175,14 +164,11 @@ class PushScene:
         )
 
     # ----------------------------------------------------------------- bodies
-    def _object_shapes(self, obj: ObjectSpec) -> tuple[int, int]:
-        """Collision and visual shape ids of ``obj`` (each convex part a hull)."""
-        key = id(obj)
-        if key in self._shape_cache:
-            return self._shape_cache[key]
+    def _convex_shapes(self, key: str, parts, rgba: list[float]) -> tuple[int, int]:
+        """Collision (a compound of convex hulls) and visual shape ids of convex ``parts``."""
         c = self.client
         files = []
-        for i, part in enumerate(obj.parts):
+        for i, part in enumerate(parts):
             # PyBullet builds a compound of convex meshes only from files
             path = Path(self._tmp.name) / f"{key}_{i}.obj"
             if not path.exists():
@@ -194,17 +180,27 @@ class PushScene:
         col = c.createCollisionShapeArray(
             [pybullet.GEOM_MESH] * n, fileNames=files, meshScales=[[1, 1, 1]] * n
         )
-        mesh = obj.mesh
+        vertices = np.concatenate([p.vertices for p in parts])
+        offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+        faces = np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=True)])
         vis = c.createVisualShape(
             pybullet.GEOM_MESH,
-            vertices=np.asarray(mesh.vertices).tolist(),
-            indices=np.asarray(mesh.faces).ravel().tolist(),
-            rgbaColor=[0.85, 0.45, 0.2, 1.0],
+            vertices=vertices.tolist(),
+            indices=faces.ravel().tolist(),
+            rgbaColor=rgba,
         )
         if col < 0:
-            raise ValueError(f"PyBullet could not build the collision shape of {obj.name!r}")
-        self._shape_cache[key] = (col, vis)
+            raise ValueError(f"PyBullet could not build the collision shape of {key!r}")
         return col, vis
+
+    def _object_shapes(self, obj: ObjectSpec) -> tuple[int, int]:
+        """Collision and visual shape ids of ``obj`` (each convex part a hull)."""
+        key = id(obj)
+        if key not in self._shape_cache:
+            self._shape_cache[key] = self._convex_shapes(
+                f"object{key}", obj.parts, [0.85, 0.45, 0.2, 1.0]
+            )
+        return self._shape_cache[key]
 
     def load(
         self,
@@ -295,7 +291,8 @@ class PushScene:
             lateralFriction=mu_f / max(mu_t, 1e-9),
             restitution=1.0,
         )
-        c.setCollisionFilterPair(self.finger_id, self.ground_id, _TIP_LINK, -1, 0)
+        for ground in self.ground_ids:
+            c.setCollisionFilterPair(self.finger_id, ground, _TIP_LINK, -1, 0)
         self.finger_target = start.copy()
         self._drive(np.zeros(3))
 

@@ -188,10 +188,15 @@ def collect(
     done: set[int] = set()
     if path is not None and Path(path).exists():
         stored, indices = read_collection(path)
-        if stored is not None and stored != record:
+        if stored != record:
+            what = (
+                "pushes saved outside collect()"
+                if stored is None
+                else f"a different collection ({stored})"
+            )
             raise ValueError(
-                f"{str(path)!r} holds a different collection ({stored}); "
-                f"this call is {record}. Use another path or the same arguments."
+                f"{str(path)!r} holds {what}; this call is {record}. "
+                "Use another path or the same arguments."
             )
         done = set(indices)
     jobs = [(i, s) for i, s in enumerate(seeds) if i not in done]

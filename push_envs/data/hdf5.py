@@ -16,7 +16,8 @@ Schema (version 1)::
                                       object_table_friction (float, NaN if none),
                                       push (JSON of ConePush.to_dict(), "" if none)
 
-Poses are ``[x, y, z, qx, qy, qz, qw]`` in frame O, metres. A push is written under a
+Poses are ``[x, y, z, qx, qy, qz, qw]`` in frame O, metres. Episode datasets carry
+Fletcher-32 checksums, so corrupted bytes fail the read. A push is written under a
 temporary name and moved to its final name only once complete, and the file is closed
 after each push: an interrupted collection keeps every completed push, and a reader never
 sees a half-written one. Nothing in the file is ever executed (no pickle).
@@ -125,7 +126,8 @@ def _write_episode(f: h5py.File, index: int, episode: PushEpisode) -> None:
     k = _write_context(f, episode.context)
     group = episodes.create_group(_PARTIAL)
     for field in ("finger_poses", "object_poses", "object_poses_true", "contacts"):
-        group.create_dataset(field, data=np.asarray(getattr(episode, field)))
+        # Fletcher-32 checksums: a flipped byte fails the read instead of loading silently
+        group.create_dataset(field, data=np.asarray(getattr(episode, field)), fletcher32=True)
     group.attrs["context"] = k
     group.attrs["seed"] = -1 if episode.seed is None else int(episode.seed)
     friction = episode.object_table_friction
