@@ -12,15 +12,22 @@ Every predictor keeps the :class:`ForwardModel` contract (``fit`` and
 from forward_models.base import BaseForwardModel, ForwardModel, NotFittedError, clone
 from forward_models.baselines import Stationary
 from forward_models.io import load_model as load
+from forward_models.kde import KDE, KDEF
+from forward_models.lwpr_model import LWPRModel
 from forward_models.modular import ModularPredictor
 from forward_models.registry import available, make, register
+from forward_models.tuned_pybullet import TunedPyBullet
 
 __all__ = [
+    "KDE",
+    "KDEF",
     "BaseForwardModel",
     "ForwardModel",
+    "LWPRModel",
     "ModularPredictor",
     "NotFittedError",
     "Stationary",
+    "TunedPyBullet",
     "available",
     "clone",
     "load",

@@ -182,6 +182,7 @@ class BaseForwardModel:
                 shape transfer (P3).
             n_samples: density models: draw this many stochastic rollouts per input.
             random_state: seed or generator; the same value gives identical output.
+                ``None``: the model's ``random_state`` hyperparameter, if any.
 
         Returns:
             ``(..., T+1, 7)`` object poses whose first row is ``object_pose0`` (with
@@ -216,6 +217,8 @@ class BaseForwardModel:
             if not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
                 raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
         obj = self._resolve_object(obj)
+        if random_state is None:  # fall back on the model's own seed, if it has one
+            random_state = getattr(self, "random_state", None)
         rng = np.random.default_rng(random_state)
         out = self._rollout(b0, f0, obj, n_samples, rng)
         out = normalise_quaternions(out)

@@ -15,7 +15,9 @@ def bench_features(n_pushes: int = 700, recorded: int = 50) -> dict[str, float]:
     cost is per transition; the dataset is new, so nothing is cached).
     """
     figures = {}
-    print(f"feature extraction (GAE, 8 environment points), {n_pushes} pushes x 150 steps, one process")
+    print(
+        f"feature extraction (GAE, 8 environment points), {n_pushes} pushes x 150 steps, one process"
+    )
     for env_id in ("PushPolyflap-v0", "PushBox-v0", "PushCylinder-v0"):
         base = collect(env_id, recorded, seed=0, progress=False, workers=2)
         repeats = -(-n_pushes // recorded)

@@ -11,10 +11,22 @@ from push_envs import objects
 
 NAMES = forward_models.available()
 
+# The contract is about the API, not accuracy: the physics baseline's full 125-combination
+# grid search costs minutes, so here it tunes over a 2 x 2 x 2 corner of the same grid
+# (lists: hyperparameters round-trip through JSON).
+QUICK_FIT = {
+    "PyBullet": {
+        "restitution_grid": [0.125, 0.25],
+        "friction_grid": [0.3125, 0.5],
+        "finger_friction_grid": [0.25, 0.5],
+        "max_tuning_pushes": 2,
+    },
+}
+
 
 @pytest.fixture(scope="module", params=NAMES)
 def fitted(request, box_pushes):
-    model = forward_models.make(request.param)
+    model = forward_models.make(request.param, **QUICK_FIT.get(request.param, {}))
     returned = model.fit(box_pushes)
     assert returned is model, "fit must return self"
     return model
@@ -101,7 +113,7 @@ def test_fit_rejects_bad_datasets(box_pushes, cylinder_pushes):
     from push_envs.data import PushDataset
 
     for name in NAMES:
-        model = forward_models.make(name)
+        model = forward_models.make(name, **QUICK_FIT.get(name, {}))
         with pytest.raises(ValueError, match="empty"):
             model.fit(PushDataset(()))
         with pytest.raises(ValueError, match="PushDataset"):

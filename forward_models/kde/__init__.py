@@ -1,0 +1,17 @@
+"""Kernel density forward models of Kopicki et al.: ``KDE`` (joint) and ``KDEF`` (factorised).
+
+Layout (one concern per module):
+
+- :mod:`.density`: kernel sets, Silverman bandwidths, KD-tree top-r, the numba log-density
+  of a population against each factor's top kernels;
+- :mod:`.optimise`: differential evolution vectorised over the whole batch of queries
+  (and the SciPy per-query variant it was measured against);
+- :mod:`.model`: the predictors, their 18 registered names (``KDE-Ge`` ... ``KDEF-GAEv``)
+  and :func:`select_bandwidth_scale`;
+- :mod:`.bench`: :func:`bench_kdef`, the speed figures.
+"""
+
+from forward_models.kde.bench import bench_kdef
+from forward_models.kde.model import KDE, KDEF, BandwidthSelection, select_bandwidth_scale
+
+__all__ = ["KDE", "KDEF", "BandwidthSelection", "bench_kdef", "select_bandwidth_scale"]

@@ -1,0 +1,658 @@
+"""KDE and KDEF forward models (Kopicki et al. §5.4, §7, §8.2, §8.3, Fig. 8).
+
+``KDE`` estimates one joint density over the concatenated factors (eqs. 13-15): a kernel
+per training transition on ``x = <x_G, x_A, x_E1..N>`` and ``y = <y_G, y_A, y_E1..N>``.
+``KDEF`` is the factorised product of experts (eqs. 7-9): a global factor over every
+transition, an agent factor over the transitions where the agent expert applies, and one
+environment expert pooled over all ``N`` points of every training object (only
+point-transitions where the point is near the ground); at prediction it is copied onto
+the ``N`` points that :func:`forward_models.contacts.env_points` picks on the object.
+
+One step (Fig. 8), batched over the ``n`` queries of a rollout step:
+
+1. per factor, the query ``x_f`` and its ``r`` most weighted kernels (KD-tree, see
+   :mod:`forward_models.kde.density`); a factor with no usable kernel (a query far from
+   the data) is dropped, and where the global factor itself has none the object is
+   predicted not to move (counted; one warning per rollout);
+2. ``population`` candidates: a factor uniformly among the applicable ones, a kernel by
+   weight, ``y_f`` from that kernel's output Gaussian (in the factor's frame), mapped to
+   the object motion ``y_G = F y_f F^{-1}``;
+3. differential evolution maximises ``sum_f log p_f(F^{-1} y_G F)`` (the log of eq. 9;
+   only applicable experts) over all queries at once; the objective is the numba kernel
+   :func:`forward_models.kde.density.log_product_one`. Quaternion candidates are kept
+   unit and canonical; the arg-max candidate is the step's motion.
+
+Design choices where the paper is silent (each measured, see the issue-5 report):
+
+- bandwidths: Silverman's rule with the robust spread ``min(σ, IQR/1.349)`` per
+  component (about 9 % of simulated box pushes topple, and their 90° tilts would
+  otherwise inflate every orientation bandwidth); ``θ`` scales standard deviations;
+- the environment expert scores only what a ground contact constrains (height and tilt
+  of its point, :func:`env_output_mask`); its in-plane components are a pooled prior
+  that the product would count N times;
+- far queries: a kernel farther than 6 bandwidths per input dimension on average has
+  weight zero; a factor left without kernels is dropped, and without global kernels the
+  object keeps still for that step (counted, one ``RuntimeWarning`` per rollout);
+- the optimiser is a compiled batch DE
+  (:func:`forward_models.kde.optimise.numba_differential_evolution`): one call per step
+  for all queries, SciPy's ``best1bin`` with a stop when the population's log-density
+  spread is below 0.05; trials are rejected as soon as the partial product falls below
+  their parent (every factor's log density is at most 0, so this is exact).
+
+Sampling (``n_samples``): each step's motion is drawn from the product by
+sampling-importance-resampling with the global factor as proposal: ``4 * population``
+draws from ``p_G(y | x)`` are weighted by ``p(y) / p_G(y)`` (for KDEF the product of the
+other applicable experts, for KDE the joint kernel sum over its G marginal), and one is
+kept. This is exact in the limit of many draws and needs no optimisation; the spread of
+the rollouts follows the bandwidths.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+from typing import Any, ClassVar, NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from forward_models.base import BaseForwardModel, clone
+from forward_models.contacts import INFO_SETS, ContactConfig, env_points, step_information
+from forward_models.features import training_transitions
+from forward_models.io import register_model_class
+from forward_models.kde.density import (
+    KernelSet,
+    inverse_variances,
+    kind_of,
+    log_product,
+    map_to_object,
+)
+from forward_models.kde.optimise import (
+    batch_differential_evolution,
+    numba_differential_evolution,
+    scipy_differential_evolution,
+)
+from forward_models.parameterisation import (
+    PARAMETERISATIONS,
+    Parameterisation,
+    get_parameterisation,
+)
+from forward_models.poses import compose
+from forward_models.registry import register
+from push_envs.data import PushDataset
+from push_envs.objects import ObjectSpec
+
+__all__ = ["KDE", "KDEF", "BandwidthSelection", "select_bandwidth_scale"]
+
+_IDENTITY = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+_SAMPLE_POOL = 4  # proposals per population member when sampling
+
+
+class _Factor(NamedTuple):
+    """One factor of a step's product: its kernels and, per query, input and frames."""
+
+    kernels: KernelSet
+    x: NDArray[np.float64]  # (n, Px, 7) input poses
+    frames: NDArray[np.float64]  # (n, P, 7) output frames in the object frame
+    on: NDArray[np.bool_]  # (n,) applicability
+
+
+class _StepProblem(NamedTuple):
+    """The arrays of :func:`log_product` for ``n`` queries."""
+
+    frames: NDArray[np.float64]  # (n, F, P, 7)
+    counts: NDArray[np.int64]  # (n, F)
+    yhat: NDArray[np.float64]  # (n, F, r, P*D)
+    logw: NDArray[np.float64]  # (n, F, r)
+    hinv: NDArray[np.float64]  # (F, P, D)
+    std: NDArray[np.float64]  # (F, D) output std of slot 0 (sampling)
+
+
+class _KernelModel(BaseForwardModel):
+    """Shared machinery of :class:`KDE` and :class:`KDEF`."""
+
+    is_density: ClassVar[bool] = True
+    _algorithm: ClassVar[str] = ""
+    _log_weight_floor: float | None = None  # tests may set -inf to keep every kernel
+    _atol: float = 0.05  # DE stops when the population's log-density spread is below this
+    _optimiser: str = "numba"  # or "numpy" / "scipy": the variants measured by bench_kdef
+
+    def __init__(
+        self,
+        *,
+        info: str = "GA",
+        rotation: str = "quat",
+        bandwidth_scale: float = 1.0,
+        n_kernels: int = 24,
+        population: int = 12,
+        generations: int = 15,
+        crossover: float = 0.9,
+        n_env_points: int = 8,
+        agent_distance: float = 0.02,
+        env_distance: float = 0.01,
+        random_state: int | None = None,
+    ) -> None:
+        self.info = info
+        self.rotation = rotation
+        self.bandwidth_scale = bandwidth_scale
+        self.n_kernels = n_kernels
+        self.population = population
+        self.generations = generations
+        self.crossover = crossover
+        self.n_env_points = n_env_points
+        self.agent_distance = agent_distance
+        self.env_distance = env_distance
+        self.random_state = random_state
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def name(self) -> str:
+        try:
+            letter = get_parameterisation(self.rotation).letter
+        except ValueError:
+            letter = "?"
+        return f"{self._algorithm}-{self.info}{letter}"
+
+    def _validate(self) -> None:
+        if self.info not in INFO_SETS:
+            raise ValueError(f"info must be one of {list(INFO_SETS)}, got {self.info!r}")
+        get_parameterisation(self.rotation)
+        if not (np.isscalar(self.bandwidth_scale) and self.bandwidth_scale > 0):
+            raise ValueError(f"bandwidth_scale must be positive, got {self.bandwidth_scale!r}")
+        for name, low in (("n_kernels", 1), ("population", 4), ("generations", 0)):
+            value = getattr(self, name)
+            if not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if not 0.0 <= self.crossover <= 1.0:
+            raise ValueError(f"crossover must be in [0, 1], got {self.crossover!r}")
+        if self.random_state is not None and not isinstance(self.random_state, (int, np.integer)):
+            raise ValueError(f"random_state must be an int or None, got {self.random_state!r}")
+        self._config()
+
+    def _config(self) -> ContactConfig:
+        return ContactConfig(
+            n_env_points=self.n_env_points,
+            agent_distance=self.agent_distance,
+            env_distance=self.env_distance,
+        )
+
+    @property
+    def param_(self) -> Parameterisation:
+        return get_parameterisation(self.rotation)
+
+    # ------------------------------------------------------------------ fitting
+    def _fit(self, dataset: PushDataset) -> None:
+        self._validate()
+        tr = training_transitions(dataset, info=self.info, config=self._config())
+        self._build(tr)
+        self._points_cache: dict[int, tuple[ObjectSpec, NDArray]] = {}
+
+    def _build(self, tr: Any) -> None:
+        raise NotImplementedError
+
+    def _kernel_sets(self) -> dict[str, KernelSet]:
+        raise NotImplementedError
+
+    def _get_state(self) -> dict[str, NDArray]:
+        out: dict[str, NDArray] = {}
+        for key, ks in self._kernel_sets().items():
+            out.update(ks.arrays(f"{key}_"))
+        return out
+
+    def _set_state(self, arrays: dict[str, NDArray]) -> None:
+        keys = {k.split("_")[0] for k in arrays}
+        self._restore({k: KernelSet.from_arrays(self.param_, arrays, f"{k}_") for k in keys})
+        self._points_cache = {}
+
+    def _restore(self, sets: dict[str, KernelSet]) -> None:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ prediction
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | None = None,
+        n_samples: int | None = None,
+        random_state: int | np.random.Generator | None = None,
+    ) -> NDArray[np.float64]:
+        """See :meth:`BaseForwardModel.predict_rollout`; ``random_state=None`` uses the
+        model's own ``random_state``."""
+        if random_state is None:
+            random_state = self.random_state
+        return super().predict_rollout(
+            object_pose0, finger_poses, obj=obj, n_samples=n_samples, random_state=random_state
+        )
+
+    def predict_step(self, object_pose, finger_pose, finger_next, *, obj=None, random_state=None):
+        """See :meth:`BaseForwardModel.predict_step` (warns on queries far from the data)."""
+        self._n_far = 0
+        out = super().predict_step(
+            object_pose,
+            finger_pose,
+            finger_next,
+            obj=obj,
+            random_state=self.random_state if random_state is None else random_state,
+        )
+        self._warn_far("predict_step", stacklevel=3)
+        return out
+
+    def _rollout(self, pose0, finger, obj, n_samples, rng):
+        self._n_far = 0
+        out = super()._rollout(pose0, finger, obj, n_samples, rng)
+        self._warn_far("rollout", stacklevel=5)  # the caller of predict_rollout
+        return out
+
+    def _warn_far(self, what: str, stacklevel: int) -> None:
+        if getattr(self, "_n_far", 0):
+            warnings.warn(
+                f"{self.name}: {self._n_far} predicted step(s) of this {what} had no training "
+                "kernel near the query in the global factor; the object was kept still there",
+                RuntimeWarning,
+                stacklevel=stacklevel,
+            )
+        self._n_far = 0
+
+    def _points(self, obj: ObjectSpec) -> NDArray[np.float64] | None:
+        if "E" not in self.info:
+            return None
+        if not hasattr(self, "_points_cache"):
+            self._points_cache = {}
+        hit = self._points_cache.get(id(obj))
+        if hit is None or hit[0] is not obj:
+            hit = (obj, env_points(obj, self.n_env_points))
+            self._points_cache[id(obj)] = hit
+        return hit[1]
+
+    def _factors(self, si: Any, n: int) -> list[_Factor]:
+        raise NotImplementedError
+
+    def _problem(self, factors: list[_Factor], n: int) -> _StepProblem:
+        param = self.param_
+        dim = param.dim
+        kw = {} if self._log_weight_floor is None else {"log_weight_floor": self._log_weight_floor}
+        groups: dict[int, list[int]] = {}  # factors sharing kernels: one tree query
+        for f, fac in enumerate(factors):
+            groups.setdefault(id(fac.kernels), []).append(f)
+        tops: list[Any] = [None] * len(factors)
+        for members in groups.values():
+            xq = np.concatenate([factors[f].x for f in members]).reshape(len(members) * n, -1)
+            top = factors[members[0]].kernels.top(
+                param.encode(xq.reshape(len(xq), -1, 7)).reshape(len(xq), -1), self.n_kernels, **kw
+            )
+            for g, f in enumerate(members):
+                rows = slice(g * n, (g + 1) * n)
+                tops[f] = (top.index[rows], top.log_weight[rows], top.count[rows])
+        r = max(t[0].shape[1] for t in tops)
+        npose = factors[0].frames.shape[1]
+        nf = len(factors)
+        frames = np.empty((n, nf, npose, 7))
+        counts = np.zeros((n, nf), dtype=np.int64)
+        yhat = np.zeros((n, nf, r, npose * dim))
+        logw = np.full((n, nf, r), -np.inf)
+        hinv = np.zeros((nf, npose, dim))
+        std = np.zeros((nf, dim))
+        for f, (fac, top) in enumerate(zip(factors, tops, strict=True)):
+            index, log_weight, count = top
+            rr = index.shape[1]
+            frames[:, f] = fac.frames
+            counts[:, f] = np.where(fac.on, count, 0)
+            yhat[:, f, :rr] = fac.kernels.y[np.maximum(index, 0)]
+            logw[:, f, :rr] = log_weight
+            hinv[f] = inverse_variances(param, fac.kernels.hy) * fac.kernels.y_mask
+            h0 = fac.kernels.hy[0]
+            if param.name == "vmf":
+                std[f] = np.concatenate([np.sqrt(h0[:3]), np.full(4, 1.0 / np.sqrt(h0[3]))])
+            else:
+                std[f] = np.sqrt(h0)
+        return _StepProblem(frames, counts, yhat, logw, hinv, std)
+
+    def _project(self, cand: NDArray[np.float64]) -> NDArray[np.float64]:
+        if self.param_.name == "euler":
+            return cand
+        q = cand[..., 3:]
+        q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+        q = np.where(q[..., 3:4] < 0, -q, q)
+        return np.concatenate([cand[..., :3], q], axis=-1)
+
+    def _objective(self, prob: _StepProblem):
+        kind = kind_of(self.param_)
+
+        def objective(idx: NDArray[np.int64], cand: NDArray[np.float64]) -> NDArray[np.float64]:
+            return log_product(
+                np.ascontiguousarray(cand),
+                prob.frames[idx],
+                prob.counts[idx],
+                prob.yhat[idx],
+                prob.logw[idx],
+                prob.hinv,
+                kind,
+            )
+
+        return objective
+
+    def _draw(
+        self, prob: _StepProblem, size: int, rng: np.random.Generator, *, global_only: bool
+    ) -> NDArray[np.float64]:
+        """``(n, size, D)`` candidate object motions sampled from the factors (Fig. 8)."""
+        param = self.param_
+        n = prob.counts.shape[0]
+        dim = param.dim
+        active = prob.counts > 0
+        if global_only:
+            active = np.zeros_like(active)
+            active[:, 0] = True
+        nact = np.maximum(active.sum(axis=1), 1)
+        kth = np.floor(rng.random((n, size)) * nact[:, None]).astype(np.int64)
+        cs = np.cumsum(active, axis=1)
+        f = np.argmax(cs[:, None, :] > kth[..., None], axis=2)  # (n, size)
+        ii = np.arange(n)[:, None]
+        lw = prob.logw[ii, f]  # (n, size, r)
+        gumbel = -np.log(-np.log(rng.random(lw.shape)))
+        j = np.argmax(np.where(np.isfinite(lw), lw + gumbel, -np.inf), axis=2)
+        mean = prob.yhat[ii, f, j, :dim]
+        noise = rng.standard_normal((n, size, dim)) * prob.std[f]
+        frame = np.ascontiguousarray(prob.frames[ii, f, 0])
+        return map_to_object(np.ascontiguousarray(mean + noise), frame, kind_of(param))
+
+    def _step(self, object_pose, finger_pose, finger_next, obj, rng, sample):
+        n = len(object_pose)
+        param = self.param_
+        si = step_information(
+            obj,
+            object_pose,
+            finger_pose,
+            finger_next,
+            info=self.info,
+            config=self._config(),
+            terrain=self.terrain_,
+            points=self._points(obj),
+        )
+        prob = self._problem(self._factors(si, n), n)
+        usable = prob.counts[:, 0] > 0
+        out = object_pose.copy()
+        self._n_far = getattr(self, "_n_far", 0) + int((~usable).sum())
+        if not usable.any():
+            return out
+        if not usable.all():
+            prob = _StepProblem(*(a[usable] for a in prob[:4]), prob.hinv, prob.std)
+        objective = self._objective(prob)
+        m = int(usable.sum())
+        if sample:
+            pool = self._draw(prob, _SAMPLE_POOL * self.population, rng, global_only=True)
+            idx = np.arange(m)
+            logp = objective(idx, pool)
+            logq = log_product(
+                np.ascontiguousarray(pool),
+                np.ascontiguousarray(prob.frames[:, :1, :1]),
+                np.ascontiguousarray(prob.counts[:, :1]),
+                np.ascontiguousarray(prob.yhat[:, :1, :, : param.dim]),
+                np.ascontiguousarray(prob.logw[:, :1]),
+                np.ascontiguousarray(prob.hinv[:1, :1]),
+                kind_of(param),
+            )
+            logr = logp - logq
+            logr = np.where(np.isfinite(logr), logr, -np.inf)
+            gumbel = -np.log(-np.log(rng.random(logr.shape)))
+            pick = np.argmax(logr + gumbel, axis=1)
+            best = pool[idx, pick]
+        else:
+            pop = self._draw(prob, self.population, rng, global_only=False)
+            options = {
+                "generations": self.generations,
+                "crossover": self.crossover,
+                "atol": self._atol,
+            }
+            if self._optimiser == "numba":
+                fit = objective(np.arange(m), pop)
+                pop, fit, ran = numba_differential_evolution(
+                    pop, fit, prob[:5], kind_of(param), rng, **options
+                )
+            else:
+                de = {"numpy": batch_differential_evolution, "scipy": scipy_differential_evolution}
+                pop, fit, ran = de[self._optimiser](
+                    objective, pop, rng, project=self._project, **options
+                )
+            self._last_generations = ran
+            best = pop[np.arange(m), np.argmax(fit, axis=1)]
+        motion = param.decode(best)
+        out[usable] = compose(object_pose[usable], motion)
+        return out
+
+    # ------------------------------------------------------------------ densities
+    def log_density(
+        self,
+        object_pose: ArrayLike,
+        finger_pose: ArrayLike,
+        finger_next: ArrayLike,
+        motion: ArrayLike,
+        *,
+        obj: ObjectSpec | None = None,
+    ) -> NDArray[np.float64]:
+        """Log of the (unnormalised) product density of object motions, eq. 9 / eq. 15.
+
+        Args:
+            object_pose, finger_pose, finger_next: ``(n, 7)`` states.
+            motion: ``(n, S, 7)`` candidate motions ``T^{B_t,B_t+1}`` per state.
+            obj: the object (default: the fitted one).
+
+        Returns:
+            ``(n, S)`` log densities over the applicable factors' top-``r`` kernels;
+            ``-inf`` where the global factor has no usable kernel.
+        """
+        self._check_fitted()
+        obj = self._resolve_object(obj)
+        b = np.atleast_2d(np.asarray(object_pose, dtype=np.float64))
+        a = np.atleast_2d(np.asarray(finger_pose, dtype=np.float64))
+        a1 = np.atleast_2d(np.asarray(finger_next, dtype=np.float64))
+        n = len(b)
+        si = step_information(
+            obj,
+            b,
+            a,
+            a1,
+            info=self.info,
+            config=self._config(),
+            terrain=self.terrain_,
+            points=self._points(obj),
+        )
+        prob = self._problem(self._factors(si, n), n)
+        cand = self.param_.encode(np.asarray(motion, dtype=np.float64).reshape(n, -1, 7))
+        out = self._objective(prob)(np.arange(n), cand)
+        return np.where(prob.counts[:, :1] > 0, out, -np.inf)
+
+
+def env_output_mask(param: Parameterisation) -> NDArray[np.float64]:
+    """``(1, dim)`` components of ``y_E`` the environment expert's density uses.
+
+    A flat ground contact constrains the height and tilt of its point, not where it
+    slides: the expert scores ``z`` and the tilt components (Euler roll and pitch; the
+    quaternion's ``qx``, ``qy``) and ignores ``x``, ``y`` and the heading (yaw; ``qz``,
+    ``qw``). Learned from pooled data those components are only the training prior of
+    corner motions, which a product of N experts would count N times (measured on P2:
+    it drove back-push rollouts the way the front pushes went). The vMF kernel has one
+    rotation concentration, so for ``v`` the whole rotation stays in.
+    """
+    mask = np.zeros((1, param.dim))
+    mask[0, 2] = 1.0
+    if param.name == "euler":
+        mask[0, 3:5] = 1.0
+    elif param.name == "quat":
+        mask[0, 3:5] = 1.0
+    else:
+        mask[0, 3] = 1.0  # inverse_variances puts the vMF concentration at index 3
+    return mask
+
+
+def _identity_frames(n: int) -> NDArray[np.float64]:
+    return np.broadcast_to(_IDENTITY, (n, 1, 7))
+
+
+@register_model_class
+class KDEF(_KernelModel):
+    """The factorised kernel density predictor (KDEF, eqs. 7-9), see the module docstring.
+
+    Args:
+        info: ``"G"``, ``"GA"`` or ``"GAE"`` (which experts exist).
+        rotation: ``"euler"``, ``"quat"`` or ``"vmf"`` (the paper's e/q/v).
+        bandwidth_scale: ``θ``, multiplies Silverman's bandwidths (standard deviations).
+        n_kernels: ``r``, kernels per factor and query.
+        population: ``β``, differential evolution population per query.
+        generations: most generations of differential evolution (it stops earlier when
+            the population's log-density spread is below 0.05).
+        crossover: ``α``, crossover probability.
+        n_env_points: ``N`` environment points on the object (GAE).
+        agent_distance: the agent expert applies closer than this (metres).
+        env_distance: an environment expert applies closer than this to the ground (m).
+        random_state: default seed of ``predict_rollout`` when it is given none.
+    """
+
+    _algorithm = "KDEF"
+
+    @property
+    def accepts_several_objects(self) -> bool:  # type: ignore[override]
+        """Models with contact experts pool several objects."""
+        return self.info in ("GA", "GAE")
+
+    def _build(self, tr: Any) -> None:
+        param, theta = self.param_, self.bandwidth_scale
+        self.global_ = KernelSet.fit(param, tr.info.global_x, tr.global_y[:, None], theta)
+        self.agent_ = None
+        self.env_ = None
+        if "A" in self.info and tr.info.agent_on.any():
+            on = tr.info.agent_on
+            self.agent_ = KernelSet.fit(param, tr.info.agent_x[on], tr.agent_y[on][:, None], theta)
+        if "E" in self.info and tr.info.env_on.any():
+            on = tr.info.env_on
+            self.env_ = KernelSet.fit(
+                param, tr.info.env_x[on][:, None], tr.env_y[on][:, None], theta
+            )
+            self.env_.y_mask = env_output_mask(param)
+
+    def _kernel_sets(self) -> dict[str, KernelSet]:
+        sets = {"global": self.global_}
+        if self.agent_ is not None:
+            sets["agent"] = self.agent_
+        if self.env_ is not None:
+            sets["env"] = self.env_
+        return sets
+
+    def _restore(self, sets: dict[str, KernelSet]) -> None:
+        self.global_ = sets["global"]
+        self.agent_ = sets.get("agent")
+        self.env_ = sets.get("env")
+        if self.env_ is not None:
+            self.env_.y_mask = env_output_mask(self.param_)
+
+    def _factors(self, si: Any, n: int) -> list[_Factor]:
+        factors = [_Factor(self.global_, si.global_x, _identity_frames(n), np.ones(n, bool))]
+        if self.agent_ is not None:
+            factors.append(_Factor(self.agent_, si.agent_x, si.agent_frame[:, None], si.agent_on))
+        if self.env_ is not None:
+            n_pts = si.env_frames.shape[0]
+            for k in range(n_pts):
+                frames = np.broadcast_to(si.env_frames[k], (n, 1, 7))
+                factors.append(_Factor(self.env_, si.env_x[:, k : k + 1], frames, si.env_on[:, k]))
+        return factors
+
+
+@register_model_class
+class KDE(_KernelModel):
+    """The unfactorised kernel density predictor (KDE, eqs. 13-15): one joint density.
+
+    Same arguments as :class:`KDEF`; with ``info="GA"``/``"GAE"`` the contact inputs and
+    outputs are concatenated to the global ones (a single context: no pooling), and every
+    part of a kernel is always used (there are no experts to switch off).
+    """
+
+    _algorithm = "KDE"
+
+    def _build(self, tr: Any) -> None:
+        si = tr.info
+        x = np.concatenate([si.global_x, si.agent_x, si.env_x], axis=1)
+        y = np.concatenate([tr.global_y[:, None], tr.agent_y[:, None], tr.env_y], axis=1)
+        if "A" not in self.info:
+            y = y[:, :1]
+        self.joint_ = KernelSet.fit(self.param_, x, y, self.bandwidth_scale)
+
+    def _kernel_sets(self) -> dict[str, KernelSet]:
+        return {"joint": self.joint_}
+
+    def _restore(self, sets: dict[str, KernelSet]) -> None:
+        self.joint_ = sets["joint"]
+
+    def _factors(self, si: Any, n: int) -> list[_Factor]:
+        x = np.concatenate([si.global_x, si.agent_x, si.env_x], axis=1)
+        frames = [_identity_frames(n)]
+        if "A" in self.info:
+            frames.append(si.agent_frame[:, None])
+        if "E" in self.info:
+            frames.append(np.broadcast_to(si.env_frames, (n, *si.env_frames.shape)))
+        return [_Factor(self.joint_, x, np.concatenate(frames, axis=1), np.ones(n, bool))]
+
+
+def _register_names() -> None:
+    for cls in (KDE, KDEF):
+        for info in INFO_SETS:
+            for rot in PARAMETERISATIONS.values():
+                name = f"{cls._algorithm}-{info}{rot.letter}"
+                register(name, functools.partial(cls, info=info, rotation=rot.name))
+
+
+_register_names()
+
+
+# ---------------------------------------------------------------------- model selection
+class BandwidthSelection(NamedTuple):
+    """Result of :func:`select_bandwidth_scale`.
+
+    Attributes:
+        best: the bandwidth scale with the lowest hold-out normalised error.
+        scores: ``{scale: E_av^norm}`` of every candidate on the hold-out pushes.
+        model: the model refitted on ``dataset`` with ``best``.
+    """
+
+    best: float
+    scores: dict[float, float]
+    model: BaseForwardModel
+
+
+def select_bandwidth_scale(
+    dataset: PushDataset,
+    holdout: PushDataset,
+    candidates: tuple[float, ...] = (0.25, 0.5, 1.0),
+    *,
+    model: str | BaseForwardModel = "KDEF-GAq",
+    random_state: int = 0,
+) -> BandwidthSelection:
+    """The paper's model selection (§9.2): three bandwidth scales tried on a hold-out set.
+
+    Each candidate ``θ`` is fitted on ``dataset`` and scored by the normalised error
+    ``E_av^norm`` (:func:`evaluation.metrics.normalised_error`) of its arg-max rollouts of
+    the ``holdout`` pushes.
+
+    Note: this helper imports :mod:`evaluation.metrics` lazily (the one place the model
+    layer calls the evaluation layer; the metric is the selection criterion of the paper).
+    """
+    from evaluation.metrics import normalised_error
+    from forward_models.registry import make
+
+    proto = make(model) if isinstance(model, str) else clone(model)
+    if len(holdout) == 0:
+        raise ValueError("select_bandwidth_scale needs a non-empty holdout dataset")
+    obj = holdout.obj
+    pose0 = np.stack([e.object_poses[0] for e in holdout])
+    finger = np.stack([e.finger_poses for e in holdout])
+    truth = np.stack([e.object_poses_true for e in holdout])
+    scores: dict[float, float] = {}
+    fitted: dict[float, BaseForwardModel] = {}
+    for theta in candidates:
+        m = clone(proto).set_params(bandwidth_scale=float(theta)).fit(dataset)
+        pred = m.predict_rollout(pose0, finger, obj=obj, random_state=random_state)
+        scores[float(theta)] = float(
+            normalised_error(truth, pred, obj=obj, finger_poses=finger).norm
+        )
+        fitted[float(theta)] = m
+    best = min(scores, key=lambda k: (np.nan_to_num(scores[k], nan=np.inf), k))
+    return BandwidthSelection(best, scores, fitted[best])

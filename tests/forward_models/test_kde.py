@@ -1,0 +1,452 @@
+"""KDE and KDEF (issue 5): densities against brute force, the optimiser, the predictors."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import forward_models
+from forward_models.contacts import factor_outputs
+from forward_models.kde import KDE, KDEF, select_bandwidth_scale
+from forward_models.kde.density import (
+    KIND_EULER,
+    KIND_QUAT,
+    KIND_VMF,
+    KernelSet,
+    inverse_variances,
+    log_product,
+    map_to_object,
+)
+from forward_models.kde.optimise import (
+    batch_differential_evolution,
+    numba_differential_evolution,
+    scipy_differential_evolution,
+)
+from forward_models.parameterisation import EULER, QUAT, VMF, get_parameterisation
+from forward_models.poses import compose, inverse
+from push_envs import objects
+from push_envs.data import PushContext, PushDataset, PushEpisode
+
+ROTATIONS = ("euler", "quat", "vmf")
+
+
+def _random_poses(rng, n, scale=0.05, angle=0.3):
+    from scipy.spatial.transform import Rotation
+
+    pos = rng.normal(scale=scale, size=(n, 3))
+    quat = Rotation.from_rotvec(rng.normal(scale=angle, size=(n, 3))).as_quat()
+    return np.concatenate([pos, quat], axis=1)
+
+
+# ------------------------------------------------------------------------ registry
+def test_all_eighteen_names_registered_with_flags():
+    names = [
+        f"{alg}-{info}{r}" for alg in ("KDE", "KDEF") for info in ("G", "GA", "GAE") for r in "eqv"
+    ]
+    assert set(names) <= set(forward_models.available())
+    for name in names:
+        model = forward_models.make(name)
+        assert model.name == name
+        assert model.is_density
+        pools = name.startswith("KDEF-GA")
+        assert model.accepts_several_objects is pools, name
+    assert isinstance(forward_models.make("KDEF-GAEv"), KDEF)
+    assert isinstance(forward_models.make("KDE-Ge"), KDE)
+
+
+def test_bad_hyperparameters_raise_on_fit(box_pushes):
+    for bad in ({"info": "GE"}, {"rotation": "axis"}, {"population": 2}, {"crossover": 2.0}):
+        with pytest.raises(ValueError):
+            KDEF(**bad).fit(box_pushes)
+
+
+# ------------------------------------------------------------------------ distances
+@pytest.mark.parametrize("rotation", ROTATIONS)
+def test_kernel_distances_match_eqs_17_to_19_by_hand(rotation):
+    rng = np.random.default_rng(0)
+    param = get_parameterisation(rotation)
+    y, yhat = _random_poses(rng, 2, angle=0.2)
+    enc, enc_hat = param.encode(y), param.encode(yhat)
+    if rotation == "vmf":
+        h = np.array([2e-4, 3e-4, 5e-4, 40.0])
+        dot = abs(float(np.dot(enc[3:], enc_hat[3:])))
+        by_hand = np.sum((enc[:3] - enc_hat[:3]) ** 2 / h[:3]) + 2 * h[3] * (1 - dot)  # eq. 18-19
+    else:
+        h = rng.uniform(1e-4, 1e-2, size=param.dim)
+        by_hand = np.sum((enc - enc_hat) ** 2 / h)  # eq. 17
+    assert param.distance(enc, enc_hat, h) == pytest.approx(by_hand)
+    # the compiled kernel: one factor, one kernel of weight 1, identity frame -> -d/2
+    kind = {"euler": KIND_EULER, "quat": KIND_QUAT, "vmf": KIND_VMF}[rotation]
+    value = log_product(
+        enc[None, None],
+        np.array([0, 0, 0, 0, 0, 0, 1.0]).reshape(1, 1, 1, 7),
+        np.ones((1, 1), dtype=np.int64),
+        enc_hat.reshape(1, 1, 1, -1),
+        np.zeros((1, 1, 1)),
+        inverse_variances(param, h[None])[None],
+        kind,
+    )
+    assert value[0, 0] == pytest.approx(-0.5 * by_hand, rel=1e-9)
+
+
+@pytest.mark.parametrize("rotation", ROTATIONS)
+def test_compiled_frame_maps_match_pose_algebra(rotation):
+    rng = np.random.default_rng(1)
+    param = get_parameterisation(rotation)
+    motion = _random_poses(rng, 5, scale=0.01, angle=0.1)
+    frames = _random_poses(rng, 5, scale=0.05, angle=1.0)
+    kind = {"euler": KIND_EULER, "quat": KIND_QUAT, "vmf": KIND_VMF}[rotation]
+    # F y F^{-1} (factor sample -> object motion)
+    mapped = map_to_object(param.encode(motion)[None], frames[None], kind)[0]
+    expected = compose(frames, compose(motion, inverse(frames)))
+    np.testing.assert_allclose(param.decode(mapped), expected, atol=1e-12)
+    # F^{-1} y F inside log_product: the density of a kernel at factor_outputs is maximal
+    y_f = factor_outputs(motion, frames[:, None])[:, 0]
+    h = np.full((1, param.bandwidth_dim), 1e-4)
+    if rotation == "vmf":
+        h[0, 3] = 100.0
+    value = log_product(
+        param.encode(motion)[:, None],
+        frames.reshape(5, 1, 1, 7),
+        np.ones((5, 1), dtype=np.int64),
+        param.encode(y_f).reshape(5, 1, 1, -1),
+        np.zeros((5, 1, 1)),
+        inverse_variances(param, h)[None],
+        kind,
+    )
+    np.testing.assert_allclose(value, 0.0, atol=1e-9)
+
+
+# ------------------------------------------------------------------------ density vs brute force
+def _brute_force_log_density(model, obj, b, a, a1, motion):
+    """Slow twin of ``log_density``: every kernel of every factor, eq. 9/15 written out."""
+    from forward_models.contacts import step_information
+
+    param = model.param_
+    si = step_information(
+        obj, b, a, a1, info=model.info, config=model._config(), points=model._points(obj)
+    )
+    out = np.zeros(motion.shape[:2])
+    for fac in model._factors(si, len(b)):
+        ks = fac.kernels
+        px = ks.hx.shape[0]
+        for i in range(len(b)):
+            if not fac.on[i]:
+                continue
+            xq = param.encode(fac.x[i]).reshape(-1)
+            dx = sum(
+                param.distance(
+                    xq[p * param.dim : (p + 1) * param.dim],
+                    ks.x[:, p * param.dim : (p + 1) * param.dim],
+                    ks.hx[p],
+                )
+                for p in range(px)
+            )
+            logw = -0.5 * dx
+            logw -= np.logaddexp.reduce(logw)
+            hy = ks.hy.copy()  # components the factor ignores: infinite bandwidth
+            if param.name == "vmf":
+                hy[:, :3] = np.where(ks.y_mask[:, :3] > 0, hy[:, :3], np.inf)
+                hy[:, 3] = np.where(ks.y_mask[:, 3] > 0, hy[:, 3], 0.0)
+            else:
+                hy = np.where(ks.y_mask > 0, hy, np.inf)
+            for c in range(motion.shape[1]):
+                y_f = factor_outputs(motion[i, c], fac.frames[i])  # (P, 7)
+                dy = sum(
+                    param.distance(
+                        param.encode(y_f[p]),
+                        ks.y[:, p * param.dim : (p + 1) * param.dim],
+                        hy[p],
+                    )
+                    for p in range(len(y_f))
+                )
+                out[i, c] += np.logaddexp.reduce(logw - 0.5 * dy)
+    return out
+
+
+@pytest.mark.parametrize("name", ["KDEF-GAEq", "KDEF-GAEv", "KDEF-GAe", "KDE-GAEq"])
+def test_tiny_model_density_equals_brute_force_sum(name, box_pushes):
+    tiny = PushDataset(box_pushes.episodes[:1])
+    model = forward_models.make(name, n_kernels=100_000).fit(tiny)
+    model._log_weight_floor = -np.inf  # keep every kernel: the exact sum
+    ep = tiny[0]
+    t = np.arange(ep.first_contact + 2, ep.n_steps, 25)
+    b, a, a1 = ep.object_poses[t], ep.finger_poses[t], ep.finger_poses[t + 1]
+    rng = np.random.default_rng(2)
+    from forward_models.poses import body_motion
+
+    true = body_motion(b, ep.object_poses[t + 1])
+    motion = np.stack([true, compose(true, _random_poses(rng, len(t), 0.002, 0.01))], axis=1)
+    fast = model.log_density(b, a, a1, motion)
+    slow = _brute_force_log_density(model, ep.obj, b, a, a1, motion)
+    np.testing.assert_allclose(fast, slow, rtol=1e-7, atol=1e-7)
+
+
+# ------------------------------------------------------------------------ optimiser
+def _two_mixture_problem(n=3):
+    """Product of two 1-D Gaussian mixtures on the x coordinate (euler vectors)."""
+    dim = 6
+    frames = np.broadcast_to(np.array([0, 0, 0, 0, 0, 0, 1.0]), (n, 2, 1, 7)).copy()
+    counts = np.full((n, 2), 2, dtype=np.int64)
+    yhat = np.zeros((n, 2, 2, dim))
+    yhat[:, 0, 0, 0], yhat[:, 0, 1, 0] = 0.0, 1.0  # factor 1: kernels at 0 and 1 (x, metres)
+    yhat[:, 1, 0, 0], yhat[:, 1, 1, 0] = 0.4, 3.0  # factor 2: kernels at 0.4 and 3
+    logw = np.log(np.full((n, 2, 2), 0.5))
+    hinv = np.full((2, 1, dim), 1.0 / 0.01)  # variance 0.01 everywhere
+    # the product is dominated by N(0;.)N(0.4;.): mode at x = 0.2, all else 0
+    return frames, counts, yhat, logw, hinv
+
+
+@pytest.mark.parametrize("optimiser", ["numba", "numpy", "scipy"])
+def test_differential_evolution_finds_mode_of_product_of_mixtures(optimiser):
+    prob = _two_mixture_problem()
+    rng = np.random.default_rng(0)
+    # the initial population of Fig. 8: kernel centres of either factor plus kernel noise
+    centres = rng.choice(np.array([0.0, 1.0, 0.4, 3.0]), size=(3, 20))
+    pop = rng.normal(scale=0.1, size=(3, 20, 6))
+    pop[:, :, 0] += centres
+
+    def objective(idx, cand):
+        return log_product(
+            np.ascontiguousarray(cand), *(a[idx] for a in prob[:4]), prob[4], KIND_EULER
+        )
+
+    options = {"generations": 300, "crossover": 0.9, "atol": 1e-6}
+    if optimiser == "numba":
+        fit = objective(np.arange(3), pop)
+        out, fit, ran = numba_differential_evolution(pop, fit, prob, KIND_EULER, rng, **options)
+    elif optimiser == "numpy":
+        out, fit, ran = batch_differential_evolution(objective, pop, rng, **options)
+    else:
+        out, fit, ran = scipy_differential_evolution(objective, pop, rng, **options)
+    best = out[np.arange(3), np.argmax(fit, axis=1)]
+    expected = np.zeros(6)
+    expected[0] = 0.2
+    np.testing.assert_allclose(best, np.broadcast_to(expected, best.shape), atol=2e-3)
+    assert 0 < ran <= 300
+
+
+def test_differential_evolution_stops_early_when_converged():
+    prob = _two_mixture_problem(1)
+    rng = np.random.default_rng(1)
+    pop = rng.normal(scale=0.3, size=(1, 16, 6))
+    fit = log_product(pop, *prob, KIND_EULER)
+    _, _, ran = numba_differential_evolution(
+        pop, fit, prob, KIND_EULER, rng, generations=500, crossover=0.9, atol=0.05
+    )
+    assert ran < 200
+
+
+# ------------------------------------------------------------------------ synthetic straight push
+def _straight_pushes(n_pushes=5, steps=60, contact=10, speed=0.002):
+    """A box that slides straight along +x at ``speed`` per step once the finger touches it."""
+    box = objects.get("box")
+    hx, hz = box.half_extents[0], box.half_extents[2]
+    context = PushContext(obj=box)
+    episodes = []
+    for k in range(n_pushes):
+        t = np.arange(steps + 1)
+        moved = np.clip(t - contact, 0, None) * speed
+        obj_poses = np.zeros((steps + 1, 7))
+        obj_poses[:, 0] = moved
+        obj_poses[:, 2] = hz
+        obj_poses[:, 6] = 1.0
+        finger = np.zeros((steps + 1, 7))
+        finger[:, 0] = -hx - 0.015 - (contact - t) * speed
+        finger[:, 0] = np.where(t >= contact, moved - hx - 0.015, finger[:, 0])
+        finger[:, 1] = -0.02 + 0.01 * k
+        finger[:, 2] = hz
+        finger[:, 6] = 1.0
+        episodes.append(
+            PushEpisode(
+                finger_poses=finger,
+                object_poses=obj_poses,
+                object_poses_true=obj_poses,
+                contacts=t >= contact,
+                context=context,
+            )
+        )
+    return PushDataset(tuple(episodes))
+
+
+@pytest.mark.parametrize("name", ["KDEF-GAq", "KDEF-GAEe", "KDE-Gv"])
+def test_straight_sliding_box_is_reproduced(name):
+    data = _straight_pushes()
+    model = forward_models.make(name).fit(data)
+    ep = _straight_pushes(3)[2]  # the middle push, finger y = 0
+    out = model.predict_rollout(ep.object_poses[0], ep.finger_poses, random_state=0)
+    np.testing.assert_allclose(out[:, :3], ep.object_poses[:, :3], atol=2e-3)
+    step = np.diff(out[15:, 0])
+    assert np.all(np.abs(step - 0.002) < 2e-4)
+
+
+# ------------------------------------------------------------------------ rollouts
+def _query(dataset, n=2):
+    eps = dataset[:n]
+    return np.stack([e.object_poses[0] for e in eps]), np.stack([e.finger_poses for e in eps])
+
+
+@pytest.mark.parametrize("name", ["KDEF-GAq", "KDEF-GAEq"])
+def test_transfer_to_another_object_runs_and_is_deterministic(name, box_pushes):
+    model = forward_models.make(name, random_state=4).fit(box_pushes)
+    cylinder = objects.get("cylinder")
+    pose0, finger = _query(box_pushes)
+    pose0 = pose0.copy()
+    pose0[:, 2] = cylinder.half_extents[2]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        a = model.predict_rollout(pose0, finger, obj=cylinder)
+        b = model.predict_rollout(pose0, finger, obj=cylinder)
+    assert a.shape == finger.shape and np.all(np.isfinite(a))
+    np.testing.assert_array_equal(a, b)
+
+
+def test_models_without_contact_information_transfer_on_global_information(box_pushes):
+    model = forward_models.make("KDE-Gq").fit(box_pushes)
+    pose0, finger = _query(box_pushes, 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        out = model.predict_rollout(pose0, finger, obj=objects.get("cylinder"), random_state=0)
+    assert np.all(np.isfinite(out))
+
+
+def test_far_query_keeps_still_and_warns_once_with_count(box_pushes):
+    model = forward_models.make("KDEF-GAEq").fit(box_pushes)
+    pose0, finger = _query(box_pushes, 1)
+    far0 = pose0[0].copy()
+    far_finger = finger[0].copy()
+    far0[:2] += 10.0  # ten metres away from every training push, finger in the same place
+    far_finger[:, :2] += 10.0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        out = model.predict_rollout(far0, far_finger, random_state=0)
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert len(messages) == 1 and "no training kernel" in messages[0]
+    assert int(messages[0].split(": ")[1].split()[0]) > 0
+    assert np.all(np.isfinite(out))
+    np.testing.assert_allclose(out, np.broadcast_to(far0, out.shape), atol=1e-9)
+
+
+def test_n_samples_shape_and_spread_grows_with_bandwidth(box_pushes):
+    pose0, finger = _query(box_pushes, 1)
+    spreads = []
+    for theta in (0.5, 3.0):
+        model = forward_models.make("KDEF-Gq", bandwidth_scale=theta).fit(box_pushes)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            out = model.predict_rollout(pose0, finger, n_samples=8, random_state=0)
+        assert out.shape == (1, 8, *finger.shape[1:])
+        np.testing.assert_array_equal(out[0, :, 0], np.broadcast_to(pose0[0], (8, 7)))
+        spreads.append(out[0, :, -1, :2].std(axis=0).sum())
+    assert spreads[1] > spreads[0]
+
+
+@pytest.mark.parametrize("name", ["KDEF-GAEv", "KDE-GAe"])
+def test_save_load_identical_and_trees_rebuilt(name, box_pushes, tmp_path):
+    model = forward_models.make(name).fit(box_pushes)
+    model.save(tmp_path / "m.npz")
+    loaded = forward_models.load(tmp_path / "m.npz")
+    for key, ks in model._kernel_sets().items():
+        other = loaded._kernel_sets()[key]
+        assert isinstance(other, KernelSet) and other.tree.n == ks.tree.n
+        np.testing.assert_array_equal(other.x, ks.x)
+        np.testing.assert_array_equal(other.hy, ks.hy)
+    pose0, finger = _query(box_pushes)
+    np.testing.assert_array_equal(
+        loaded.predict_rollout(pose0, finger, random_state=2),
+        model.predict_rollout(pose0, finger, random_state=2),
+    )
+
+
+def test_bandwidths_follow_silverman_and_scale(box_pushes):
+    from forward_models.kde.density import silverman_factor
+
+    a = forward_models.make("KDEF-Gq", bandwidth_scale=1.0).fit(box_pushes)
+    b = forward_models.make("KDEF-Gq", bandwidth_scale=2.0).fit(box_pushes)
+    np.testing.assert_allclose(b.global_.hx, 4.0 * a.global_.hx)  # variances scale by θ²
+    y = a.global_.y
+    factor = silverman_factor(4 * 7, len(y))
+    q25, q75 = np.percentile(y, [25, 75], axis=0)
+    robust = np.minimum(y.std(axis=0), (q75 - q25) / 1.349)  # Silverman's min(σ, IQR/1.349)
+    expected = np.maximum(robust, [1e-4] * 3 + [5e-4] * 4) * factor
+    np.testing.assert_allclose(a.global_.hy[0], expected**2)
+
+
+def test_select_bandwidth_scale_picks_the_best_holdout_score(box_pushes):
+    train, holdout = box_pushes.split(4)
+    result = select_bandwidth_scale(
+        train, PushDataset(holdout.episodes[:1]), (0.5, 1.0, 2.0), model="KDEF-Gq"
+    )
+    assert set(result.scores) == {0.5, 1.0, 2.0}
+    assert result.scores[result.best] == min(result.scores.values())
+    assert result.model.bandwidth_scale == result.best and result.model.is_fitted
+
+
+def test_params_round_trip_and_predict_before_fit():
+    model = KDEF(info="GAE", rotation="vmf", n_kernels=7)
+    assert model.get_params()["n_kernels"] == 7
+    with pytest.raises(forward_models.NotFittedError):
+        model.predict_rollout(
+            np.array([0, 0, 0, 0, 0, 0, 1.0]), np.tile([0, 0, 0, 0, 0, 0, 1.0], (3, 1))
+        )
+
+
+def test_parameterisations_shared_instances():
+    assert get_parameterisation("e") is EULER and get_parameterisation("q") is QUAT
+    assert get_parameterisation("vmf") is VMF
+
+
+# ------------------------------------------------------------------------ paper-scale figures
+def _score(model, test):
+    from evaluation.metrics import normalised_error
+
+    pose0 = np.stack([e.object_poses[0] for e in test])
+    finger = np.stack([e.finger_poses for e in test])
+    truth = np.stack([e.object_poses_true for e in test])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        pred = model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
+    return normalised_error(truth, pred, obj=test.obj, finger_poses=finger)
+
+
+@pytest.mark.slow
+def test_p1_box_realistic_kdef_ga(tmp_path_factory):
+    """P1: 400 training and 50 test pushes of the realistic box (paper: 0.057 on the real box)."""
+    from push_envs.data import collect
+
+    path = tmp_path_factory.mktemp("p1") / "box.h5"
+    data = collect(
+        "PushBox-v0", 450, 101, workers=2, progress=False, path=path, reality="realistic"
+    )
+    train, test = data.split(400)
+    kdef = _score(forward_models.make("KDEF-GAq").fit(train), test).norm
+    stationary = _score(forward_models.make("Stationary").fit(train), test).norm
+    # the issue's figure; not reached yet (measured 0.32-0.34): this case fails until it is
+    assert kdef <= 0.10 and kdef < stationary / 2, (
+        f"KDEF-GAq {kdef:.3f}, Stationary {stationary:.3f}"
+    )
+
+
+@pytest.mark.slow
+def test_p2_lflap_action_transfer_ordering(tmp_path_factory):
+    """P2: 300 front pushes for training, 50 back pushes for testing, in simulation."""
+    from push_envs.data import collect
+
+    root = tmp_path_factory.mktemp("p2")
+    train = collect(
+        "PushLFlap-v0", 300, 202, workers=2, progress=False, path=root / "f.h5", push_side="front"
+    )
+    test = collect(
+        "PushLFlap-v0", 50, 303, workers=2, progress=False, path=root / "b.h5", push_side="back"
+    )
+    scores = {
+        n: _score(forward_models.make(n).fit(train), test)
+        for n in ("KDEF-Gq", "KDEF-GAq", "KDEF-GAEq")
+    }
+    norms = {n: r.norm for n, r in scores.items()}
+    assert all(np.isfinite(v) for v in norms.values())
+    # the paper's H2 finding and the issue's figure; not reached yet: fails until it is
+    assert norms["KDEF-GAEq"] < norms["KDEF-GAq"] < norms["KDEF-Gq"], norms
+    assert scores["KDEF-GAEq"].penetration_fraction <= 0.05

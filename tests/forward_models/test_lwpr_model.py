@@ -1,0 +1,240 @@
+"""Tests of the LWPR forward models (LWPR-G, LWPR-GA, LWPR-GAE).
+
+The predictor contract (fit returns self, shapes, seeding, save/load) is tested for every
+registered name in ``test_contract.py``; this file tests what is particular to LWPR.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import forward_models
+from evaluation.metrics import normalised_error
+from forward_models import lwpr_model
+from forward_models.contacts import step_information
+from forward_models.features import training_transitions
+from forward_models.lwpr_model import LWPRModel, input_dim, lwpr_inputs, select_init_D
+from push_envs import objects
+from push_envs.data import PushContext, PushDataset, PushEpisode, collect
+
+STEP = 0.002  # the object of the sliding pushes moves 2 mm along +x per step in contact
+TIP = 0.015
+
+
+def sliding_pushes(n: int, seed: int, obj=None) -> PushDataset:
+    """Pushes of a box that slides straight along +x with the finger, 2 mm per step.
+
+    The finger (tip-sphere centre) starts a few steps short of the box's -x face at a
+    random lateral offset and height, moves along +x at 2 mm per step for 40 steps and
+    then rests; from first contact on the box moves with it, without rotating.
+    """
+    obj = obj or objects.get("box")
+    hx, _, hz = obj.half_extents
+    rng = np.random.default_rng(seed)
+    context = PushContext(obj=obj)
+    episodes = []
+    for _ in range(n):
+        gap_steps = int(rng.integers(2, 8))
+        contact_x = -(hx + TIP)
+        moving = np.r_[np.zeros(5), np.ones(40), np.zeros(15)]
+        finger_x = contact_x - gap_steps * STEP + STEP * np.r_[0.0, np.cumsum(moving)]
+        finger = np.zeros((len(finger_x), 7))
+        finger[:, 0] = finger_x
+        finger[:, 1] = rng.uniform(-0.02, 0.02)
+        finger[:, 2] = rng.uniform(0.02, 0.05)
+        finger[:, 6] = 1.0
+        box = np.zeros_like(finger)
+        box[:, 0] = np.maximum(finger_x - contact_x, 0.0)
+        box[:, 2] = hz
+        box[:, 6] = 1.0
+        touching = finger_x >= contact_x - 1e-12
+        episodes.append(PushEpisode(finger, box, box, touching, context))
+    return PushDataset(tuple(episodes))
+
+
+def rollout_errors(model, test: PushDataset):
+    """Normalised errors (against the true poses) of ``model`` and of Stationary."""
+    pose0 = np.stack([ep.object_poses[0] for ep in test])
+    finger = test.stack("finger_poses")
+    true = test.stack("object_poses_true")
+    stationary = forward_models.make("Stationary").fit(test)
+    kw = {"obj": test.obj, "finger_poses": finger}
+    return tuple(
+        normalised_error(true, m.predict_rollout(pose0, finger), **kw) for m in (model, stationary)
+    )
+
+
+# --------------------------------------------------------------------------- inputs
+@pytest.mark.parametrize(("info", "expected"), [("G", 18), ("GA", 24), ("GAE", 24 + 6 * 5)])
+def test_input_dimensions_follow_table_1(info, expected, box_pushes):
+    assert input_dim(info, 5) == expected
+    tr = training_transitions(box_pushes[:2], info=info)
+    n_points = tr.info.env_x.shape[1]
+    assert lwpr_inputs(tr.info, info).shape == (len(tr.global_y), input_dim(info, n_points))
+    model = LWPRModel(info=info, n_env_points=5, epochs=1).fit(box_pushes[:2])
+    assert model.lwpr_.n_in == expected
+    assert model.lwpr_.n_out == 6
+    assert model.name == f"LWPR-{info}"
+
+
+def test_inputs_are_the_euler_vectors_of_eq_5(box_pushes):
+    ep = box_pushes[0]
+    t = ep.first_contact + 3
+    args = (ep.obj, ep.object_poses[t], ep.finger_poses[t], ep.finger_poses[t + 1])
+    si = step_information(*args, info="GAE")
+    x = lwpr_inputs(si, "GAE")
+    from forward_models.parameterisation import EULER
+    from forward_models.poses import body_motion, relative
+
+    a, a1, b = ep.finger_poses[t], ep.finger_poses[t + 1], ep.object_poses[t]
+    np.testing.assert_allclose(x[:6], EULER.encode(body_motion(a, a1)), atol=1e-12)
+    np.testing.assert_allclose(x[6:12], EULER.encode(relative(a, b)), atol=1e-12)
+    np.testing.assert_allclose(x[12:18], EULER.encode(relative(b, [0, 0, 0, 0, 0, 0, 1.0])))
+    np.testing.assert_allclose(x[18:24], EULER.encode(si.agent_x[1]), atol=1e-12)
+    np.testing.assert_allclose(x[24:], EULER.encode(si.env_x).reshape(-1), atol=1e-12)
+
+
+# --------------------------------------------------------------------------- learning
+def test_learns_a_straight_slide_better_than_stationary():
+    train, test = sliding_pushes(12, seed=0), sliding_pushes(4, seed=1)
+    model = forward_models.make("LWPR-G", epochs=5).fit(train)
+    learned, still = rollout_errors(model, test)
+    assert learned.norm < 0.1 * still.norm, (learned, still)
+    # the slide: about 2 mm along +x per step in contact, no sideways drift or turning
+    pred = model.predict_rollout(test[0].object_poses[0], test[0].finger_poses)
+    travel = pred[-1, :3] - pred[0, :3]
+    true_travel = test[0].object_poses[-1, :3] - test[0].object_poses[0, :3]
+    assert abs(travel[0] - true_travel[0]) < 0.2 * true_travel[0]
+    assert np.all(np.abs(travel[1:]) < 0.01)
+
+
+@pytest.mark.parametrize("name", ["LWPR-G", "LWPR-GA", "LWPR-GAE"])
+def test_transfer_to_another_object_runs(name, box_pushes):
+    model = forward_models.make(name, epochs=1, n_env_points=4).fit(box_pushes)
+    ep = box_pushes[1]
+    cylinder = objects.get("cylinder")
+    out = model.predict_rollout(ep.object_poses[0], ep.finger_poses, obj=cylinder)
+    assert out.shape == ep.finger_poses.shape
+    assert np.all(np.isfinite(out))
+    np.testing.assert_array_equal(out[0], ep.object_poses[0])
+
+
+def test_save_load_identical_with_transfer(box_pushes, tmp_path):
+    model = LWPRModel(info="GAE", n_env_points=4, epochs=1, init_D=3.0).fit(box_pushes)
+    model.save(tmp_path / "lwpr.npz")
+    loaded = forward_models.load(tmp_path / "lwpr.npz")
+    assert isinstance(loaded, LWPRModel)
+    assert loaded.init_D_ == 3.0 and loaded.n_transitions_ == model.n_transitions_
+    np.testing.assert_array_equal(loaded.lwpr_.num_rfs, model.lwpr_.num_rfs)
+    eps = box_pushes[1:3]
+    t = max(ep.first_contact for ep in eps) + 20  # the first 20 steps in contact suffice
+    pose0 = np.stack([ep.object_poses[0] for ep in eps])
+    finger = np.stack([ep.finger_poses[:t] for ep in eps])
+    for obj in (None, objects.get("cylinder")):
+        np.testing.assert_array_equal(
+            loaded.predict_rollout(pose0, finger, obj=obj),
+            model.predict_rollout(pose0, finger, obj=obj),
+        )
+    with np.load(tmp_path / "lwpr.npz", allow_pickle=False) as data:
+        assert "state/lwpr.params" in data.files
+
+
+def test_same_random_state_same_model_other_state_other_order(box_pushes):
+    a = LWPRModel(epochs=1, random_state=4).fit(box_pushes[:3])
+    b = LWPRModel(epochs=1, random_state=4).fit(box_pushes[:3])
+    c = LWPRModel(epochs=1, random_state=5).fit(box_pushes[:3])
+    x = a.lwpr_.to_arrays()
+    for key, value in b.lwpr_.to_arrays().items():
+        np.testing.assert_array_equal(value, x[key])
+    assert any(
+        v.shape != x[k].shape or not np.array_equal(v, x[k]) for k, v in c.lwpr_.to_arrays().items()
+    )
+
+
+def test_non_finite_features_never_reach_lwpr(box_pushes, monkeypatch):
+    model = LWPRModel(epochs=1).fit(box_pushes[:2])
+    ep = box_pushes[0]
+    t = ep.first_contact + 2
+    b = np.repeat(ep.object_poses[t][None], 3, axis=0)
+    a = np.repeat(ep.finger_poses[t][None], 3, axis=0)
+    a1 = np.repeat(ep.finger_poses[t + 1][None], 3, axis=0)
+    good = model._features(ep.obj, b, a, a1)
+    bad = good.copy()
+    bad[1, 4] = np.nan  # as a degenerate contact frame or Euler decode would give
+    monkeypatch.setattr(model, "_features", lambda *args: bad)
+    seen = []
+    predict = model.lwpr_.predict
+    monkeypatch.setattr(model.lwpr_, "predict", lambda X: seen.append(X) or predict(X))
+    out = model._step(b, a, a1, ep.obj, np.random.default_rng(0), False)
+    assert all(np.isfinite(X).all() for X in seen)
+    np.testing.assert_allclose(out[1], b[1], atol=1e-12)  # no information: no motion
+    assert np.all(np.isfinite(out))
+
+
+# --------------------------------------------------------------------------- parameters
+def test_bad_hyperparameters_raise_in_fit(box_pushes):
+    cases = [
+        ({"info": "GX"}, "info"),
+        ({"init_D": 0.0}, "init_D"),
+        ({"init_D": "best"}, "init_D"),
+        ({"epochs": 0}, "epochs"),
+        ({"n_env_points": 0}, "n_env_points"),
+        ({"lwpr_kwargs": {"norm_in": 1.0}}, "lwpr_kwargs may not set"),
+        ({"lwpr_kwargs": {"not_an_lwpr_argument": 1.0}}, "not_an_lwpr_argument"),
+    ]
+    for params, match in cases:
+        model = LWPRModel(**params)  # __init__ only stores
+        assert model.get_params()[next(iter(params))] == next(iter(params.values()))
+        with pytest.raises(ValueError, match=match):
+            model.fit(box_pushes[:1])
+
+
+def test_variant_names_refuse_another_information_set():
+    assert forward_models.make("LWPR-GA").info == "GA"
+    assert forward_models.make("LWPR-GAE", info="GAE").info == "GAE"
+    with pytest.raises(ValueError, match="LWPR-G uses info='G'"):
+        forward_models.make("LWPR-G", info="GA")
+
+
+def test_lwpr_kwargs_reach_the_regressor(box_pushes):
+    model = LWPRModel(epochs=1, lwpr_kwargs={"penalty": 1e-3, "w_gen": 0.2}).fit(box_pushes[:1])
+    assert model.lwpr_.penalty == 1e-3 and model.lwpr_.w_gen == 0.2
+
+
+def test_select_init_D_scores_every_candidate(box_pushes, monkeypatch):
+    best, scores = select_init_D(
+        box_pushes[:4], box_pushes[4:], info="G", candidates=(1.0, 6.0), epochs=1
+    )
+    assert set(scores) == {1.0, 6.0}
+    assert best == min(scores, key=scores.get)
+    assert all(np.isfinite(v) for v in scores.values())
+    monkeypatch.setattr(lwpr_model, "INIT_D_CANDIDATES", (1.0, 6.0))
+    model = LWPRModel(init_D="select", epochs=1, select_fraction=0.34).fit(box_pushes)
+    assert model.init_D_ in (1.0, 6.0)
+    assert model.get_params()["init_D"] == "select"
+    with pytest.raises(ValueError, match="hold out"):
+        LWPRModel(init_D="select", epochs=1, select_fraction=0.1).fit(box_pushes[:2])
+
+
+# --------------------------------------------------------------------------- quality
+P1_SEED = 2024
+P1_CACHE = Path(tempfile.gettempdir()) / "push_forward_models" / f"box_realistic_{P1_SEED}.h5"
+
+
+@pytest.mark.slow
+def test_p1_box_realistic_lwpr_g_halves_stationary_error():
+    """P1 on the box with realistic data: 400 training pushes, 50 test pushes."""
+    P1_CACHE.parent.mkdir(parents=True, exist_ok=True)
+    data = collect(
+        "PushBox-v0", 450, seed=P1_SEED, path=P1_CACHE, workers=2, progress=False,
+        reality="realistic",
+    )  # fmt: skip
+    train, test = data.split(400)
+    model = forward_models.make("LWPR-G").fit(train)
+    learned, still = rollout_errors(model, test)
+    print(f"LWPR-G: {learned}\nStationary: {still}")
+    assert learned.norm < 0.5 * still.norm, (learned, still)
