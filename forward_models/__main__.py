@@ -1,4 +1,4 @@
-"""Command line: ``python -m forward_models bench [features|lwpr]``."""
+"""Command line: ``python -m forward_models bench [features|lwpr|kdef|pybullet]``."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m forward_models")
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="speed figures of the forward models")
-    bench.add_argument("what", nargs="?", default="all", choices=["all", "features", "lwpr"])
+    bench.add_argument("what", nargs="?", default="all", choices=["all", "features", "lwpr", "kdef", "pybullet"])
     bench.add_argument("--pushes", type=int, default=700, help="pushes for the feature extraction")
     args = parser.parse_args(argv)
 
@@ -22,6 +22,14 @@ def main(argv: list[str] | None = None) -> int:
         from forward_models.lwpr.bench import run_bench
 
         run_bench()
+    if args.what in ("all", "kdef"):
+        from forward_models.kde.bench import bench_kdef
+
+        bench_kdef()
+    if args.what in ("all", "pybullet"):
+        from forward_models.tuned_pybullet import bench_pybullet
+
+        bench_pybullet()
     return 0
 
 
