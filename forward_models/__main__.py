@@ -10,7 +10,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m forward_models")
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="speed figures of the forward models")
-    bench.add_argument("what", nargs="?", default="all", choices=["all", "features", "lwpr", "kdef", "pybullet"])
+    bench.add_argument(
+        "what", nargs="?", default="all", choices=["all", "features", "lwpr", "kdef", "pybullet"]
+    )
     bench.add_argument("--pushes", type=int, default=700, help="pushes for the feature extraction")
     args = parser.parse_args(argv)
 

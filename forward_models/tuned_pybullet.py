@@ -109,10 +109,9 @@ from forward_models.io import register_model_class
 from forward_models.poses import inverse, normalise_quaternions, transform_points
 from forward_models.registry import register
 from push_envs.data import PushDataset
-from push_envs.env import SETTLE_STEPS
 from push_envs.geometry import closest_points
 from push_envs.objects import FRICTION_GRID, RESTITUTION_GRID, ObjectSpec
-from push_envs.scene import FingerGeometry, PhysicalObject, PushScene
+from push_envs.scene import SETTLE_STEPS, FingerGeometry, PhysicalObject, PushScene
 from push_envs.terrain import Terrain
 
 __all__ = [

@@ -14,12 +14,10 @@ from push_envs.cone import ConePush, sample_cone_push
 from push_envs.objects import ObjectSpec
 from push_envs.reality import RealityProfile, get_reality
 from push_envs.rendering import Camera
-from push_envs.scene import CONTROL_HZ, FingerGeometry, PhysicalObject, PushScene
+from push_envs.scene import CONTROL_HZ, SETTLE_STEPS, FingerGeometry, PhysicalObject, PushScene
 from push_envs.terrain import Terrain, get_terrain
 
 __all__ = ["PushEnv"]
-
-SETTLE_STEPS = 6  # control steps the object rests before an episode starts (0.4 s)
 
 
 class PushEnv(gym.Env[np.ndarray, np.ndarray]):

@@ -26,6 +26,9 @@ restitution 1, the object carries the object-table friction ``mu_t`` and the res
 
 from __future__ import annotations
 
+import hashlib
+import os
+import shutil
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +47,7 @@ __all__ = ["CONTROL_HZ", "PHYSICS_HZ", "FingerGeometry", "PushScene"]
 CONTROL_HZ = 15
 PHYSICS_HZ = 240
 SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
+SETTLE_STEPS = 6  # control steps an object rests before a push starts (0.4 s)
 COLLISION_MARGIN = 2e-4  # metres
 _JOINTS = [0, 1, 2]
 _TIP_LINK = 2
@@ -95,7 +99,10 @@ class PushScene:
             connection_mode=pybullet.DIRECT
         )
         self._cid = self._client._client
-        self._tmp = tempfile.TemporaryDirectory(prefix="push_envs_")
+        # mesh files live in a directory of this process's own: a TemporaryDirectory
+        # object inherited by a forked worker would delete it when the worker drops it
+        self._tmp_dir = tempfile.mkdtemp(prefix="push_envs_")
+        self._owner_pid = os.getpid()
         self._shape_cache: dict[int, tuple[int, int]] = {}
         self.obj: ObjectSpec | None = None
         self.object_id = -1
@@ -118,7 +125,8 @@ class PushScene:
             except pybullet.error:
                 pass
             self._client = None
-            self._tmp.cleanup()
+            if os.getpid() == self._owner_pid:
+                shutil.rmtree(self._tmp_dir, ignore_errors=True)
 
     def _build_world(self) -> None:
         c = self.client
@@ -168,9 +176,11 @@ class PushScene:
         """Collision (a compound of convex hulls) and visual shape ids of convex ``parts``."""
         c = self.client
         files = []
-        for i, part in enumerate(parts):
+        for part in parts:
             # PyBullet builds a compound of convex meshes only from files
-            path = Path(self._tmp.name) / f"{key}_{i}.obj"
+            # named by content: a file name can never be reused for another shape
+            digest = hashlib.sha1(part.vertices.tobytes() + part.faces.tobytes()).hexdigest()[:16]
+            path = Path(self._tmp_dir) / f"{key}_{digest}.obj"
             if not path.exists():
                 lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in part.vertices]
                 lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in part.faces]
@@ -247,6 +257,9 @@ class PushScene:
             baseInertialFrameOrientation=axes_rot.as_quat().tolist(),
         )
         mu_t = obj.friction if physical.friction is None else physical.friction
+        if not mu_t > 0:
+            # the finger's coefficient is mu_f / mu_t (PyBullet multiplies the two bodies')
+            raise ValueError(f"object-table friction must be positive, got {mu_t}")
         mu_f = obj.finger_friction if physical.finger_friction is None else physical.finger_friction
         e = obj.restitution if physical.restitution is None else physical.restitution
         c.changeDynamics(
@@ -288,7 +301,7 @@ class PushScene:
         c.changeDynamics(
             self.finger_id,
             _TIP_LINK,
-            lateralFriction=mu_f / max(mu_t, 1e-9),
+            lateralFriction=mu_f / mu_t,
             restitution=1.0,
         )
         for ground in self.ground_ids:

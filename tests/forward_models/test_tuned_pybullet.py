@@ -263,8 +263,8 @@ def test_transfer_to_another_object_uses_the_tuned_parameters(tuned, box_pushes,
 
 
 def test_uses_the_terrain_it_was_fitted_on(box_pushes):
-    # the mesh terrain costs 15-40 ms per step: fit on a short stretch of a push around
-    # first contact, relabelled as recorded on the uneven terrain
+    # a short stretch of a flat push around first contact, relabelled as recorded on the
+    # uneven terrain: enough to fit on (no collection needed) and to tell the grounds apart
     ep = box_pushes[0]
     window = slice(ep.first_contact - 3, ep.first_contact + 8)
     context = PushContext(obj=BOX, reality="ideal", terrain="uneven")
