@@ -15,7 +15,7 @@ from forward_models.io import load_model as load
 from forward_models.kde import KDE, KDEF
 from forward_models.lwpr_model import LWPRModel
 from forward_models.modular import ModularPredictor
-from forward_models.registry import available, make, register
+from forward_models.registry import available, make, register, register_alias
 from forward_models.tuned_pybullet import TunedPyBullet
 
 __all__ = [
@@ -34,3 +34,7 @@ __all__ = [
     "make",
     "register",
 ]
+
+# Table 4 spells the LWPR variants with their (only) parameterisation: LWPR-Ge, ...
+for _info in ("G", "GA", "GAE"):
+    register_alias(f"LWPR-{_info}e", f"LWPR-{_info}")

@@ -11,9 +11,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["available", "make", "register"]
+__all__ = ["available", "make", "register", "register_alias"]
 
 _FACTORIES: dict[str, Callable[..., Any]] = {}
+_ALIASES: dict[str, str] = {}
 
 
 def register(name: str, factory: Callable[..., Any]) -> None:
@@ -23,6 +24,13 @@ def register(name: str, factory: Callable[..., Any]) -> None:
     _FACTORIES[name] = factory
 
 
+def register_alias(alias: str, name: str) -> None:
+    """Let ``make(alias)`` build ``name`` (e.g. Table 4's ``LWPR-Ge`` for ``LWPR-G``)."""
+    if name not in _FACTORIES:
+        raise ValueError(f"cannot alias {alias!r} to unknown predictor {name!r}")
+    _ALIASES[alias] = name
+
+
 def available() -> list[str]:
     """All registered names, sorted."""
     return sorted(_FACTORIES)
@@ -30,6 +38,8 @@ def available() -> list[str]:
 
 def make(name: str, **kwargs: Any) -> Any:
     """A new, unfitted predictor by its paper name; ``kwargs`` override hyperparameters."""
+    name = _ALIASES.get(name, name)
     if name not in _FACTORIES:
-        raise ValueError(f"unknown predictor {name!r}; valid: {available()}")
+        aliases = f" (aliases: {sorted(_ALIASES)})" if _ALIASES else ""
+        raise ValueError(f"unknown predictor {name!r}; valid: {available()}{aliases}")
     return _FACTORIES[name](**kwargs)

@@ -123,9 +123,11 @@ def test_fit_rejects_bad_datasets(box_pushes, cylinder_pushes):
                 model.fit(PushDataset.concatenate([box_pushes, cylinder_pushes]))
 
 
-def test_make_lists_valid_names():
+def test_make_lists_valid_names_and_knows_table_4_aliases():
     with pytest.raises(ValueError, match="Stationary"):
         forward_models.make("KDEF-XYZq")
+    alias = forward_models.make("LWPR-GAe")
+    assert alias.get_params() == forward_models.make("LWPR-GA").get_params()
 
 
 def test_stationary_never_moves(box_pushes):
