@@ -40,7 +40,12 @@ pushes 400-449 against the true poses (Stationary 1.02), see the slow test in
 and whether a rollout topples is decided by a small bias of the learned pitch rate fed
 back over 100 steps: at 2 epochs the hold-out error of one fit ranged from 0.30 to 0.78
 over ``init_D`` and the presentation order (``random_state``); more epochs narrow that
-(``init_D=1``: 0.71, 0.44, 0.36 at 2, 4, 8 epochs), hence 5.
+(``init_D=1``: 0.71, 0.44, 0.36 at 2, 4, 8 epochs), hence 5. On the same split with
+the same defaults LWPR-GA scores 0.39 +/- 0.03 (and the finger or table penetrates the
+prediction by > 3 mm in 37% of steps, against 79% for LWPR-G). LWPR-GAE (N = 8, 72
+inputs) is unstable: 1.06 +/- 0.24 (4 of 50 rollouts run away, median 0.65) with
+``init_D=0.5``, 0.44 +/- 0.03 with 0.125, while the hold-out ranks the two the other way
+round (0.55 and 0.63); the paper also found LWPR-GAE its weakest LWPR.
 """
 
 from __future__ import annotations
