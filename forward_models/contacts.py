@@ -30,9 +30,10 @@ Orientation of the local frames (a design choice that decides what transfers):
   contact model learned on one object apply to another (P3). On a horizontal face the
   object's own x axis stands in for "up".
 - ``E^Sk``: at the nearest point of the ground, z along the ground normal, x along the
-  projection of the object's x axis on the ground plane; ``B^Sk`` has the object's
-  orientation. ``T^{E,B}`` then holds the point's height and the object's tilt but not its
-  heading on the table, which cannot matter to a flat ground contact.
+  object's heading (the twist of its rotation about the vertical, which stays continuous
+  while the object tips over) projected on the ground plane; ``B^Sk`` has the object's
+  orientation. ``T^{E,B}`` then holds the point's height and the object's tilt (the swing)
+  but not its heading on the table, which cannot matter to a flat ground contact.
 
 The environment points ``B^Sk`` are chosen from the geometry (the paper fixed them by
 hand): corners of the convex parts on the outer boundary, spread by farthest-point
@@ -266,13 +267,12 @@ def step_information(
         bs = compose(b[..., None, :], env_frames)  # (..., N, 7) B^Sk_t in frame O
         ground = terrain.nearest_points(bs[..., :3])
         ground_normal = terrain.normal(ground[..., :2])
-        object_x = _rotate(b[..., 3:], np.array([1.0, 0.0, 0.0]))[..., None, :]
-        object_y = _rotate(b[..., 3:], np.array([0.0, 1.0, 0.0]))[..., None, :]
+        heading = _heading(b[..., 3:])[..., None, :]
         es = _frames_from_axes(
             ground,
             ground_normal,
-            np.broadcast_to(object_x, ground.shape),
-            np.broadcast_to(object_y, ground.shape),
+            np.broadcast_to(heading, ground.shape),
+            np.broadcast_to(np.cross([0.0, 0.0, 1.0], heading), ground.shape),
         )
         env_x = relative(es, bs)
         height = np.sum((bs[..., :3] - ground) * ground_normal, axis=-1)
@@ -280,6 +280,21 @@ def step_information(
     return StepInformation(
         global_x, agent_x, env_x, agent_frame, env_frames, agent_on, env_on, finger_distance
     )
+
+
+def _heading(quats: np.ndarray) -> np.ndarray:
+    """Unit horizontal heading ``(..., 3)`` of rotations ``(..., 4)``: their twist about z.
+
+    The swing-twist decomposition ``q = swing * twist`` about the vertical gives the twist
+    ``normalise(0, 0, q_z, q_w)``, whose angle is continuous while the object tips (unlike
+    the projection of one of its axes, which must switch axes past some tilt). Only a
+    swing of exactly 180 degrees leaves it undefined; the x axis is used there.
+    """
+    q = np.asarray(quats, dtype=np.float64)
+    z, w = q[..., 2], q[..., 3]
+    norm = np.hypot(z, w)
+    angle = np.where(norm > 1e-9, 2.0 * np.arctan2(z, w), 0.0)
+    return np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], axis=-1)
 
 
 def _rotate(quats: np.ndarray, vector: np.ndarray, *, inverse: bool = False) -> np.ndarray:

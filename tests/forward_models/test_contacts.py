@@ -146,3 +146,20 @@ def test_extraction_is_vectorised(box_pushes):
     elapsed = time.perf_counter() - t0
     assert len(tr.step) > 2000
     assert elapsed < 5.0
+
+
+def test_environment_frames_stay_continuous_while_the_box_topples():
+    # tipping the box over about its y axis: the E frames turn smoothly, no axis switch
+    box = objects.get("box")
+    finger = _pose([-0.2, 0, 0.05])
+    previous = None
+    for tilt in np.linspace(0, 90, 46):
+        b = np.array([0, 0, 0.06, *Rotation.from_euler("y", tilt, degrees=True).as_quat()])
+        env_x = step_information(box, b, finger, finger, info="GAE").env_x
+        if previous is not None:
+            # a 2-degree tilt step moves each T^{E,B} rotation by 2 degrees, never by 90
+            step = (
+                Rotation.from_quat(env_x[:, 3:]) * Rotation.from_quat(previous[:, 3:]).inv()
+            ).magnitude()
+            assert np.degrees(step).max() < 2.5
+        previous = env_x
