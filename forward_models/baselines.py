@@ -18,7 +18,9 @@ __all__ = ["Stationary"]
 class Stationary(BaseForwardModel):
     """Predicts that the object stays where it is: the reference of the normalised error.
 
-    Its normalised error is 1 on any push that moves the object (``E_t = R_t``).
+    Scored against the poses it starts from, its normalised error is exactly 1 on any push
+    that moves the object (``E_t = R_t``); against true poses when it starts from a noisy
+    observation (the realistic profile) it is slightly above 1 (1.02 on the P1 box).
     """
 
     accepts_several_objects = True
