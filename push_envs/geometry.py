@@ -330,25 +330,8 @@ def closest_points_reference(
         dist = np.sqrt(d2[rows, best])
         with np.errstate(divide="ignore", invalid="ignore"):
             n_out = np.where(dist[:, None] > 1e-12, diff / dist[:, None], tri_normals[best])
-        # inside: the nearest face plane of the deepest part gives depth and normal
-        depth = signed_distance_lower_bound(parts, q)
-        inside = depth < 0
-        if inside.any():
-            qi = q[inside]
-            best_val = np.full(len(qi), -np.inf)
-            best_plane = np.zeros((len(qi), 4))
-            for part in parts:
-                values = qi @ part.planes[:, :3].T + part.planes[:, 3]
-                in_part = np.all(values <= 0, axis=1)
-                idx = np.argmax(values, axis=1)
-                val = values[np.arange(len(qi)), idx]
-                # the deepest part is the one whose nearest face is farthest (most negative)
-                take = in_part & ((best_val == -np.inf) | (val < best_val))
-                best_val = np.where(take, val, best_val)
-                best_plane[take] = part.planes[idx[take]]
-            n_out[inside] = best_plane[:, :3]
-            c[inside] = qi - best_val[:, None] * best_plane[:, :3]
-            dist[inside] = best_val
+        # the interior is treated exactly as in the compiled version
+        _inside_correction(parts, q, c, dist, n_out)
         closest[start : start + chunk] = c
         normal[start : start + chunk] = n_out
         distance[start : start + chunk] = dist
