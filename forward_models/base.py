@@ -217,10 +217,7 @@ class BaseForwardModel:
             if not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
                 raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
         obj = self._resolve_object(obj)
-        if random_state is None:  # fall back on the model's own seed, if it has one
-            random_state = getattr(self, "random_state", None)
-        rng = np.random.default_rng(random_state)
-        out = self._rollout(b0, f0, obj, n_samples, rng)
+        out = self._rollout(b0, f0, obj, n_samples, self._rng(random_state))
         out = normalise_quaternions(out)
         if n_samples is None:
             out[:, 0] = b0
@@ -252,10 +249,14 @@ class BaseForwardModel:
             )
         flat = [np.broadcast_to(v, shape).reshape(-1, 7) for v in (b, a, a1)]
         obj = self._resolve_object(obj)
-        out = normalise_quaternions(
-            self._step(*flat, obj, np.random.default_rng(random_state), False)
-        )
+        out = normalise_quaternions(self._step(*flat, obj, self._rng(random_state), False))
         return out.reshape(shape)
+
+    def _rng(self, random_state: int | np.random.Generator | None) -> np.random.Generator:
+        """The generator of one call; ``None`` falls back on the model's own seed, if any."""
+        if random_state is None:
+            random_state = getattr(self, "random_state", None)
+        return np.random.default_rng(random_state)
 
     def _step(
         self,

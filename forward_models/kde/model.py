@@ -208,23 +208,6 @@ class _KernelModel(BaseForwardModel):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ prediction
-    def predict_rollout(
-        self,
-        object_pose0: ArrayLike,
-        finger_poses: ArrayLike,
-        *,
-        obj: ObjectSpec | None = None,
-        n_samples: int | None = None,
-        random_state: int | np.random.Generator | None = None,
-    ) -> NDArray[np.float64]:
-        """See :meth:`BaseForwardModel.predict_rollout`; ``random_state=None`` uses the
-        model's own ``random_state``."""
-        if random_state is None:
-            random_state = self.random_state
-        return super().predict_rollout(
-            object_pose0, finger_poses, obj=obj, n_samples=n_samples, random_state=random_state
-        )
-
     def predict_step(self, object_pose, finger_pose, finger_next, *, obj=None, random_state=None):
         """See :meth:`BaseForwardModel.predict_step` (warns on queries far from the data)."""
         self._n_far = 0
@@ -233,7 +216,7 @@ class _KernelModel(BaseForwardModel):
             finger_pose,
             finger_next,
             obj=obj,
-            random_state=self.random_state if random_state is None else random_state,
+            random_state=random_state,
         )
         self._warn_far("predict_step", stacklevel=3)
         return out
@@ -241,7 +224,7 @@ class _KernelModel(BaseForwardModel):
     def _rollout(self, pose0, finger, obj, n_samples, rng):
         self._n_far = 0
         out = super()._rollout(pose0, finger, obj, n_samples, rng)
-        self._warn_far("rollout", stacklevel=5)  # the caller of predict_rollout
+        self._warn_far("rollout", stacklevel=4)  # the caller of predict_rollout
         return out
 
     def _warn_far(self, what: str, stacklevel: int) -> None:
