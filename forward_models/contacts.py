@@ -42,6 +42,17 @@ sampling from the lowest one. The same rule places them on a novel object for tr
 Applicability (the dynamic product of Fig. 7): the agent expert is on while the finger
 surface is within ``agent_distance`` of the object, an environment expert while its point
 is within ``env_distance`` of the ground.
+
+Penetration (``ContactConfig.carry_penetration``, beyond the paper): the simulator keeps
+the finger out of the object, so no training transition has it inside; but a predicted
+object pose that lags the finger has. Read literally, such a query lies outside the
+agent expert's data and the expert can say nothing, so a lag grows into the finger
+passing through the object. Instead a penetration ``p`` is read as what it means
+kinematically: the finger is at the surface and this step moves ``p`` further into it,
+so the expert predicts the object catching up. On P2 (L-flap, 300 pushes from the base
+side, 50 from the other) this took KDEF-GAEq from 1.15 to 0.70 normalised error and its
+finger penetration over 3 mm from 33% (penetration clamped to contact) to 2% of the steps;
+it costs KDEF-GAq on ideal P1 box 0.208 -> 0.243.
 """
 
 from __future__ import annotations
@@ -81,12 +92,17 @@ class ContactConfig:
         env_distance: an environment expert applies while its point is closer than this to
             the ground (metres).
         tip_radius: finger tip radius (metres).
+        carry_penetration: read a finger that is inside the object (a predicted pose that
+            lags the finger) as a finger at the surface whose motion this step goes that
+            much further into it (see the module docstring); ``False`` keeps the raw
+            transforms.
     """
 
     n_env_points: int = 8
     agent_distance: float = 0.02
     env_distance: float = 0.01
     tip_radius: float = 0.015
+    carry_penetration: bool = True
 
     def __post_init__(self) -> None:
         if self.n_env_points < 1:
@@ -256,6 +272,8 @@ def step_information(
         al[..., :3] = a[..., :3] - config.tip_radius * normal_world
         al1 = compose(a1, relative(a, al))  # carried rigidly by the finger's motion
         agent_x = np.stack([body_motion(al, al1), relative(al, bl)], axis=-2)
+        if config.carry_penetration:
+            agent_x = _carry_penetration(agent_x)
         agent_on = finger_distance < config.agent_distance
 
     env_x = np.zeros((*shape, 0, 7))
@@ -280,6 +298,22 @@ def step_information(
     return StepInformation(
         global_x, agent_x, env_x, agent_frame, env_frames, agent_on, env_on, finger_distance
     )
+
+
+def _carry_penetration(agent_x: np.ndarray) -> np.ndarray:
+    """Agent inputs ``(..., 2, 7)`` with a finger penetration moved into the finger motion.
+
+    In ``A^L`` (z along the object's outward normal) the z offset of ``B^L`` is the
+    penetration depth ``p`` (negative: a gap). A ``p > 0`` becomes 0, and the finger's
+    motion along z this step ``p`` more negative (further into the face).
+    """
+    p = np.maximum(agent_x[..., 1, 2], 0.0)
+    if not p.any():
+        return agent_x
+    out = agent_x.copy()
+    out[..., 1, 2] -= p
+    out[..., 0, 2] -= p
+    return out
 
 
 def _heading(quats: np.ndarray) -> np.ndarray:

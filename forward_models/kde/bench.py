@@ -107,7 +107,7 @@ def bench_kdef(
     )
     prob = model._problem(model._factors(si, 64), 64)
     objective = model._objective(prob)
-    pop = model._draw(prob, model.population, np.random.default_rng(0), global_only=False)
+    pop = model._draw(prob, model.population, np.random.default_rng(0))
     options = {"generations": model.generations, "crossover": model.crossover}
     kind = kind_of(model.param_)
 
@@ -115,7 +115,7 @@ def bench_kdef(
         rng = np.random.default_rng(0)
         idx = np.arange(n)
         if variant == "numba":
-            sub = tuple(np.ascontiguousarray(x[:n]) for x in prob[:4]) + (prob.hinv,)
+            sub = prob.rows(np.arange(len(prob.counts)) < n).kernel_args
             fit = log_product(pop[:n], *sub, kind)
             return numba_differential_evolution(pop[:n], fit, sub, kind, rng, **options)
         de = batch_differential_evolution if variant == "numpy" else scipy_differential_evolution

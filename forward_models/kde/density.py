@@ -45,6 +45,7 @@ __all__ = [
     "kind_of",
     "log_product",
     "silverman_factor",
+    "support_weights",
 ]
 
 KIND_EULER, KIND_QUAT, KIND_VMF = 0, 1, 2
@@ -111,14 +112,19 @@ class TopKernels:
         log_weight: ``(n, r)`` normalised log weights (``-inf`` where unusable), sorted
             best first.
         count: ``(n,)`` number of usable kernels (0: the query is far from all data).
+        best_distance: ``(n,)`` kernel distance ``d`` (eq. 17-19, summed over the input
+            dimensions) of the nearest kernel; ``inf`` where none is usable.
     """
 
-    __slots__ = ("count", "index", "log_weight")
+    __slots__ = ("best_distance", "count", "index", "log_weight")
 
-    def __init__(self, index: NDArray, log_weight: NDArray, count: NDArray) -> None:
+    def __init__(
+        self, index: NDArray, log_weight: NDArray, count: NDArray, best_distance: NDArray
+    ) -> None:
         self.index = index
         self.log_weight = log_weight
         self.count = count
+        self.best_distance = best_distance
 
 
 class KernelSet:
@@ -197,7 +203,9 @@ class KernelSet:
         n = len(xq)
         r = max(1, min(r, len(self)))
         if n == 0:
-            return TopKernels(np.zeros((0, r), np.int64), np.zeros((0, r)), np.zeros(0, np.int64))
+            return TopKernels(
+                np.zeros((0, r), np.int64), np.zeros((0, r)), np.zeros(0, np.int64), np.zeros(0)
+            )
         _, idx = self.tree.query(
             xq * self.x_scale, k=r, distance_upper_bound=math.sqrt(self.far) * 1.01
         )
@@ -211,13 +219,14 @@ class KernelSet:
         idx = np.take_along_axis(safe, order, 1)
         best = logw[:, :1]
         usable = np.isfinite(best)
+        best_distance = np.where(usable[:, 0], -2.0 * best[:, 0], np.inf)
         logw = np.where(usable & (logw >= best + log_weight_floor), logw, -np.inf)
         shifted = np.where(np.isfinite(logw), np.exp(logw - np.where(usable, best, 0.0)), 0.0)
         norm = np.where(usable, best + np.log(np.maximum(shifted.sum(1, keepdims=True), 1e-300)), 0)
         logw = logw - norm
         count = np.isfinite(logw).sum(axis=1)
         idx = np.where(np.isfinite(logw), idx, -1)
-        return TopKernels(idx, logw, count)
+        return TopKernels(idx, logw, count, best_distance)
 
 
 # --------------------------------------------------------------------------- numba kernels
@@ -303,11 +312,11 @@ def _encode_conjugated(t, q, frame, kind, out):
 
 
 @numba.njit(cache=True)
-def log_product_one(cand, i, frames, counts, yhat, logw, hinv, kind, pose, enc, bound):
+def log_product_one(cand, i, frames, counts, yhat, logw, hinv, tau, kind, pose, enc, bound):
     """:func:`log_product` of one candidate ``cand`` ``(D,)`` of query ``i`` (scratch
     arrays ``pose`` ``(7,)`` and ``enc`` ``(P, D)``).
 
-    Every factor's log density is at most 0 (normalised weights, ``d >= 0``), so the sum
+    Every factor's log density is at most 0 (normalised weights, ``d >= 0``, ``tau >= 0``), so the sum
     over the factors seen so far bounds the total from above: once it falls below
     ``bound`` the evaluation stops and returns that partial sum (still ``< bound``, so a
     comparison against ``bound`` is decided exactly as with the full sum). Pass ``-inf``
@@ -349,15 +358,15 @@ def log_product_one(cand, i, frames, counts, yhat, logw, hinv, kind, pose, enc, 
                 best = v
             else:
                 acc += math.exp(v - best)
-        total += best + math.log(acc)
+        total += tau[i, f] * (best + math.log(acc))
         if total < bound:
             return total
     return total
 
 
 @numba.njit(cache=True)
-def log_product(cand, frames, counts, yhat, logw, hinv, kind):
-    """Log of the product of factor densities for every candidate (the DE objective).
+def log_product(cand, frames, counts, yhat, logw, hinv, tau, kind):
+    """Log of the tempered product of factor densities for every candidate (the DE objective).
 
     Args:
         cand: ``(n, S, D)`` candidate object motions in the parameterisation.
@@ -367,10 +376,12 @@ def log_product(cand, frames, counts, yhat, logw, hinv, kind):
         yhat: ``(n, F, r, P*D)`` output centres of each factor's top kernels.
         logw: ``(n, F, r)`` their normalised log weights.
         hinv: ``(F, P, D)`` inverse variances (vMF: ``[1/h_p (3), h_q, 0...]``).
+        tau: ``(n, F)`` exponent of each factor's density, its support weight in
+            ``[0, 1]`` (:func:`support_weights`).
         kind: parameterisation code.
 
     Returns:
-        ``(n, S)``: ``sum_f logsumexp_j (log w_fj - d(y_f, ŷ_fj) / 2)`` over active factors,
+        ``(n, S)``: ``sum_f tau_f logsumexp_j (log w_fj - d(y_f, ŷ_fj) / 2)`` over active factors,
         ``y_f = F^{-1} y F`` the candidate seen from the factor's frame (eq. 1).
     """
     n, s, dim = cand.shape
@@ -380,9 +391,30 @@ def log_product(cand, frames, counts, yhat, logw, hinv, kind):
     for i in range(n):
         for c in range(s):
             out[i, c] = log_product_one(
-                cand[i, c], i, frames, counts, yhat, logw, hinv, kind, pose, enc, -np.inf
+                cand[i, c], i, frames, counts, yhat, logw, hinv, tau, kind, pose, enc, -np.inf
             )
     return out
+
+
+def support_weights(
+    best_distance: NDArray[np.float64], x_dim: int, radius: float | None
+) -> NDArray[np.float64]:
+    """Support weights ``tau`` ``(n,)`` in ``[0, 1]`` of a factor's queries.
+
+    ``delta = best_distance / x_dim`` is the nearest kernel's squared distance per input
+    dimension, in bandwidths (about 0.05 inside the training data, measured). A factor is
+    trusted fully while ``delta <= (radius / 2)^2``, not at all beyond ``radius^2``, and
+    linearly in between; its log density is multiplied by ``tau``. Without this, the
+    ``r`` nearest kernels of a query far from the data (a novel action) give as sharp a
+    conditional as a query inside it, and the product compromises with a factor that
+    knows nothing there. ``radius=None`` keeps every factor at full weight (the paper).
+    """
+    d = np.asarray(best_distance, dtype=np.float64)
+    if radius is None:
+        return np.where(np.isfinite(d), 1.0, 0.0)
+    delta = d / max(x_dim, 1)
+    lo, hi = (0.5 * radius) ** 2, radius**2
+    return np.clip((hi - delta) / (hi - lo), 0.0, 1.0)
 
 
 def inverse_variances(param: Parameterisation, hy: NDArray[np.float64]) -> NDArray[np.float64]:

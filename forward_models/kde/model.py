@@ -10,15 +10,16 @@ the ``N`` points that :func:`forward_models.contacts.env_points` picks on the ob
 
 One step (Fig. 8), batched over the ``n`` queries of a rollout step:
 
-1. per factor, the query ``x_f`` and its ``r`` most weighted kernels (KD-tree, see
-   :mod:`forward_models.kde.density`); a factor with no usable kernel (a query far from
-   the data) is dropped, and where the global factor itself has none the object is
-   predicted not to move (counted; one warning per rollout);
+1. per factor, the query ``x_f``, its ``r`` most weighted kernels (KD-tree, see
+   :mod:`forward_models.kde.density`) and its support weight ``tau_f`` (below); a factor
+   with ``tau_f = 0`` or no usable kernel is dropped, and where no factor is left the
+   object is predicted not to move (counted; one warning per rollout);
 2. ``population`` candidates: a factor uniformly among the applicable ones, a kernel by
    weight, ``y_f`` from that kernel's output Gaussian (in the factor's frame), mapped to
    the object motion ``y_G = F y_f F^{-1}``;
-3. differential evolution maximises ``sum_f log p_f(F^{-1} y_G F)`` (the log of eq. 9;
-   only applicable experts) over all queries at once; the objective is the numba kernel
+3. differential evolution maximises ``sum_f tau_f log p_f(F^{-1} y_G F)`` (the log of
+   eq. 9, each expert tempered by its support; only applicable experts) over all queries
+   at once; the objective is the numba kernel
    :func:`forward_models.kde.density.log_product_one`. Quaternion candidates are kept
    unit and canonical; the arg-max candidate is the step's motion.
 
@@ -30,8 +31,22 @@ Design choices where the paper is silent (each measured, see the issue-5 report)
 - the environment expert scores only what a ground contact constrains (height and tilt
   of its point, :func:`env_output_mask`); its in-plane components are a pooled prior
   that the product would count N times;
+- support tempering (beyond the paper, ``support_radius``): the ``r`` nearest kernels of
+  a query far from a factor's data give as sharp a conditional as a query inside it, so
+  in a novel action (P2) the global factor, which has only seen the training side,
+  insisted on its own motions and the product settled between it and the agent expert.
+  Each factor's log density is now multiplied by ``tau_f`` in ``[0, 1]``, 1 while its
+  nearest kernel is within ``support_radius / 2`` bandwidths (RMS per input dimension;
+  inside the data it is ~0.2) and 0 beyond ``support_radius``
+  (:func:`~forward_models.kde.density.support_weights`). Measured on P2 (L-flap, 300
+  pushes from the base side, 50 from the other, ideal): KDEF-G 0.997 -> 1.002 (its
+  factor switches off: the box is predicted still, the paper's finding), KDEF-GA 0.963 ->
+  0.719, KDEF-GAE 0.981 -> 0.698, with the penetration reading of
+  :mod:`forward_models.contacts` (without it 0.864 and 1.150); P1 box (400/50) KDEF-Gq is
+  unchanged (0.358 realistic, 0.190 ideal), KDEF-GAq 0.218 -> 0.243 ideal, 0.509 -> 0.460
+  realistic;
 - far queries: a kernel farther than 6 bandwidths per input dimension on average has
-  weight zero; a factor left without kernels is dropped, and without global kernels the
+  weight zero; a factor left without kernels is dropped, and with no factor left the
   object keeps still for that step (counted, one ``RuntimeWarning`` per rollout);
 - the optimiser is a compiled batch DE
   (:func:`forward_models.kde.optimise.numba_differential_evolution`): one call per step
@@ -40,10 +55,10 @@ Design choices where the paper is silent (each measured, see the issue-5 report)
   their parent (every factor's log density is at most 0, so this is exact).
 
 Sampling (``n_samples``): each step's motion is drawn from the product by
-sampling-importance-resampling with the global factor as proposal: ``4 * population``
-draws from ``p_G(y | x)`` are weighted by ``p(y) / p_G(y)`` (for KDEF the product of the
-other applicable experts, for KDE the joint kernel sum over its G marginal), and one is
-kept. This is exact in the limit of many draws and needs no optimisation; the spread of
+sampling-importance-resampling with the first active factor as proposal (the global one
+wherever it is on): ``4 * population`` draws from ``p_1(y | x)`` are weighted by
+``p(y) / p_1(y)`` (for KDEF the tempered product over the proposal, for KDE the joint
+kernel sum over its G marginal), and one is kept. This is exact in the limit of many draws and needs no optimisation; the spread of
 the rollouts follows the bandwidths.
 """
 
@@ -66,6 +81,7 @@ from forward_models.kde.density import (
     kind_of,
     log_product,
     map_to_object,
+    support_weights,
 )
 from forward_models.kde.optimise import (
     batch_differential_evolution,
@@ -98,14 +114,24 @@ class _Factor(NamedTuple):
 
 
 class _StepProblem(NamedTuple):
-    """The arrays of :func:`log_product` for ``n`` queries."""
+    """The arrays of :func:`log_product` for ``n`` queries (the first five are per query)."""
 
     frames: NDArray[np.float64]  # (n, F, P, 7)
     counts: NDArray[np.int64]  # (n, F)
     yhat: NDArray[np.float64]  # (n, F, r, P*D)
     logw: NDArray[np.float64]  # (n, F, r)
+    tau: NDArray[np.float64]  # (n, F) support weights
     hinv: NDArray[np.float64]  # (F, P, D)
     std: NDArray[np.float64]  # (F, D) output std of slot 0 (sampling)
+
+    def rows(self, keep: NDArray[np.bool_]) -> _StepProblem:
+        """The problem of the queries ``keep``."""
+        return _StepProblem(*(a[keep] for a in self[:5]), self.hinv, self.std)
+
+    @property
+    def kernel_args(self) -> tuple[NDArray, ...]:
+        """``(frames, counts, yhat, logw, hinv, tau)``, the order of :func:`log_product`."""
+        return (self.frames, self.counts, self.yhat, self.logw, self.hinv, self.tau)
 
 
 class _KernelModel(BaseForwardModel):
@@ -130,6 +156,7 @@ class _KernelModel(BaseForwardModel):
         n_env_points: int = 8,
         agent_distance: float = 0.02,
         env_distance: float = 0.01,
+        support_radius: float | None = 2.0,
         random_state: int | None = None,
     ) -> None:
         self.info = info
@@ -142,6 +169,7 @@ class _KernelModel(BaseForwardModel):
         self.n_env_points = n_env_points
         self.agent_distance = agent_distance
         self.env_distance = env_distance
+        self.support_radius = support_radius
         self.random_state = random_state
 
     # ------------------------------------------------------------------ parameters
@@ -163,6 +191,12 @@ class _KernelModel(BaseForwardModel):
             value = getattr(self, name)
             if not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+        if self.support_radius is not None and not (
+            np.isscalar(self.support_radius) and self.support_radius > 0
+        ):
+            raise ValueError(
+                f"support_radius must be positive or None, got {self.support_radius!r}"
+            )
         if not 0.0 <= self.crossover <= 1.0:
             raise ValueError(f"crossover must be in [0, 1], got {self.crossover!r}")
         if self.random_state is not None and not isinstance(self.random_state, (int, np.integer)):
@@ -231,7 +265,7 @@ class _KernelModel(BaseForwardModel):
         if getattr(self, "_n_far", 0):
             warnings.warn(
                 f"{self.name}: {self._n_far} predicted step(s) of this {what} had no training "
-                "kernel near the query in the global factor; the object was kept still there",
+                "kernel near the query in any factor; the object was kept still there",
                 RuntimeWarning,
                 stacklevel=stacklevel,
             )
@@ -266,7 +300,12 @@ class _KernelModel(BaseForwardModel):
             )
             for g, f in enumerate(members):
                 rows = slice(g * n, (g + 1) * n)
-                tops[f] = (top.index[rows], top.log_weight[rows], top.count[rows])
+                tops[f] = (
+                    top.index[rows],
+                    top.log_weight[rows],
+                    top.count[rows],
+                    support_weights(top.best_distance[rows], xq.shape[1], self.support_radius),
+                )
         r = max(t[0].shape[1] for t in tops)
         npose = factors[0].frames.shape[1]
         nf = len(factors)
@@ -274,13 +313,15 @@ class _KernelModel(BaseForwardModel):
         counts = np.zeros((n, nf), dtype=np.int64)
         yhat = np.zeros((n, nf, r, npose * dim))
         logw = np.full((n, nf, r), -np.inf)
+        tau = np.zeros((n, nf))
         hinv = np.zeros((nf, npose, dim))
         std = np.zeros((nf, dim))
         for f, (fac, top) in enumerate(zip(factors, tops, strict=True)):
-            index, log_weight, count = top
+            index, log_weight, count, support = top
             rr = index.shape[1]
             frames[:, f] = fac.frames
-            counts[:, f] = np.where(fac.on, count, 0)
+            counts[:, f] = np.where(fac.on & (support > 0), count, 0)
+            tau[:, f] = support
             yhat[:, f, :rr] = fac.kernels.y[np.maximum(index, 0)]
             logw[:, f, :rr] = log_weight
             hinv[f] = inverse_variances(param, fac.kernels.hy) * fac.kernels.y_mask
@@ -289,7 +330,7 @@ class _KernelModel(BaseForwardModel):
                 std[f] = np.concatenate([np.sqrt(h0[:3]), np.full(4, 1.0 / np.sqrt(h0[3]))])
             else:
                 std[f] = np.sqrt(h0)
-        return _StepProblem(frames, counts, yhat, logw, hinv, std)
+        return _StepProblem(frames, counts, yhat, logw, tau, hinv, std)
 
     def _project(self, cand: NDArray[np.float64]) -> NDArray[np.float64]:
         if self.param_.name == "euler":
@@ -310,22 +351,32 @@ class _KernelModel(BaseForwardModel):
                 prob.yhat[idx],
                 prob.logw[idx],
                 prob.hinv,
+                prob.tau[idx],
                 kind,
             )
 
         return objective
 
     def _draw(
-        self, prob: _StepProblem, size: int, rng: np.random.Generator, *, global_only: bool
+        self,
+        prob: _StepProblem,
+        size: int,
+        rng: np.random.Generator,
+        *,
+        proposal: NDArray[np.int64] | None = None,
     ) -> NDArray[np.float64]:
-        """``(n, size, D)`` candidate object motions sampled from the factors (Fig. 8)."""
+        """``(n, size, D)`` candidate object motions sampled from the factors (Fig. 8).
+
+        Each candidate comes from a factor drawn uniformly among the active ones, or from
+        the factor ``proposal[i]`` of query ``i`` if given.
+        """
         param = self.param_
         n = prob.counts.shape[0]
         dim = param.dim
         active = prob.counts > 0
-        if global_only:
+        if proposal is not None:
             active = np.zeros_like(active)
-            active[:, 0] = True
+            active[np.arange(n), proposal] = True
         nact = np.maximum(active.sum(axis=1), 1)
         kth = np.floor(rng.random((n, size)) * nact[:, None]).astype(np.int64)
         cs = np.cumsum(active, axis=1)
@@ -353,35 +404,42 @@ class _KernelModel(BaseForwardModel):
             points=self._points(obj),
         )
         prob = self._problem(self._factors(si, n), n)
-        usable = prob.counts[:, 0] > 0
+        usable = (prob.counts > 0).any(axis=1)
         out = object_pose.copy()
         self._n_far = getattr(self, "_n_far", 0) + int((~usable).sum())
         if not usable.any():
             return out
         if not usable.all():
-            prob = _StepProblem(*(a[usable] for a in prob[:4]), prob.hinv, prob.std)
+            prob = prob.rows(usable)
         objective = self._objective(prob)
         m = int(usable.sum())
         if sample:
-            pool = self._draw(prob, _SAMPLE_POOL * self.population, rng, global_only=True)
+            # proposal: the first active factor (the global one wherever it is on); its
+            # kernels share one bandwidth, so its normaliser cancels in the weights
+            first = np.argmax(prob.counts > 0, axis=1)
+            pool = self._draw(prob, _SAMPLE_POOL * self.population, rng, proposal=first)
             idx = np.arange(m)
             logp = objective(idx, pool)
-            logq = log_product(
-                np.ascontiguousarray(pool),
-                np.ascontiguousarray(prob.frames[:, :1, :1]),
-                np.ascontiguousarray(prob.counts[:, :1]),
-                np.ascontiguousarray(prob.yhat[:, :1, :, : param.dim]),
-                np.ascontiguousarray(prob.logw[:, :1]),
-                np.ascontiguousarray(prob.hinv[:1, :1]),
-                kind_of(param),
-            )
+            logq = np.empty_like(logp)
+            for f in np.unique(first):
+                rows = first == f
+                logq[rows] = log_product(
+                    np.ascontiguousarray(pool[rows]),
+                    np.ascontiguousarray(prob.frames[rows, f : f + 1, :1]),
+                    np.ascontiguousarray(prob.counts[rows, f : f + 1]),
+                    np.ascontiguousarray(prob.yhat[rows, f : f + 1, :, : param.dim]),
+                    np.ascontiguousarray(prob.logw[rows, f : f + 1]),
+                    np.ascontiguousarray(prob.hinv[f : f + 1, :1]),
+                    np.ones((int(rows.sum()), 1)),
+                    kind_of(param),
+                )
             logr = logp - logq
             logr = np.where(np.isfinite(logr), logr, -np.inf)
             gumbel = -np.log(-np.log(rng.random(logr.shape)))
             pick = np.argmax(logr + gumbel, axis=1)
             best = pool[idx, pick]
         else:
-            pop = self._draw(prob, self.population, rng, global_only=False)
+            pop = self._draw(prob, self.population, rng)
             options = {
                 "generations": self.generations,
                 "crossover": self.crossover,
@@ -390,7 +448,7 @@ class _KernelModel(BaseForwardModel):
             if self._optimiser == "numba":
                 fit = objective(np.arange(m), pop)
                 pop, fit, ran = numba_differential_evolution(
-                    pop, fit, prob[:5], kind_of(param), rng, **options
+                    pop, fit, prob.kernel_args, kind_of(param), rng, **options
                 )
             else:
                 de = {"numpy": batch_differential_evolution, "scipy": scipy_differential_evolution}
@@ -422,7 +480,7 @@ class _KernelModel(BaseForwardModel):
 
         Returns:
             ``(n, S)`` log densities over the applicable factors' top-``r`` kernels;
-            ``-inf`` where the global factor has no usable kernel.
+            ``-inf`` where no factor has a usable kernel.
         """
         self._check_fitted()
         obj = self._resolve_object(obj)
@@ -443,7 +501,7 @@ class _KernelModel(BaseForwardModel):
         prob = self._problem(self._factors(si, n), n)
         cand = self.param_.encode(np.asarray(motion, dtype=np.float64).reshape(n, -1, 7))
         out = self._objective(prob)(np.arange(n), cand)
-        return np.where(prob.counts[:, :1] > 0, out, -np.inf)
+        return np.where((prob.counts > 0).any(axis=1, keepdims=True), out, -np.inf)
 
 
 def env_output_mask(param: Parameterisation) -> NDArray[np.float64]:
@@ -488,6 +546,11 @@ class KDEF(_KernelModel):
         n_env_points: ``N`` environment points on the object (GAE).
         agent_distance: the agent expert applies closer than this (metres).
         env_distance: an environment expert applies closer than this to the ground (m).
+        support_radius: a factor's weight in the product falls from 1 to 0 as its nearest
+            kernel goes from ``support_radius / 2`` to ``support_radius`` bandwidths (RMS
+            per input dimension) from the query
+            (:func:`~forward_models.kde.density.support_weights`); ``None``: always 1,
+            as in the paper.
         random_state: default seed of ``predict_rollout`` when it is given none.
     """
 

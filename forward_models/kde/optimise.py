@@ -180,7 +180,7 @@ def scipy_differential_evolution(
 
 @numba.njit(cache=True)
 def _de_numba(
-    pop, fit, frames, counts, yhat, logw, hinv, kind, generations, crossover, atol, seeds
+    pop, fit, frames, counts, yhat, logw, hinv, tau, kind, generations, crossover, atol, seeds
 ):
     """In-place best1bin DE of every query (one compiled call for the batch).
 
@@ -234,7 +234,7 @@ def _de_numba(
                     for e in range(3, 7):
                         trial[e] = sgn * trial[e] / nrm
                 f_new = log_product_one(
-                    trial, i, frames, counts, yhat, logw, hinv, kind, pose, enc, fit[i, c]
+                    trial, i, frames, counts, yhat, logw, hinv, tau, kind, pose, enc, fit[i, c]
                 )
                 if f_new >= fit[i, c]:
                     fit[i, c] = f_new
@@ -261,15 +261,15 @@ def numba_differential_evolution(
     selection, stop at ``std(fitness) <= atol``) but with SciPy's *immediate* updating (a
     better trial replaces its parent at once) and the objective inlined
     (:func:`forward_models.kde.density.log_product_one`). Quaternion trials are
-    renormalised. ``problem`` is ``(frames, counts, yhat, logw, hinv)`` as taken by
+    renormalised. ``problem`` is ``(frames, counts, yhat, logw, hinv, tau)`` as taken by
     :func:`forward_models.kde.density.log_product`; numba's generator is seeded from
     ``rng``, so results are reproducible.
     """
     pop = np.array(population, dtype=np.float64)
     fit = np.array(fitness, dtype=np.float64)
-    frames, counts, yhat, logw, hinv = (np.ascontiguousarray(a) for a in problem)
+    frames, counts, yhat, logw, hinv, tau = (np.ascontiguousarray(a) for a in problem)
     seeds = rng.integers(0, 2**31 - 1, size=len(pop))
     runs = _de_numba(
-        pop, fit, frames, counts, yhat, logw, hinv, kind, generations, crossover, atol, seeds
+        pop, fit, frames, counts, yhat, logw, hinv, tau, kind, generations, crossover, atol, seeds
     )
     return pop, fit, int(runs.max()) if len(runs) else 0

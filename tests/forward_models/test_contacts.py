@@ -65,6 +65,32 @@ def test_agent_frames_by_hand():
     assert not far.agent_on
 
 
+def test_a_finger_inside_the_object_reads_as_contact_plus_motion():
+    # the finger 3 mm inside the box's -x face (a predicted pose lagging the finger)
+    box = objects.get("box")
+    b = _pose([0.0, 0.0, 0.06])
+    depth = 0.003
+    a = _pose([-0.03 - 0.015 + depth, 0.01, 0.07])
+    a1 = compose(a, _pose([0.002, 0, 0]))
+    carried = step_information(box, b, a, a1, info="GA")
+    raw = step_information(box, b, a, a1, info="GA", config=ContactConfig(carry_penetration=False))
+    np.testing.assert_allclose(raw.finger_distance, -depth, atol=1e-12)
+    np.testing.assert_allclose(raw.agent_x[1], [0, 0, depth, 0, 0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(raw.agent_x[0], [0, 0, -0.002, 0, 0, 0, 1], atol=1e-12)
+    # carried: at the surface, and moving 2 + 3 mm into the face this step
+    np.testing.assert_allclose(carried.agent_x[1], [0, 0, 0, 0, 0, 0, 1], atol=1e-12)
+    np.testing.assert_allclose(carried.agent_x[0], [0, 0, -0.005, 0, 0, 0, 1], atol=1e-12)
+    # outside the object nothing changes
+    out = _pose([-0.03 - 0.015 - 0.004, 0.01, 0.07])
+    out1 = compose(out, _pose([0.002, 0, 0]))
+    np.testing.assert_array_equal(
+        step_information(box, b, out, out1, info="GA").agent_x,
+        step_information(
+            box, b, out, out1, info="GA", config=ContactConfig(carry_penetration=False)
+        ).agent_x,
+    )
+
+
 def test_factor_outputs_are_motions_of_attached_frames():
     rng = np.random.default_rng(0)
     b = np.concatenate(

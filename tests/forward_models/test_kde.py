@@ -86,6 +86,7 @@ def test_kernel_distances_match_eqs_17_to_19_by_hand(rotation):
         enc_hat.reshape(1, 1, 1, -1),
         np.zeros((1, 1, 1)),
         inverse_variances(param, h[None])[None],
+        np.ones((1, 1)),
         kind,
     )
     assert value[0, 0] == pytest.approx(-0.5 * by_hand, rel=1e-9)
@@ -114,6 +115,7 @@ def test_compiled_frame_maps_match_pose_algebra(rotation):
         param.encode(y_f).reshape(5, 1, 1, -1),
         np.zeros((5, 1, 1)),
         inverse_variances(param, h)[None],
+        np.ones((5, 1)),
         kind,
     )
     np.testing.assert_allclose(value, 0.0, atol=1e-9)
@@ -195,8 +197,9 @@ def _two_mixture_problem(n=3):
     yhat[:, 1, 0, 0], yhat[:, 1, 1, 0] = 0.4, 3.0  # factor 2: kernels at 0.4 and 3
     logw = np.log(np.full((n, 2, 2), 0.5))
     hinv = np.full((2, 1, dim), 1.0 / 0.01)  # variance 0.01 everywhere
+    tau = np.ones((n, 2))
     # the product is dominated by N(0;.)N(0.4;.): mode at x = 0.2, all else 0
-    return frames, counts, yhat, logw, hinv
+    return frames, counts, yhat, logw, hinv, tau
 
 
 @pytest.mark.parametrize("optimiser", ["numba", "numpy", "scipy"])
@@ -209,8 +212,9 @@ def test_differential_evolution_finds_mode_of_product_of_mixtures(optimiser):
     pop[:, :, 0] += centres
 
     def objective(idx, cand):
+        hinv, tau = prob[4], prob[5]
         return log_product(
-            np.ascontiguousarray(cand), *(a[idx] for a in prob[:4]), prob[4], KIND_EULER
+            np.ascontiguousarray(cand), *(a[idx] for a in prob[:4]), hinv, tau[idx], KIND_EULER
         )
 
     options = {"generations": 300, "crossover": 0.9, "atol": 1e-6}
@@ -282,6 +286,74 @@ def test_straight_sliding_box_is_reproduced(name):
     assert np.all(np.abs(step - 0.002) < 2e-4)
 
 
+def _moved_scene(episode, yaw_deg=90.0, shift=(0.5, 0.3)):
+    """The push's object and finger poses turned about the vertical and shifted (world)."""
+    from scipy.spatial.transform import Rotation
+
+    turn = np.array([*shift, 0.0, *Rotation.from_euler("z", yaw_deg, degrees=True).as_quat()])
+    return tuple(
+        compose(np.broadcast_to(turn, p.shape), p)
+        for p in (episode.object_poses, episode.finger_poses)
+    )
+
+
+def test_contact_experts_carry_a_push_the_global_factor_never_saw():
+    """The miniature of P2: the same push elsewhere on the table and turned 90 degrees.
+
+    The global factor's inputs (the finger's motion in world axes, the object's place on
+    the table) are far from its data: its support weight is 0, so KDEF-G keeps the box
+    still (and warns), while the agent expert, whose frame moves with the box, carries it
+    along the push as in training.
+    """
+    data = _straight_pushes()
+    ep = _straight_pushes(3)[2]
+    obj_poses, finger = _moved_scene(ep)
+    expected = obj_poses
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        still = (
+            forward_models.make("KDEF-Gq")
+            .fit(data)
+            .predict_rollout(obj_poses[0], finger, random_state=0)
+        )
+    assert any("no training kernel" in str(w.message) for w in caught)
+    np.testing.assert_allclose(still, np.broadcast_to(obj_poses[0], still.shape), atol=1e-12)
+    model = forward_models.make("KDEF-GAq").fit(data)
+    out = model.predict_rollout(obj_poses[0], finger, random_state=0)
+    np.testing.assert_allclose(out[:, :3], expected[:, :3], atol=3e-3)
+    travel = np.linalg.norm(expected[-1, :3] - expected[0, :3])
+    # sampling works where only the contact expert is on (its own proposal)
+    samples = model.predict_rollout(obj_poses[0], finger, n_samples=3, random_state=0)
+    assert samples.shape == (3, *finger.shape) and np.all(np.isfinite(samples))
+    moved = np.linalg.norm(samples[:, -1, :2] - obj_poses[0, :2], axis=1)
+    assert np.median(moved) > 0.5 * travel  # kept still (G off) would give 0
+
+
+def test_support_weights_fall_from_one_to_zero():
+    from forward_models.kde.density import support_weights
+
+    x_dim = 10
+    per_dim = np.array([0.0, 1.0, 2.5, 4.0, 9.0])  # squared bandwidths per dimension
+    tau = support_weights(per_dim * x_dim, x_dim, radius=2.0)
+    np.testing.assert_allclose(tau, [1.0, 1.0, 0.5, 0.0, 0.0])
+    np.testing.assert_array_equal(support_weights(np.array([3.0, np.inf]), 5, None), [1.0, 0.0])
+
+
+def test_log_product_tempers_each_factor_by_its_support_weight():
+    frames, counts, yhat, logw, hinv, _ = _two_mixture_problem(1)
+    cand = np.zeros((1, 1, 6))
+    cand[0, 0, 0] = 0.5
+
+    def value(tau):
+        return log_product(cand, frames, counts, yhat, logw, hinv, np.array([tau]), KIND_EULER)
+
+    one = value([1.0, 0.0])[0, 0]
+    two = value([0.0, 1.0])[0, 0]
+    np.testing.assert_allclose(value([1.0, 1.0]), one + two, rtol=1e-12)
+    np.testing.assert_allclose(value([0.5, 0.25]), 0.5 * one + 0.25 * two, rtol=1e-12)
+    assert value([0.0, 0.0])[0, 0] == 0.0
+
+
 # ------------------------------------------------------------------------ rollouts
 def _query(dataset, n=2):
     eps = dataset[:n]
@@ -313,7 +385,9 @@ def test_models_without_contact_information_transfer_on_global_information(box_p
 
 
 def test_far_query_keeps_still_and_warns_once_with_count(box_pushes):
-    model = forward_models.make("KDEF-GAEq").fit(box_pushes)
+    # global information only: ten metres away nothing is near (contact experts would
+    # still apply there, see test_contact_experts_carry_a_push_the_global_factor_never_saw)
+    model = forward_models.make("KDEF-Gq").fit(box_pushes)
     pose0, finger = _query(box_pushes, 1)
     far0 = pose0[0].copy()
     far_finger = finger[0].copy()
@@ -431,15 +505,20 @@ def test_p1_box_realistic_kdef_ga(tmp_path_factory):
 
 @pytest.mark.slow
 def test_p2_lflap_action_transfer_ordering(tmp_path_factory):
-    """P2: 300 front pushes for training, 50 back pushes for testing, in simulation."""
+    """P2: 300 pushes from the base side for training, 50 from the other side for testing.
+
+    The paper's direction (§6, Fig. 6): in training the flap "could rotate on its corner"
+    (``push_side="back"``: from +x, over its base, onto the inner face of the upright flap); the test
+    pushes the outer face, where the base on the table constrains the motion.
+    """
     from push_envs.data import collect
 
     root = tmp_path_factory.mktemp("p2")
     train = collect(
-        "PushLFlap-v0", 300, 202, workers=2, progress=False, path=root / "f.h5", push_side="front"
+        "PushLFlap-v0", 300, 202, workers=2, progress=False, path=root / "b.h5", push_side="back"
     )
     test = collect(
-        "PushLFlap-v0", 50, 303, workers=2, progress=False, path=root / "b.h5", push_side="back"
+        "PushLFlap-v0", 50, 303, workers=2, progress=False, path=root / "f.h5", push_side="front"
     )
     scores = {
         n: _score(forward_models.make(n).fit(train), test)
@@ -447,6 +526,8 @@ def test_p2_lflap_action_transfer_ordering(tmp_path_factory):
     }
     norms = {n: r.norm for n, r in scores.items()}
     assert all(np.isfinite(v) for v in norms.values())
-    # the paper's H2 finding and the issue's figure; not reached yet: fails until it is
+    # the paper's H2 finding and the issue's figure (measured 0.698 < 0.719 < 1.002)
     assert norms["KDEF-GAEq"] < norms["KDEF-GAq"] < norms["KDEF-Gq"], norms
-    assert scores["KDEF-GAEq"].penetration_fraction <= 0.05
+    assert scores["KDEF-GAEq"].penetration_fraction <= 0.05, scores["KDEF-GAEq"]
+    # without the environment experts the flap goes into the table (paper Fig. 15)
+    assert scores["KDEF-GAq"].table_penetration_fraction > 0.05, scores["KDEF-GAq"]
