@@ -497,7 +497,9 @@ def test_p1_box_realistic_kdef_ga(tmp_path_factory):
     train, test = data.split(400)
     kdef = _score(forward_models.make("KDEF-GAq").fit(train), test).norm
     stationary = _score(forward_models.make("Stationary").fit(train), test).norm
-    # the figure; not reached yet (measured 0.32-0.34): this case fails until it is
+    # the figure; not reached (measured 0.46 at seed 2024): this case fails. The
+    # world's own physics from a predictor's information scores 0.163 on the same set-up
+    # (evaluation.oracle, tests/evaluation/test_oracle.py), so 0.10 may not be reachable
     assert kdef <= 0.10 and kdef < stationary / 2, (
         f"KDEF-GAq {kdef:.3f}, Stationary {stationary:.3f}"
     )
