@@ -66,7 +66,11 @@ _CACHE: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def training_transitions(
-    dataset: PushDataset, *, info: str = "GAE", config: ContactConfig | None = None
+    dataset: PushDataset,
+    *,
+    info: str = "GAE",
+    config: ContactConfig | None = None,
+    smoothing: int | None = None,
 ) -> Transitions:
     """All transitions after first contact, with their G/A/E information (cached).
 
@@ -74,12 +78,19 @@ def training_transitions(
         dataset: the pushes (observed object poses are what is learned from).
         info: ``"G"``, ``"GA"`` or ``"GAE"``.
         config: contact parameters.
+        smoothing: a Savitzky-Golay window (frames) applied to the observed object poses
+            first (:func:`forward_models.smoothing.smooth_poses`), or ``None``.
     """
     config = config or ContactConfig()
-    key = (info, config)
+    key = (info, config, smoothing)
     per_dataset = _CACHE.setdefault(dataset, {})
     if key in per_dataset:
         return per_dataset[key]
+    source = dataset
+    if smoothing is not None:
+        from forward_models.smoothing import smooth_dataset
+
+        dataset = smooth_dataset(dataset, smoothing)
     objects = dataset.objects
     chunks = []
     for oi, obj in enumerate(objects):
@@ -127,5 +138,5 @@ def training_transitions(
     result = Transitions(
         cat(0), cat(1), cat(2), cat(3), cat(4), cat(5), cat(6), si, cat(8), cat(9), cat(10)
     )
-    per_dataset[key] = result
+    _CACHE.setdefault(source, {})[key] = result
     return result

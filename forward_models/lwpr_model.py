@@ -72,6 +72,7 @@ from forward_models.lwpr import LWPR
 from forward_models.parameterisation import EULER
 from forward_models.poses import compose
 from forward_models.registry import register
+from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 
@@ -126,6 +127,11 @@ class LWPRModel(BaseForwardModel):
         epochs: passes over the training transitions.
         n_env_points: number N of environment contact points (``GAE`` only).
         select_fraction: share of pushes held out when ``init_D="select"``.
+        smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
+            ``"auto"`` (smooth only data with tracking noise) or ``None`` (the default:
+            a least-squares regressor averages zero-mean label noise out by itself;
+            measured on P1 realistic box, LWPR-G 0.401 unsmoothed, 0.426 with "auto");
+            see :mod:`forward_models.smoothing`.
         random_state: seed of the presentation order (and of the selection split); the
             default 0 makes ``fit`` reproducible, ``None`` draws fresh entropy.
         lwpr_kwargs: further :class:`~forward_models.lwpr.LWPR` arguments (``penalty``,
@@ -133,7 +139,8 @@ class LWPRModel(BaseForwardModel):
             ``norm_in`` or ``norm_out``, which this class sets.
 
     Fitted attributes: ``lwpr_`` (the regressor), ``init_D_`` (the value used),
-    ``n_transitions_`` (training transitions per epoch).
+    ``n_transitions_`` (training transitions per epoch), ``smoothing_window_`` (``None``:
+    learned as recorded).
     """
 
     def __init__(
@@ -145,6 +152,7 @@ class LWPRModel(BaseForwardModel):
         epochs: int = 5,
         n_env_points: int = 8,
         select_fraction: float = 0.2,
+        smoothing: int | str | None = None,
         random_state: int | None = 0,
         lwpr_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -154,6 +162,7 @@ class LWPRModel(BaseForwardModel):
         self.epochs = epochs
         self.n_env_points = n_env_points
         self.select_fraction = select_fraction
+        self.smoothing = smoothing
         self.random_state = random_state
         self.lwpr_kwargs = lwpr_kwargs
 
@@ -211,7 +220,10 @@ class LWPRModel(BaseForwardModel):
         init_D = self.init_D
         if init_D == "select":
             init_D = self._select(dataset)
-        tr = training_transitions(dataset, info=self.info, config=self._config)
+        self.smoothing_window_ = resolve_window(self.smoothing, dataset)
+        tr = training_transitions(
+            dataset, info=self.info, config=self._config, smoothing=self.smoothing_window_
+        )
         X = lwpr_inputs(tr.info, self.info)
         Y = EULER.encode(tr.global_y)
         # LWPR must never see NaN (a degenerate contact frame would give one): drop such rows
@@ -306,12 +318,14 @@ class LWPRModel(BaseForwardModel):
             **self.lwpr_.to_arrays(prefix="lwpr."),
             "init_D": np.array(self.init_D_),
             "n_transitions": np.array(self.n_transitions_, dtype=np.int64),
+            "smoothing_window": np.array(self.smoothing_window_ or 0, dtype=np.int64),
         }
 
     def _set_state(self, arrays: dict[str, NDArray]) -> None:
         self.lwpr_ = LWPR.from_arrays(arrays, prefix="lwpr.")
         self.init_D_ = float(arrays["init_D"])
         self.n_transitions_ = int(arrays["n_transitions"])
+        self.smoothing_window_ = int(arrays.get("smoothing_window", 0)) or None
         self._points_for = None
 
 

@@ -45,6 +45,12 @@ Design choices where the paper is silent (each measured, see the issue-5 report)
   :mod:`forward_models.contacts` (without it 0.864 and 1.150); P1 box (400/50) KDEF-Gq is
   unchanged (0.358 realistic, 0.190 ideal), KDEF-GAq 0.218 -> 0.243 ideal, 0.509 -> 0.460
   realistic;
+- noisy training poses (``smoothing="auto"``, :mod:`forward_models.smoothing`): with a
+  tracker's per-frame noise the one-step labels are mostly noise, and the arg-max of a
+  narrow-kernel density follows single noisy kernels (measured one-step translation
+  error 4.3 mm against 1.05 mm of true motion per step, realistic box); the training
+  poses are smoothed when the resting frames show noise. P1 realistic box: KDEF-Gq
+  0.358 -> 0.322, KDEF-GAq 0.460 -> 0.395; ideal data are learned as recorded;
 - far queries: a kernel farther than 6 bandwidths per input dimension on average has
   weight zero; a factor left without kernels is dropped, and with no factor left the
   object keeps still for that step (counted, one ``RuntimeWarning`` per rollout);
@@ -95,6 +101,7 @@ from forward_models.parameterisation import (
 )
 from forward_models.poses import compose
 from forward_models.registry import register
+from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 
@@ -157,6 +164,7 @@ class _KernelModel(BaseForwardModel):
         agent_distance: float = 0.02,
         env_distance: float = 0.01,
         support_radius: float | None = 2.0,
+        smoothing: int | str | None = "auto",
         random_state: int | None = None,
     ) -> None:
         self.info = info
@@ -170,6 +178,7 @@ class _KernelModel(BaseForwardModel):
         self.agent_distance = agent_distance
         self.env_distance = env_distance
         self.support_radius = support_radius
+        self.smoothing = smoothing
         self.random_state = random_state
 
     # ------------------------------------------------------------------ parameters
@@ -217,7 +226,10 @@ class _KernelModel(BaseForwardModel):
     # ------------------------------------------------------------------ fitting
     def _fit(self, dataset: PushDataset) -> None:
         self._validate()
-        tr = training_transitions(dataset, info=self.info, config=self._config())
+        self.smoothing_window_ = resolve_window(self.smoothing, dataset)
+        tr = training_transitions(
+            dataset, info=self.info, config=self._config(), smoothing=self.smoothing_window_
+        )
         self._build(tr)
         self._points_cache: dict[int, tuple[ObjectSpec, NDArray]] = {}
 
@@ -228,12 +240,14 @@ class _KernelModel(BaseForwardModel):
         raise NotImplementedError
 
     def _get_state(self) -> dict[str, NDArray]:
-        out: dict[str, NDArray] = {}
+        out: dict[str, NDArray] = {"smoothing_window": np.array(self.smoothing_window_ or 0)}
         for key, ks in self._kernel_sets().items():
             out.update(ks.arrays(f"{key}_"))
         return out
 
     def _set_state(self, arrays: dict[str, NDArray]) -> None:
+        arrays = dict(arrays)
+        self.smoothing_window_ = int(arrays.pop("smoothing_window", 0)) or None
         keys = {k.split("_")[0] for k in arrays}
         self._restore({k: KernelSet.from_arrays(self.param_, arrays, f"{k}_") for k in keys})
         self._points_cache = {}
@@ -546,6 +560,9 @@ class KDEF(_KernelModel):
         n_env_points: ``N`` environment points on the object (GAE).
         agent_distance: the agent expert applies closer than this (metres).
         env_distance: an environment expert applies closer than this to the ground (m).
+        smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
+            ``"auto"`` (smooth only data with tracking noise) or ``None``; see
+            :mod:`forward_models.smoothing`. The fitted ``smoothing_window_`` says which.
         support_radius: a factor's weight in the product falls from 1 to 0 as its nearest
             kernel goes from ``support_radius / 2`` to ``support_radius`` bandwidths (RMS
             per input dimension) from the query
