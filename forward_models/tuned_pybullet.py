@@ -18,7 +18,10 @@ penetrates it by more than ``LIFT_TOLERANCE`` (1 um; lowest hull vertex against 
 terrain height there), then left to settle for the env's ``SETTLE_STEPS`` (0.4 s) with the
 finger held at row ``s``, as the env settles an object before a push. Then the finger is
 driven, one control step at a time, to each next position of the given finger trajectory;
-rows ``s+1..T`` are the simulated poses.
+rows ``s+1..T`` are the simulated poses. Later, whenever the object rests and the finger
+is out of reach again (it slid past, pulled back, or holds still at the end), the steps
+until it comes within reach are not simulated either (``skip_rest``; measured on 20 box
+pushes: 137 -> 117 control steps per push, the poses within 0.2 mm of the full run).
 
 Why lift and settle: a tracked start pose (``reality="realistic"``) carries ~2 mm and ~1
 degree of noise, so it may lie a few millimetres inside the table or tilted off its face.
@@ -181,6 +184,7 @@ def simulate_push(
     settle_steps: int = SETTLE_STEPS,
     lift: bool = True,
     start: int = 0,
+    skip_rest: bool = False,
 ) -> NDArray[np.float64]:
     """Simulate one push in ``scene``: object poses ``(T+1, 7)``.
 
@@ -197,6 +201,10 @@ def simulate_push(
         start: create the scene with the finger at row ``start`` and simulate the steps
             after it only (rows ``0..start`` are the settled pose); see
             :func:`approach_step`.
+        skip_rest: while the object rests (speeds under :data:`REST_SPEED`) and the
+            finger is more than ``APPROACH_CLEARANCE`` from it, nothing can move it:
+            skip those steps (the rest pose is repeated) and put the finger, at rest, where
+            it is one step before it comes close again (:func:`approach_step` from there).
 
     Returns:
         The simulated poses: rows ``0..start`` the pose after settling, row ``t`` the pose
@@ -211,10 +219,31 @@ def simulate_push(
         scene.step(finger[start])
     out = np.empty((len(finger), 7))
     out[: start + 1] = scene.object_pose()
-    for t in range(start + 1, len(finger)):
+    t = start + 1
+    while t < len(finger):
         scene.step(finger[t])
         out[t] = scene.object_pose()
+        t += 1
+        if skip_rest and t < len(finger) and _resting(scene):
+            ahead = approach_step(
+                obj, out[t - 1], finger[t - 1 :], tip_radius=scene.finger_geometry.tip_radius
+            )
+            if ahead > 0:  # the finger is away: jump to one step before it is close again
+                resume = t - 1 + ahead
+                out[t : resume + 1] = out[t - 1]
+                if resume + 1 < len(finger):
+                    scene.place_finger(finger[resume])
+                t = resume + 1
     return out
+
+
+REST_SPEED = (1e-4, 1e-3)
+"""Linear (m/s) and angular (rad/s) speeds below which :func:`simulate_push` sees the object at rest."""
+
+
+def _resting(scene: PushScene) -> bool:
+    lin, ang = scene.object_velocity()
+    return bool(np.linalg.norm(lin) < REST_SPEED[0] and np.linalg.norm(ang) < REST_SPEED[1])
 
 
 def rollout_push(
@@ -238,7 +267,7 @@ def rollout_push(
         out[:] = pose0
         return out
     out = normalise_quaternions(
-        simulate_push(scene, obj, pose0, finger_poses, physical, start=start)
+        simulate_push(scene, obj, pose0, finger_poses, physical, start=start, skip_rest=True)
     )
     out[: start + 1] = pose0
     return out

@@ -341,6 +341,19 @@ class PushScene:
         )
         return np.array([*pos, *orn])
 
+    def object_velocity(self) -> tuple[np.ndarray, np.ndarray]:
+        """Linear (m/s) and angular (rad/s) velocity ``(3,)`` each of the object, frame O."""
+        lin, ang = pybullet.getBaseVelocity(self.object_id, physicsClientId=self._cid)
+        return np.asarray(lin), np.asarray(ang)
+
+    def place_finger(self, position: npt.ArrayLike) -> None:
+        """Put the finger at rest at ``position`` ``(3,)`` (a reset: use it only out of contact)."""
+        target = np.asarray(position, dtype=np.float64)
+        for joint in range(3):
+            self.client.resetJointState(self.finger_id, joint, float(target[joint]), 0.0)
+        self.finger_target = target.copy()
+        self._drive(np.zeros(3))
+
     def finger_pose(self) -> np.ndarray:
         """Pose ``(7,)`` of the finger frame A (tip centre) in frame O (axes fixed)."""
         return np.concatenate([self._finger_position(), _UPRIGHT])

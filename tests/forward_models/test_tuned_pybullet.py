@@ -109,6 +109,35 @@ def test_rollout_from_recorded_inputs_is_close_to_the_truth(box_pushes):
     assert result.penetration_fraction == 0.0
 
 
+def test_resting_object_is_not_simulated_while_the_finger_is_away(monkeypatch):
+    """A finger that pushes, pulls back out of reach, waits, and pushes again."""
+    scene = tp._process_scene(Terrain("flat"), 20)
+    pose0 = BOX.rest_pose()
+    x_face = -BOX.half_extents[0] - 0.015
+    x = np.r_[
+        np.linspace(x_face - 0.01, x_face + 0.02, 16),  # approach and push 2 cm
+        np.linspace(x_face + 0.02, x_face - 0.05, 10),  # back off 7 cm
+        np.full(30, x_face - 0.05),  # wait
+        np.linspace(x_face - 0.05, x_face + 0.03, 24),  # come back and push again
+    ]
+    finger = np.tile([0.0, 0.0, 0.03, 0, 0, 0, 1.0], (len(x), 1))
+    finger[:, 0] = x
+    calls = {"n": 0}
+    step = scene.step
+
+    def counted(target):
+        calls["n"] += 1
+        step(target)
+
+    monkeypatch.setattr(scene, "step", counted)
+    full = simulate_push(scene, BOX, pose0, finger, TRUE_PHYSICS)
+    n_full, calls["n"] = calls["n"], 0
+    skipped = simulate_push(scene, BOX, pose0, finger, TRUE_PHYSICS, skip_rest=True)
+    assert calls["n"] < n_full - 20  # most of the wait (and the retreat) is not simulated
+    assert np.abs(skipped - full)[:, :3].max() < 1e-3
+    assert np.linalg.norm(full[-1, :2] - full[30, :2]) > 0.01  # the second push moved it
+
+
 def test_simulation_starts_just_before_the_finger_arrives(box_pushes):
     scene = tp._process_scene(Terrain("flat"), 20)
     for ep in box_pushes[:3]:
