@@ -402,7 +402,8 @@ def support_weights(
     """Support weights ``tau`` ``(n,)`` in ``[0, 1]`` of a factor's queries.
 
     ``delta = best_distance / x_dim`` is the nearest kernel's squared distance per input
-    dimension, in bandwidths (about 0.05 inside the training data, measured). A factor is
+    dimension, in bandwidths (about 0.05 inside the training data, measured; the caller
+    passes distances in the bandwidths of ``theta = 1``). A factor is
     trusted fully while ``delta <= (radius / 2)^2``, not at all beyond ``radius^2``, and
     linearly in between; its log density is multiplied by ``tau``. Without this, the
     ``r`` nearest kernels of a query far from the data (a novel action) give as sharp a

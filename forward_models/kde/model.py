@@ -14,9 +14,10 @@ One step (Fig. 8), batched over the ``n`` queries of a rollout step:
    :mod:`forward_models.kde.density`) and its support weight ``tau_f`` (below); a factor
    with ``tau_f = 0`` or no usable kernel is dropped, and where no factor is left the
    object is predicted not to move (counted; one warning per rollout);
-2. ``population`` candidates: a factor uniformly among the applicable ones, a kernel by
-   weight, ``y_f`` from that kernel's output Gaussian (in the factor's frame), mapped to
-   the object motion ``y_G = F y_f F^{-1}``;
+2. ``population`` candidates: a factor among the applicable ones in proportion to its
+   support weight (uniformly, as Fig. 8, where all are trusted), a kernel by weight,
+   ``y_f`` from that kernel's output Gaussian (in the factor's frame), mapped to the
+   object motion ``y_G = F y_f F^{-1}``;
 3. differential evolution maximises ``sum_f tau_f log p_f(F^{-1} y_G F)`` (the log of
    eq. 9, each expert tempered by its support; only applicable experts) over all queries
    at once; the objective is the numba kernel
@@ -37,14 +38,30 @@ Design choices where the paper is silent (each measured, see the issue-5 report)
   insisted on its own motions and the product settled between it and the agent expert.
   Each factor's log density is now multiplied by ``tau_f`` in ``[0, 1]``, 1 while its
   nearest kernel is within ``support_radius / 2`` bandwidths (RMS per input dimension;
-  inside the data it is ~0.2) and 0 beyond ``support_radius``
+  inside the data it is ~0.2; bandwidths of ``theta = 1``) and 0 beyond ``support_radius``
   (:func:`~forward_models.kde.density.support_weights`). Measured on P2 (L-flap, 300
   pushes from the base side, 50 from the other, ideal): KDEF-G 0.997 -> 1.002 (its
-  factor switches off: the box is predicted still, the paper's finding), KDEF-GA 0.963 ->
+  factor switches off: the flap is predicted still, the paper's finding), KDEF-GA 0.963 ->
   0.719, KDEF-GAE 0.981 -> 0.698, with the penetration reading of
   :mod:`forward_models.contacts` (without it 0.864 and 1.150); P1 box (400/50) KDEF-Gq is
   unchanged (0.358 realistic, 0.190 ideal), KDEF-GAq 0.218 -> 0.243 ideal, 0.509 -> 0.460
   realistic;
+- contact experts as a complement (``contact_weighting="complement"``): inside the
+  global expert's data the contact experts, learned from the same pushes with less
+  information (the agent expert is pooled over all faces), repeat part of what it knows
+  and pull the product off it (the product of experts assumes independent evidence).
+  Their weights are therefore ``tau_A (1 - tau_G)``, ``tau_E (1 - tau_G)``: they carry
+  the prediction where the global expert cannot (P2) and leave it alone where it can
+  (P1), as the paper found contact information neither helps nor hurts in P1. Measured
+  (P1 box 400/50, theta 0.5; P2 as above, theta 1), product -> complement (with the
+  population drawn from the factors in proportion to their weights): P1 realistic
+  KDEF-GAq 0.395 -> 0.323, KDEF-GAEq 0.315; P1 ideal KDEF-GAq 0.243 -> 0.193, KDEF-GAEq
+  0.243 -> 0.192 (KDEF-Gq 0.322 and 0.190); P2 KDEF-GAq 0.719 -> 0.716, KDEF-GAEq 0.698
+  -> 0.689 (penetration 2.0% -> 1.7%). The support is measured in the bandwidths of
+  ``theta = 1``, so the bandwidth scale sharpens the densities without shrinking the
+  region an expert is trusted in. P1 prefers narrow kernels (theta 0.25: KDEF-GAEq
+  0.292, theta 1: 0.327), P2 wide ones (theta 0.25: KDEF-GAq 0.689, KDEF-GAEq 0.739, whose
+  penetration is 2% against 40%; theta 1: 0.716, 0.689): the default stays 1;
 - noisy training poses (``smoothing="auto"``, :mod:`forward_models.smoothing`): with a
   tracker's per-frame noise the one-step labels are mostly noise, and the arg-max of a
   narrow-kernel density follows single noisy kernels (measured one-step translation
@@ -105,9 +122,10 @@ from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 
-__all__ = ["KDE", "KDEF", "BandwidthSelection", "select_bandwidth_scale"]
+__all__ = ["CONTACT_WEIGHTINGS", "KDE", "KDEF", "BandwidthSelection", "select_bandwidth_scale"]
 
 _IDENTITY = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+CONTACT_WEIGHTINGS = ("complement", "product")
 _SAMPLE_POOL = 4  # proposals per population member when sampling
 
 
@@ -164,6 +182,7 @@ class _KernelModel(BaseForwardModel):
         agent_distance: float = 0.02,
         env_distance: float = 0.01,
         support_radius: float | None = 2.0,
+        contact_weighting: str = "complement",
         smoothing: int | str | None = "auto",
         random_state: int | None = None,
     ) -> None:
@@ -178,6 +197,7 @@ class _KernelModel(BaseForwardModel):
         self.agent_distance = agent_distance
         self.env_distance = env_distance
         self.support_radius = support_radius
+        self.contact_weighting = contact_weighting
         self.smoothing = smoothing
         self.random_state = random_state
 
@@ -205,6 +225,11 @@ class _KernelModel(BaseForwardModel):
         ):
             raise ValueError(
                 f"support_radius must be positive or None, got {self.support_radius!r}"
+            )
+        if self.contact_weighting not in CONTACT_WEIGHTINGS:
+            raise ValueError(
+                f"contact_weighting must be one of {list(CONTACT_WEIGHTINGS)}, "
+                f"got {self.contact_weighting!r}"
             )
         if not 0.0 <= self.crossover <= 1.0:
             raise ValueError(f"crossover must be in [0, 1], got {self.crossover!r}")
@@ -318,7 +343,11 @@ class _KernelModel(BaseForwardModel):
                     top.index[rows],
                     top.log_weight[rows],
                     top.count[rows],
-                    support_weights(top.best_distance[rows], xq.shape[1], self.support_radius),
+                    support_weights(
+                        top.best_distance[rows] * self.bandwidth_scale**2,
+                        xq.shape[1],
+                        self.support_radius,
+                    ),
                 )
         r = max(t[0].shape[1] for t in tops)
         npose = factors[0].frames.shape[1]
@@ -344,6 +373,10 @@ class _KernelModel(BaseForwardModel):
                 std[f] = np.concatenate([np.sqrt(h0[:3]), np.full(4, 1.0 / np.sqrt(h0[3]))])
             else:
                 std[f] = np.sqrt(h0)
+        if self.contact_weighting == "complement" and nf > 1:
+            # contact experts speak where the global expert cannot (see the module notes)
+            tau[:, 1:] *= 1.0 - tau[:, :1]
+            counts = np.where(tau > 0, counts, 0)
         return _StepProblem(frames, counts, yhat, logw, tau, hinv, std)
 
     def _project(self, cand: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -381,20 +414,20 @@ class _KernelModel(BaseForwardModel):
     ) -> NDArray[np.float64]:
         """``(n, size, D)`` candidate object motions sampled from the factors (Fig. 8).
 
-        Each candidate comes from a factor drawn uniformly among the active ones, or from
-        the factor ``proposal[i]`` of query ``i`` if given.
+        Each candidate comes from a factor drawn among the active ones in proportion to
+        their support weights (Fig. 8 draws uniformly: all weights 1), or from the factor
+        ``proposal[i]`` of query ``i`` if given.
         """
         param = self.param_
         n = prob.counts.shape[0]
         dim = param.dim
-        active = prob.counts > 0
+        share = np.where(prob.counts > 0, prob.tau, 0.0)
         if proposal is not None:
-            active = np.zeros_like(active)
-            active[np.arange(n), proposal] = True
-        nact = np.maximum(active.sum(axis=1), 1)
-        kth = np.floor(rng.random((n, size)) * nact[:, None]).astype(np.int64)
-        cs = np.cumsum(active, axis=1)
-        f = np.argmax(cs[:, None, :] > kth[..., None], axis=2)  # (n, size)
+            share = np.zeros_like(share)
+            share[np.arange(n), proposal] = 1.0
+        cs = np.cumsum(share, axis=1)
+        u = rng.random((n, size)) * cs[:, -1:]
+        f = np.minimum(np.sum(cs[:, None, :] <= u[..., None], axis=2), share.shape[1] - 1)
         ii = np.arange(n)[:, None]
         lw = prob.logw[ii, f]  # (n, size, r)
         gumbel = -np.log(-np.log(rng.random(lw.shape)))
@@ -563,6 +596,10 @@ class KDEF(_KernelModel):
         smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
             ``"auto"`` (smooth only data with tracking noise) or ``None``; see
             :mod:`forward_models.smoothing`. The fitted ``smoothing_window_`` says which.
+        contact_weighting: ``"complement"``: the contact experts' support weights are
+            multiplied by ``1 - tau_G``, so they decide where the global expert has no
+            data and stay out where it has; ``"product"``: every expert with its own
+            support weight (the paper's product, tempered).
         support_radius: a factor's weight in the product falls from 1 to 0 as its nearest
             kernel goes from ``support_radius / 2`` to ``support_radius`` bandwidths (RMS
             per input dimension) from the query

@@ -123,7 +123,13 @@ def test_compiled_frame_maps_match_pose_algebra(rotation):
 
 # ------------------------------------------------------------------------ density vs brute force
 def _brute_force_log_density(model, obj, b, a, a1, motion):
-    """Slow twin of ``log_density``: every kernel of every factor, eq. 9/15 written out."""
+    """Slow twin of ``log_density``: every kernel of every factor, eq. 9/15 written out.
+
+    Each factor's log density is weighted by its support weight, from the nearest of all
+    its kernels: ``(radius^2 - delta) / (radius^2 - radius^2 / 4)`` clipped to ``[0, 1]``,
+    ``delta`` the squared distance per input dimension; contact experts' weights are
+    multiplied by ``1 - tau_G`` under ``contact_weighting="complement"``.
+    """
     from forward_models.contacts import step_information
 
     param = model.param_
@@ -131,7 +137,8 @@ def _brute_force_log_density(model, obj, b, a, a1, motion):
         obj, b, a, a1, info=model.info, config=model._config(), points=model._points(obj)
     )
     out = np.zeros(motion.shape[:2])
-    for fac in model._factors(si, len(b)):
+    tau_global = np.ones(len(b))
+    for f, fac in enumerate(model._factors(si, len(b))):
         ks = fac.kernels
         px = ks.hx.shape[0]
         for i in range(len(b)):
@@ -146,6 +153,13 @@ def _brute_force_log_density(model, obj, b, a, a1, motion):
                 )
                 for p in range(px)
             )
+            r = model.support_radius
+            delta = dx.min() / len(xq)
+            tau = 1.0 if r is None else float(np.clip((r**2 - delta) / (0.75 * r**2), 0, 1))
+            if f == 0:
+                tau_global[i] = tau
+            elif model.contact_weighting == "complement":
+                tau *= 1.0 - tau_global[i]
             logw = -0.5 * dx
             logw -= np.logaddexp.reduce(logw)
             hy = ks.hy.copy()  # components the factor ignores: infinite bandwidth
@@ -164,14 +178,26 @@ def _brute_force_log_density(model, obj, b, a, a1, motion):
                     )
                     for p in range(len(y_f))
                 )
-                out[i, c] += np.logaddexp.reduce(logw - 0.5 * dy)
+                out[i, c] += tau * np.logaddexp.reduce(logw - 0.5 * dy)
     return out
 
 
-@pytest.mark.parametrize("name", ["KDEF-GAEq", "KDEF-GAEv", "KDEF-GAe", "KDE-GAEq"])
-def test_tiny_model_density_equals_brute_force_sum(name, box_pushes):
+@pytest.mark.parametrize(
+    ("name", "weighting"),
+    [
+        ("KDEF-GAEq", "complement"),
+        ("KDEF-GAEq", "product"),
+        ("KDEF-GAEv", "product"),
+        ("KDEF-GAe", "product"),
+        ("KDE-GAEq", "complement"),
+    ],
+)
+def test_tiny_model_density_equals_brute_force_sum(name, weighting, box_pushes):
     tiny = PushDataset(box_pushes.episodes[:1])
-    model = forward_models.make(name, n_kernels=100_000).fit(tiny)
+    # a small support radius: some factors of these queries are partly or not trusted
+    model = forward_models.make(
+        name, n_kernels=100_000, support_radius=0.6, contact_weighting=weighting
+    ).fit(tiny)
     model._log_weight_floor = -np.inf  # keep every kernel: the exact sum
     ep = tiny[0]
     t = np.arange(ep.first_contact + 2, ep.n_steps, 25)
@@ -184,6 +210,7 @@ def test_tiny_model_density_equals_brute_force_sum(name, box_pushes):
     fast = model.log_density(b, a, a1, motion)
     slow = _brute_force_log_density(model, ep.obj, b, a, a1, motion)
     np.testing.assert_allclose(fast, slow, rtol=1e-7, atol=1e-7)
+    assert np.all(np.isfinite(fast))
 
 
 # ------------------------------------------------------------------------ optimiser
@@ -327,6 +354,30 @@ def test_contact_experts_carry_a_push_the_global_factor_never_saw():
     assert samples.shape == (3, *finger.shape) and np.all(np.isfinite(samples))
     moved = np.linalg.norm(samples[:, -1, :2] - obj_poses[0, :2], axis=1)
     assert np.median(moved) > 0.5 * travel  # kept still (G off) would give 0
+
+
+def test_contact_experts_stay_out_where_the_global_expert_has_data(box_pushes):
+    """``contact_weighting="complement"``: inside G's support, KDEF-GA is KDEF-G.
+
+    Along this training push the global expert is fully trusted (``tau_G = 1``) until the
+    last steps, where its support dips (0.997) and the agent expert gets a share.
+    """
+    data = _straight_pushes()
+    ep = _straight_pushes(3)[2]
+    args = (ep.object_poses[0], ep.finger_poses)
+    alone = forward_models.make("KDEF-Gq").fit(data).predict_rollout(*args, random_state=3)
+
+    def first_difference(weighting):
+        model = forward_models.make("KDEF-GAq", contact_weighting=weighting).fit(data)
+        gap = np.abs(model.predict_rollout(*args, random_state=3) - alone).max(axis=1)
+        return int(np.argmax(gap > 0)) if gap.max() > 0 else len(gap), gap.max()
+
+    step, worst = first_difference("complement")
+    assert step > 40 and worst < 5e-4  # identical through contact and most of the push
+    step, _ = first_difference("product")
+    assert step <= ep.first_contact + 2  # the paper's product: the agent expert joins in
+    with pytest.raises(ValueError, match="contact_weighting"):
+        forward_models.make("KDEF-GAq", contact_weighting="sum").fit(box_pushes)
 
 
 def test_support_weights_fall_from_one_to_zero():
@@ -528,7 +579,7 @@ def test_p2_lflap_action_transfer_ordering(tmp_path_factory):
     }
     norms = {n: r.norm for n, r in scores.items()}
     assert all(np.isfinite(v) for v in norms.values())
-    # the paper's H2 finding and the issue's figure (measured 0.698 < 0.719 < 1.002)
+    # the paper's H2 finding and the issue's figure (measured 0.689 < 0.716 < 1.002)
     assert norms["KDEF-GAEq"] < norms["KDEF-GAq"] < norms["KDEF-Gq"], norms
     assert scores["KDEF-GAEq"].penetration_fraction <= 0.05, scores["KDEF-GAEq"]
     # without the environment experts the flap goes into the table (paper Fig. 15)
