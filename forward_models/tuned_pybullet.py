@@ -21,7 +21,10 @@ driven, one control step at a time, to each next position of the given finger tr
 rows ``s+1..T`` are the simulated poses. Later, whenever the object rests and the finger
 is out of reach again (it slid past, pulled back, or holds still at the end), the steps
 until it comes within reach are not simulated either (``skip_rest``; measured on 20 box
-pushes: 137 -> 117 control steps per push, the poses within 0.2 mm of the full run).
+pushes: 137 -> 117 control steps per push, the poses within 0.2 mm of the full run, and
+on 60 ideal box pushes the same error against the truth, 0.0129). Ending the settling as
+soon as the object rests would save 7 more steps but changed the outcome of toppling
+pushes (0.0151 against the truth): it is not done.
 
 Why lift and settle: a tracked start pose (``reality="realistic"``) carries ~2 mm and ~1
 degree of noise, so it may lie a few millimetres inside the table or tilted off its face.

@@ -3,10 +3,12 @@
 KDEF-GAEq is fitted on ``n_pushes`` x 150-step polyflap pushes (``recorded`` simulated
 pushes repeated, as :func:`forward_models.bench.bench_features` does), about 100k kernels
 per factor at 700 pushes. Reported: fit time, kernels per factor, the time of one
-prediction step at batch 1, the amortised time per rollout-step at batch 64, a 150-step
-rollout, the three differential-evolution implementations on the same step problems
-(compiled batch DE, numpy batch DE, one SciPy ``differential_evolution`` per query), and
-the peak memory (``resource.getrusage`` maximum resident set size).
+prediction step at batch 1, the amortised time per rollout-step at batch 64 (also with
+every expert in the product, ``contact_weighting="product"``: the cost in a novel action),
+a 150-step rollout and the tuned-PyBullet rollout of the same push, the three
+differential-evolution implementations on the same step problems (compiled batch DE,
+numpy batch DE, one SciPy ``differential_evolution`` per query), and the peak memory
+(``resource.getrusage`` maximum resident set size).
 """
 
 from __future__ import annotations
@@ -71,6 +73,19 @@ def bench_kdef(
         f"(target <= {TARGETS['batch64_ms_per_rollout_step']:g})"
     )
 
+    # inside the data the contact experts complement the global one and mostly stay out;
+    # with every expert in the product (a novel action, or contact_weighting="product")
+    every = forward_models.make(name, contact_weighting="product").fit(big)
+    every.predict_step(b[:2], a[:2], a1[:2], random_state=0)
+    one_all = _time(lambda: every.predict_step(b[:1], a[:1], a1[:1], random_state=0), 10)
+    many_all = _time(lambda: every.predict_step(b, a, a1, random_state=0), 3)
+    figures["product_batch1_ms"] = 1e3 * one_all
+    figures["product_batch64_ms_per_rollout_step"] = 1e3 * many_all / 64
+    print(
+        f"    every expert in the product: batch 1 {1e3 * one_all:.2f} ms; batch 64 "
+        f"{1e3 * many_all / 64:.2f} ms per rollout-step"
+    )
+
     from forward_models.contacts import step_information
 
     si_one = _time(
@@ -93,6 +108,19 @@ def bench_kdef(
     model.predict_rollout(ep.object_poses[0], ep.finger_poses, random_state=0)
     figures["rollout_150_s"] = time.perf_counter() - t0
     print(f"  one 150-step rollout (batch 1): {figures['rollout_150_s']:.2f} s")
+    from forward_models.tuned_pybullet import TunedPyBullet
+
+    physics = TunedPyBullet(
+        restitution_grid=[obj.restitution],
+        friction_grid=[obj.friction],
+        finger_friction_grid=[obj.finger_friction],
+        max_tuning_pushes=1,
+        workers=1,
+    ).fit(base)
+    physics.predict_rollout(ep.object_poses[0], ep.finger_poses)  # scene and shapes
+    seconds = _time(lambda: physics.predict_rollout(ep.object_poses[0], ep.finger_poses), 3)
+    figures["pybullet_rollout_150_s"] = seconds
+    print(f"  the same push, tuned PyBullet rollout: {seconds:.3f} s")
 
     # the optimisers alone, on the identical step problem of the 64 queries
     from forward_models.kde.density import kind_of
