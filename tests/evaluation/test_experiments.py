@@ -1,0 +1,63 @@
+"""The experiment runner (evaluation.experiments) on its tiny preset."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import forward_models
+from evaluation import experiments
+from evaluation.__main__ import main
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("results")
+    lines: list[str] = []
+    rows = experiments.run("tiny", experiments=("P1", "P2"), out=out, log=lines.append)
+    return out / "tiny", rows, lines
+
+
+def test_table_plots_and_pictures_are_written(tiny_run):
+    root, rows, lines = tiny_run
+    assert {(r["experiment"], r["model"]) for r in rows} == {
+        (e, m) for e in ("P1", "P2") for m in ("Stationary", "KDEF-Gq", "oracle")
+    }
+    for r in rows:
+        assert np.isfinite(r["norm"]) and r["n_pushes"] == 2
+    # Stationary against its own start is 1 by construction (up to the settling)
+    assert all(abs(r["norm"] - 1.0) < 0.1 for r in rows if r["model"] == "Stationary")
+    with open(root / "table.csv") as fh:
+        table = list(csv.DictReader(fh))
+    assert len(table) == len(rows)
+    assert float(table[0]["norm"]) == pytest.approx(rows[0]["norm"])
+    assert (root / "table.md").read_text().count("\n") == len(rows) + 2
+    for name in ("P1.png", "P2.png", "P1_pictures.png", "P2_pictures.png"):
+        assert (root / name).stat().st_size > 1000
+    assert any("results in" in line for line in lines)
+
+
+def test_a_rerun_reuses_every_result(tiny_run, monkeypatch):
+    root, rows, _ = tiny_run
+    before = {p.name: p.read_text() for p in (root / "scores").glob("*.json")}
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a finished result was computed again")
+
+    monkeypatch.setattr(forward_models, "make", refuse)
+    again = experiments.run("tiny", experiments=("P1", "P2"), out=root.parent, log=lambda _: None)
+    assert [r["norm"] for r in again] == [r["norm"] for r in rows]
+    assert before == {p.name: p.read_text() for p in (root / "scores").glob("*.json")}
+    assert json.loads(before["P1__KDEF-Gq.json"])["model"] == "KDEF-Gq"
+
+
+def test_bad_names_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown preset"):
+        experiments.run("huge", out=tmp_path)
+    with pytest.raises(ValueError, match="unknown experiments"):
+        experiments.run("tiny", experiments=("P4",), out=tmp_path)
+    with pytest.raises(SystemExit):
+        main(["run", "--preset", "huge"])
