@@ -86,9 +86,7 @@ def smooth_poses(poses: ArrayLike, window: int) -> NDArray[np.float64]:
     p = np.array(poses, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 7:
         raise ValueError(f"poses must have shape (T+1, 7), got {p.shape}")
-    window = int(window)
-    if window < _ORDER + 2 or window % 2 == 0:
-        raise ValueError(f"smoothing window must be an odd integer >= {_ORDER + 2}, got {window}")
+    window = _checked_window(window)
     if len(p) < window:
         return p
     q = p[:, 3:].copy()
@@ -123,8 +121,10 @@ def resolve_window(smoothing: int | str | None, dataset: PushDataset) -> int | N
         return AUTO_WINDOW if noisy else None
     if isinstance(smoothing, bool) or not isinstance(smoothing, (int, np.integer)):
         raise ValueError(f"smoothing must be 'auto', an odd window or None, got {smoothing!r}")
-    if smoothing < _ORDER + 2 or smoothing % 2 == 0:
-        raise ValueError(
-            f"smoothing window must be an odd integer >= {_ORDER + 2}, got {smoothing}"
-        )
-    return int(smoothing)
+    return _checked_window(smoothing)
+
+
+def _checked_window(window: int) -> int:
+    if int(window) != window or window < _ORDER + 2 or window % 2 == 0:
+        raise ValueError(f"smoothing window must be an odd integer >= {_ORDER + 2}, got {window}")
+    return int(window)
