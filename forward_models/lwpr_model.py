@@ -212,7 +212,10 @@ class LWPRModel(BaseForwardModel):
 
     @property
     def _config(self) -> ContactConfig:
-        return ContactConfig(n_env_points=self.n_env_points)
+        # LWPR's agent input is the gap T^{A^L,B^L} alone, without the finger's local
+        # motion, so a carried penetration would only be clamped away (P1 realistic box,
+        # LWPR-GA: 0.388 +/- 0.026 raw, 0.675 +/- 0.133 carried)
+        return ContactConfig(n_env_points=self.n_env_points, carry_penetration=False)
 
     # ----------------------------------------------------------------- fitting
     def _fit(self, dataset: PushDataset) -> None:
