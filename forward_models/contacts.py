@@ -52,7 +52,9 @@ kinematically: the finger is at the surface and this step moves ``p`` further in
 so the expert predicts the object catching up. On P2 (L-flap, 300 pushes from the base
 side, 50 from the other) this took KDEF-GAEq from 1.15 to 0.70 normalised error and its
 finger penetration over 3 mm from 33% (penetration clamped to contact) to 2% of the steps;
-it costs KDEF-GAq on ideal P1 box 0.208 -> 0.243.
+it cost KDEF-GAq on ideal P1 box 0.208 -> 0.243 under the paper's product, a cost the
+complement weighting of :mod:`forward_models.kde.model` removes (0.193). LWPR does not
+use it: its agent input is the gap alone, with no finger motion to carry it into.
 """
 
 from __future__ import annotations
