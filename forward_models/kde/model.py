@@ -81,8 +81,8 @@ Sampling (``n_samples``): each step's motion is drawn from the product by
 sampling-importance-resampling with the first active factor as proposal (the global one
 wherever it is on): ``4 * population`` draws from ``p_1(y | x)`` are weighted by
 ``p(y) / p_1(y)`` (for KDEF the tempered product over the proposal, for KDE the joint
-kernel sum over its G marginal), and one is kept. This is exact in the limit of many draws and needs no optimisation; the spread of
-the rollouts follows the bandwidths.
+kernel sum over its G marginal), and one is kept. This is exact in the limit of many
+draws and needs no optimisation; the spread of the rollouts follows the bandwidths.
 """
 
 from __future__ import annotations
@@ -334,9 +334,8 @@ class _KernelModel(BaseForwardModel):
         tops: list[Any] = [None] * len(factors)
         for members in groups.values():
             xq = np.concatenate([factors[f].x for f in members]).reshape(len(members) * n, -1)
-            top = factors[members[0]].kernels.top(
-                param.encode(xq.reshape(len(xq), -1, 7)).reshape(len(xq), -1), self.n_kernels, **kw
-            )
+            encoded = param.encode(xq.reshape(len(xq), -1, 7)).reshape(len(xq), -1)
+            top = factors[members[0]].kernels.top(encoded, self.n_kernels, **kw)
             for g, f in enumerate(members):
                 rows = slice(g * n, (g + 1) * n)
                 tops[f] = (
@@ -345,7 +344,7 @@ class _KernelModel(BaseForwardModel):
                     top.count[rows],
                     support_weights(
                         top.best_distance[rows] * self.bandwidth_scale**2,
-                        xq.shape[1],
+                        encoded.shape[1],
                         self.support_radius,
                     ),
                 )
@@ -602,7 +601,7 @@ class KDEF(_KernelModel):
             support weight (the paper's product, tempered).
         support_radius: a factor's weight in the product falls from 1 to 0 as its nearest
             kernel goes from ``support_radius / 2`` to ``support_radius`` bandwidths (RMS
-            per input dimension) from the query
+            per input dimension, bandwidths of ``bandwidth_scale = 1``) from the query
             (:func:`~forward_models.kde.density.support_weights`); ``None``: always 1,
             as in the paper.
         random_state: default seed of ``predict_rollout`` when it is given none.

@@ -138,6 +138,7 @@ def _brute_force_log_density(model, obj, b, a, a1, motion):
     )
     out = np.zeros(motion.shape[:2])
     tau_global = np.ones(len(b))
+    used = np.zeros(len(b), dtype=bool)
     for f, fac in enumerate(model._factors(si, len(b))):
         ks = fac.kernels
         px = ks.hx.shape[0]
@@ -154,12 +155,13 @@ def _brute_force_log_density(model, obj, b, a, a1, motion):
                 for p in range(px)
             )
             r = model.support_radius
-            delta = dx.min() / len(xq)
+            delta = dx.min() * model.bandwidth_scale**2 / len(xq)  # theta = 1 bandwidths
             tau = 1.0 if r is None else float(np.clip((r**2 - delta) / (0.75 * r**2), 0, 1))
             if f == 0:
                 tau_global[i] = tau
             elif model.contact_weighting == "complement":
                 tau *= 1.0 - tau_global[i]
+            used[i] |= tau > 0
             logw = -0.5 * dx
             logw -= np.logaddexp.reduce(logw)
             hy = ks.hy.copy()  # components the factor ignores: infinite bandwidth
@@ -179,29 +181,40 @@ def _brute_force_log_density(model, obj, b, a, a1, motion):
                     for p in range(len(y_f))
                 )
                 out[i, c] += tau * np.logaddexp.reduce(logw - 0.5 * dy)
+    out[~used] = -np.inf  # no factor trusted: no density (the object would keep still)
     return out
 
 
 @pytest.mark.parametrize(
-    ("name", "weighting"),
+    ("name", "weighting", "theta"),
     [
-        ("KDEF-GAEq", "complement"),
-        ("KDEF-GAEq", "product"),
-        ("KDEF-GAEv", "product"),
-        ("KDEF-GAe", "product"),
-        ("KDE-GAEq", "complement"),
+        ("KDEF-GAEq", "complement", 1.0),
+        ("KDEF-GAEq", "complement", 0.5),
+        ("KDEF-GAEq", "product", 1.0),
+        ("KDEF-GAEv", "product", 1.0),
+        ("KDEF-GAe", "product", 1.0),
+        ("KDE-GAEq", "complement", 1.0),
     ],
 )
-def test_tiny_model_density_equals_brute_force_sum(name, weighting, box_pushes):
+def test_tiny_model_density_equals_brute_force_sum(name, weighting, theta, box_pushes):
     tiny = PushDataset(box_pushes.episodes[:1])
     # a small support radius: some factors of these queries are partly or not trusted
     model = forward_models.make(
-        name, n_kernels=100_000, support_radius=0.6, contact_weighting=weighting
+        name,
+        n_kernels=100_000,
+        support_radius=0.6,
+        contact_weighting=weighting,
+        bandwidth_scale=theta,
     ).fit(tiny)
     model._log_weight_floor = -np.inf  # keep every kernel: the exact sum
     ep = tiny[0]
     t = np.arange(ep.first_contact + 2, ep.n_steps, 25)
-    b, a, a1 = ep.object_poses[t], ep.finger_poses[t], ep.finger_poses[t + 1]
+    b, a, a1 = ep.object_poses[t], ep.finger_poses[t].copy(), ep.finger_poses[t + 1].copy()
+    # KDEF: the finger 2 cm aside, where the global expert is only partly trusted (KDE's
+    # one joint factor, of 91 dimensions, would trust nothing there)
+    shift = 0.02 if name.startswith("KDEF") else 0.0
+    a[:, 1] += shift
+    a1[:, 1] += shift
     rng = np.random.default_rng(2)
     from forward_models.poses import body_motion
 
@@ -210,7 +223,15 @@ def test_tiny_model_density_equals_brute_force_sum(name, weighting, box_pushes):
     fast = model.log_density(b, a, a1, motion)
     slow = _brute_force_log_density(model, ep.obj, b, a, a1, motion)
     np.testing.assert_allclose(fast, slow, rtol=1e-7, atol=1e-7)
-    assert np.all(np.isfinite(fast))
+    assert np.isfinite(fast).any()
+    if name.startswith("KDEF") and theta == 1.0:  # the case exercises partial weights
+        from forward_models.kde.model import step_information
+
+        si = step_information(
+            ep.obj, b, a, a1, info=model.info, config=model._config(), points=model._points(ep.obj)
+        )
+        tau = model._problem(model._factors(si, len(b)), len(b)).tau
+        assert np.any((tau > 0.05) & (tau < 0.95)), tau
 
 
 # ------------------------------------------------------------------------ optimiser
