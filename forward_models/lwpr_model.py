@@ -46,6 +46,21 @@ prediction by > 3 mm in 37% of steps, against 79% for LWPR-G). LWPR-GAE (N = 8, 
 inputs) is unstable: 1.06 +/- 0.24 (4 of 50 rollouts run away, median 0.65) with
 ``init_D=0.5``, 0.44 +/- 0.03 with 0.125, while the hold-out ranks the two the other way
 round (0.55 and 0.63); the paper also found LWPR-GAE its weakest LWPR.
+
+Confidence limit (``confidence_limit=2``): on the P1 set of ``python -m evaluation run
+--preset paper`` (seed 0) LWPR-G without it scored 1.351 +/- 0.171, its median push 0.65:
+a box toppling too slowly in the prediction reaches tilted poses the training pushes
+pass through in a step or two, where the local models extrapolate it down through the
+table and 0.5 m away (the confidence bound there grows from 1-2 mm to metres). Keeping
+the object still at a step whose bound exceeds ``k`` training spreads in any output,
+``k`` = none/3/2/1.5/1, scores 1.351/0.650/0.409/0.331/0.388 on seed 0, 0.401/0.407/
+0.408/0.409/0.481 on seed 2024 and 0.326/0.326/0.326/0.327/0.388 on seed 101 (same
+400/50 split each; 0.3% of the training inputs of seed 0 exceed 2, 0.9% exceed 1).
+``k = 2``, a round value on the flat part of that curve, not the best of any seed, is the
+default. It leaves LWPR-GA (seed 0: 0.375 either way; seed 2024: 0.388 none, 0.394 with
+2) and LWPR-GAE (seed 0: 0.386, 0.387) as they were on P1; in P2's transfer (L-flap, 300
+base-side pushes, seed 202, to 50 other-side pushes, seed 303) it takes LWPR-G from 1.861
+to 1.511 and LWPR-GA from 5.636 to 0.817.
 """
 
 from __future__ import annotations
@@ -127,6 +142,13 @@ class LWPRModel(BaseForwardModel):
         epochs: passes over the training transitions.
         n_env_points: number N of environment contact points (``GAE`` only).
         select_fraction: share of pushes held out when ``init_D="select"``.
+        confidence_limit: a step whose confidence bound (:meth:`LWPR.predict_conf`) exceeds
+            this many training spreads (``norm_out``) in any output is not trusted: the
+            object is kept still there, the step counted in one warning per rollout, as
+            KDE does far from its kernels; ``None`` trusts every step. LWPR's local linear
+            models extrapolate without bound, and a fed-back rollout that leaves the
+            data (a box toppling too slowly, then sinking through the table) otherwise
+            runs away; see the module docstring for the measurements behind 2.
         smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
             ``"auto"`` (smooth only data with tracking noise) or ``None`` (the default:
             a least-squares regressor averages zero-mean label noise out by itself;
@@ -152,6 +174,7 @@ class LWPRModel(BaseForwardModel):
         epochs: int = 5,
         n_env_points: int = 8,
         select_fraction: float = 0.2,
+        confidence_limit: float | None = 2.0,
         smoothing: int | str | None = None,
         random_state: int | None = 0,
         lwpr_kwargs: dict[str, Any] | None = None,
@@ -162,6 +185,7 @@ class LWPRModel(BaseForwardModel):
         self.epochs = epochs
         self.n_env_points = n_env_points
         self.select_fraction = select_fraction
+        self.confidence_limit = confidence_limit
         self.smoothing = smoothing
         self.random_state = random_state
         self.lwpr_kwargs = lwpr_kwargs
@@ -193,6 +217,13 @@ class LWPRModel(BaseForwardModel):
                 raise ValueError(f"{name} must be a positive integer, got {value!r}")
         if not 0.0 < self.select_fraction < 1.0:
             raise ValueError(f"select_fraction must be in (0, 1), got {self.select_fraction!r}")
+        limit = self.confidence_limit
+        if limit is not None and (
+            isinstance(limit, bool)
+            or not isinstance(limit, (int, float, np.integer, np.floating))
+            or not limit > 0
+        ):
+            raise ValueError(f"confidence_limit must be a positive number or None, got {limit!r}")
         extra = self.lwpr_kwargs or {}
         if not isinstance(extra, dict):
             raise ValueError(f"lwpr_kwargs must be a dict, got {type(extra).__name__}")
@@ -312,8 +343,41 @@ class LWPRModel(BaseForwardModel):
         finite = np.isfinite(X).all(axis=1)
         Y = np.zeros((len(X), 6))
         if finite.any():
-            Y[finite] = self.lwpr_.predict(X[finite])
+            if self.confidence_limit is None:
+                Y[finite] = self.lwpr_.predict(X[finite])
+            else:
+                y, bound = self.lwpr_.predict_conf(X[finite])
+                untrusted = (bound > self.confidence_limit * self.lwpr_.norm_out).any(axis=1)
+                y[untrusted] = 0.0
+                Y[finite] = y
+                self._n_untrusted = getattr(self, "_n_untrusted", 0) + int(untrusted.sum())
         return compose(object_pose, EULER.decode(Y))
+
+    def predict_step(self, object_pose, finger_pose, finger_next, *, obj=None, random_state=None):
+        """See :meth:`BaseForwardModel.predict_step` (warns on untrusted steps)."""
+        self._n_untrusted = 0
+        out = super().predict_step(
+            object_pose, finger_pose, finger_next, obj=obj, random_state=random_state
+        )
+        self._warn_untrusted("predict_step", stacklevel=3)
+        return out
+
+    def _rollout(self, pose0, finger, obj, n_samples, rng):
+        self._n_untrusted = 0
+        out = super()._rollout(pose0, finger, obj, n_samples, rng)
+        self._warn_untrusted("rollout", stacklevel=4)  # the caller of predict_rollout
+        return out
+
+    def _warn_untrusted(self, what: str, stacklevel: int) -> None:
+        n, self._n_untrusted = getattr(self, "_n_untrusted", 0), 0
+        if n:
+            warnings.warn(
+                f"{self.name}: {n} predicted step(s) of this {what} had a confidence bound "
+                f"over {self.confidence_limit} training spreads; the object was kept still "
+                "there (confidence_limit)",
+                RuntimeWarning,
+                stacklevel=stacklevel,
+            )
 
     # ----------------------------------------------------------------- storage
     def _get_state(self) -> dict[str, NDArray]:

@@ -697,13 +697,17 @@ def bench_pybullet(
 ) -> dict[str, float]:
     """Speed of the tuned-PyBullet predictor (``python -m forward_models bench pybullet``).
 
-    1. One 150-step rollout of the box on one core (median of ``repeats``; target 40 ms).
+    1. A 150-step rollout of the box on one core (target 40 ms): push 0 (median of
+       ``repeats``), then every push once (median and slowest: how many steps need
+       simulating depends on the push).
     2. The full 125-combination Table 2 grid over ``n_pushes`` ideal box pushes with
        ``workers`` processes (default ``os.cpu_count()``; target 5 minutes on 2 cores).
 
     Returns:
-        ``{"rollout_s", "rollout_cpu_s", "grid_s", "grid_cpu_s"}`` in seconds (wall-clock
-        and CPU time; the grid's CPU time is summed over its workers).
+        ``{"rollout_s", "rollout_cpu_s", "rollout_median_s", "rollout_max_s", "grid_s",
+        "grid_cpu_s"}`` in seconds (wall-clock and CPU time; ``rollout_s`` is push 0's,
+        the median and max over every push; the grid's CPU time is summed over its
+        workers).
     """
     from push_envs.data import collect
 
@@ -725,9 +729,18 @@ def bench_pybullet(
         wall.append(time.perf_counter() - w0)
         cpu.append(time.process_time() - c0)
     rollout, rollout_cpu = float(np.median(wall)), float(np.median(cpu))
+    # pushes differ in how many steps need simulating (the rests are skipped): every push once
+    each = []
+    for other in pushes:
+        w0 = time.perf_counter()
+        model.predict_rollout(other.object_poses[0], other.finger_poses)
+        each.append(time.perf_counter() - w0)
+    each_ms = 1e3 * np.asarray(each)
     print(
         f"PyBullet rollout, box, {ep.n_steps} steps (+{SETTLE_STEPS} settling), one core: "
-        f"{1e3 * rollout:.1f} ms wall, {1e3 * rollout_cpu:.1f} ms CPU (target <= 40 ms)"
+        f"push 0 {1e3 * rollout:.1f} ms wall, {1e3 * rollout_cpu:.1f} ms CPU; over the "
+        f"{len(pushes)} pushes median {np.median(each_ms):.1f} ms, slowest "
+        f"{each_ms.max():.1f} ms, {np.mean(each_ms > 40):.0%} over 40 ms (target <= 40 ms)"
     )
     import resource  # Unix only, like the fork start method the tuning prefers
 
@@ -747,6 +760,8 @@ def bench_pybullet(
     return {
         "rollout_s": rollout,
         "rollout_cpu_s": rollout_cpu,
+        "rollout_median_s": float(np.median(each)),
+        "rollout_max_s": float(np.max(each)),
         "grid_s": grid.tuning_seconds_,
         "grid_cpu_s": grid_cpu,
     }

@@ -31,6 +31,7 @@ class BenchResult(NamedTuple):
     backend: str
     updates_per_s: float
     predictions_per_s: float
+    conf_predictions_per_s: float  # predict_conf, which LWPRModel's rollouts call
     num_rfs: int
     test_nmse: float
 
@@ -83,6 +84,9 @@ def bench_one(
     t0 = time.perf_counter()
     pred = model.predict(X_test)
     t_predict = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    model.predict_conf(X_test)
+    t_conf = time.perf_counter() - t0
     nmse = float(np.mean(np.mean((pred - Y_test) ** 2, axis=0) / np.var(Y_test, axis=0)))
     return BenchResult(
         n_in,
@@ -90,6 +94,7 @@ def bench_one(
         "numba" if model._jit is not None else "numpy",
         n_updates / t_update,
         len(X_test) / t_predict,
+        len(X_test) / t_conf,
         int(model.num_rfs.sum()),
         nmse,
     )
@@ -112,14 +117,15 @@ def run_bench(n_updates: int = 10_000, backend: str = "auto") -> list[BenchResul
     rows = []
     print(
         f"{'n_in':>4} {'n_out':>5} {'backend':>7} {'updates/s':>10} {'predictions/s':>13} "
-        f"{'RFs':>6} {'test nMSE':>9}"
+        f"{'with conf/s':>11} {'RFs':>6} {'test nMSE':>9}"
     )
     for n_in, n_out in ((18, 6), (48, 6)):
         r = bench_one(n_in, n_out, n_updates=n_updates, backend=backend)
         rows.append(r)
         print(
             f"{r.n_in:>4} {r.n_out:>5} {r.backend:>7} {r.updates_per_s:>10.0f} "
-            f"{r.predictions_per_s:>13.0f} {r.num_rfs:>6} {r.test_nmse:>9.3f}",
+            f"{r.predictions_per_s:>13.0f} {r.conf_predictions_per_s:>11.0f} {r.num_rfs:>6} "
+            f"{r.test_nmse:>9.3f}",
             flush=True,
         )
     return rows

@@ -175,6 +175,31 @@ def test_non_finite_features_never_reach_lwpr(box_pushes, monkeypatch):
     assert np.all(np.isfinite(out))
 
 
+def test_steps_beyond_the_confidence_limit_keep_the_object_still(box_pushes, monkeypatch):
+    model = LWPRModel(epochs=1).fit(box_pushes[:2])
+    ep = box_pushes[0]
+    t = ep.first_contact + 2
+    b = np.repeat(ep.object_poses[t][None], 3, axis=0)
+    a = np.repeat(ep.finger_poses[t][None], 3, axis=0)
+    a1 = np.repeat(ep.finger_poses[t + 1][None], 3, axis=0)
+    motion = np.tile([0.01, 0.0, 0.0, 0.0, 0.0, 0.1], (3, 1))
+    spread = model.lwpr_.norm_out
+    bound = np.tile(0.5 * spread, (3, 1))
+    bound[1, 4] = 2.5 * spread[4]  # one output of one row less certain than 2 spreads
+    monkeypatch.setattr(model.lwpr_, "predict_conf", lambda X: (motion[: len(X)].copy(), bound))
+    monkeypatch.setattr(model.lwpr_, "predict", lambda X: motion[: len(X)].copy())
+    with pytest.warns(RuntimeWarning, match="1 predicted step.*confidence bound over 2.0"):
+        out = model.predict_step(b, a, a1, obj=ep.obj)
+    np.testing.assert_allclose(out[1], b[1], atol=1e-12)  # untrusted: no motion
+    for i in (0, 2):
+        assert np.linalg.norm(out[i, :3] - b[i, :3]) == pytest.approx(0.01)
+    model.set_params(confidence_limit=3.0)  # now every row is within the limit
+    moved = model.predict_step(b, a, a1, obj=ep.obj)
+    assert np.linalg.norm(moved[1, :3] - b[1, :3]) == pytest.approx(0.01)
+    model.set_params(confidence_limit=None)  # predict() alone, every step trusted
+    np.testing.assert_allclose(model.predict_step(b, a, a1, obj=ep.obj), moved, atol=1e-12)
+
+
 # --------------------------------------------------------------------------- parameters
 def test_bad_hyperparameters_raise_in_fit(box_pushes):
     cases = [
@@ -183,6 +208,8 @@ def test_bad_hyperparameters_raise_in_fit(box_pushes):
         ({"init_D": "best"}, "init_D"),
         ({"epochs": 0}, "epochs"),
         ({"n_env_points": 0}, "n_env_points"),
+        ({"confidence_limit": 0.0}, "confidence_limit"),
+        ({"confidence_limit": "high"}, "confidence_limit"),
         ({"lwpr_kwargs": {"norm_in": 1.0}}, "lwpr_kwargs may not set"),
         ({"lwpr_kwargs": {"not_an_lwpr_argument": 1.0}}, "not_an_lwpr_argument"),
     ]
@@ -221,17 +248,17 @@ def test_select_init_D_scores_every_candidate(box_pushes, monkeypatch):
 
 
 # --------------------------------------------------------------------------- quality
-P1_SEED = 2024
-P1_CACHE = Path(tempfile.gettempdir()) / "push_forward_models" / f"box_realistic_{P1_SEED}.h5"
+P1_CACHE = Path(tempfile.gettempdir()) / "push_forward_models"
 
 
 @pytest.mark.slow
-def test_p1_box_realistic_lwpr_g_halves_stationary_error():
+@pytest.mark.parametrize("seed", [2024, 0])  # 0: the paper preset of `python -m evaluation run`
+def test_p1_box_realistic_lwpr_g_halves_stationary_error(seed):
     """P1 on the box with realistic data: 400 training pushes, 50 test pushes."""
-    P1_CACHE.parent.mkdir(parents=True, exist_ok=True)
+    P1_CACHE.mkdir(parents=True, exist_ok=True)
     data = collect(
-        "PushBox-v0", 450, seed=P1_SEED, path=P1_CACHE, workers=2, progress=False,
-        reality="realistic",
+        "PushBox-v0", 450, seed=seed, path=P1_CACHE / f"box_realistic_{seed}.h5", workers=2,
+        progress=False, reality="realistic",
     )  # fmt: skip
     train, test = data.split(400)
     model = forward_models.make("LWPR-G").fit(train)
