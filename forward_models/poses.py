@@ -46,6 +46,7 @@ __all__ = [
     "inertial_from_body",
     "inertial_motion",
     "inverse",
+    "mean_pose",
     "normalise_quaternions",
     "relative",
     "similarity_transform",
@@ -285,6 +286,38 @@ def inverse(a: ArrayLike) -> NDArray[np.float64]:
     r_inv = _rotations(flat[:, 3:]).inv()
     out = _join(-_apply(r_inv, flat[:, :3]), r_inv.as_quat())
     return out.reshape(*batch, POSE_DIM)
+
+
+def mean_pose(poses: ArrayLike, weights: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Weighted mean of poses over the second-to-last axis: ``(..., P, 7)`` -> ``(..., 7)``.
+
+    Positions are averaged; the rotation is the weighted quaternion average of Markley et
+    al. (2007), the eigenvector of ``sum_p w_p q_p q_p^T`` with the largest eigenvalue
+    (sign-blind, and the same as :meth:`scipy.spatial.transform.Rotation.mean`, here
+    batched over the leading axes).
+
+    Args:
+        poses: ``(..., P, 7)``.
+        weights: ``(..., P)`` non-negative (each row with a positive sum); ``None`` for
+            equal weights.
+
+    Returns:
+        ``(..., 7)`` poses with canonical unit quaternions.
+    """
+    arr = np.asarray(poses, dtype=np.float64)
+    if arr.ndim < 2 or arr.shape[-1] != POSE_DIM:
+        raise ValueError(f"poses has shape {arr.shape}, expected (..., P, 7)")
+    w = np.ones(arr.shape[:-1]) if weights is None else np.asarray(weights, dtype=np.float64)
+    if w.shape != arr.shape[:-1]:
+        raise ValueError(f"weights has shape {w.shape}, expected {arr.shape[:-1]}")
+    total = w.sum(axis=-1, keepdims=True)
+    if np.any(w < 0) or not np.all(total > 0):
+        raise ValueError("weights must be non-negative with a positive sum per mean")
+    w = w / total
+    position = np.einsum("...p,...pk->...k", w, arr[..., :3])
+    q = _unit(arr[..., 3:])
+    _, vectors = np.linalg.eigh(np.einsum("...p,...pi,...pj->...ij", w, q, q))
+    return _join(position, vectors[..., -1])
 
 
 def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:

@@ -83,6 +83,20 @@ wherever it is on): ``4 * population`` draws from ``p_1(y | x)`` are weighted by
 ``p(y) / p_1(y)`` (for KDEF the tempered product over the proposal, for KDE the joint
 kernel sum over its G marginal), and one is kept. This is exact in the limit of many
 draws and needs no optimisation; the spread of the rollouts follows the bandwidths.
+
+Point estimate (beyond the paper, ``point_estimate="mean"``): instead of the arg-max of
+the product, each step's motion is the product's mean, estimated from the same
+importance-weighted draws (positions averaged, rotations by the weighted quaternion mean
+of :func:`forward_models.poses.mean_pose`); no DE runs. A mode follows one branch of a
+density a step can have several of (the box tips or slides on), the mean hedges between
+them, which is what an average-distance metric rewards. Measured, KDEF-GAq, P1 realistic
+box, mode -> mean: test pushes 400-449 of seeds 0 / 2024 / 101 0.274 -> 0.228, 0.327 ->
+0.279, 0.232 -> 0.178; hold-out pushes 350-399 (fitted on 0-349) 0.307 -> 0.268, 0.279
+-> 0.200, 0.252 -> 0.221. It does not carry over to P2 (L-flap, 300 / 50 pushes, seeds
+202 / 303): KDEF-GAq 0.716 -> 0.638, but KDEF-GAEq 0.689 -> 0.847, whose product is
+narrow where the environment experts forbid the table and which the global expert's
+draws rarely reach; the default stays the paper's mode. ``n_samples`` draws are samples
+whatever the point estimate.
 """
 
 from __future__ import annotations
@@ -116,16 +130,24 @@ from forward_models.parameterisation import (
     Parameterisation,
     get_parameterisation,
 )
-from forward_models.poses import compose
+from forward_models.poses import compose, mean_pose
 from forward_models.registry import register
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 
-__all__ = ["CONTACT_WEIGHTINGS", "KDE", "KDEF", "BandwidthSelection", "select_bandwidth_scale"]
+__all__ = [
+    "CONTACT_WEIGHTINGS",
+    "KDE",
+    "KDEF",
+    "POINT_ESTIMATES",
+    "BandwidthSelection",
+    "select_bandwidth_scale",
+]
 
 _IDENTITY = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 CONTACT_WEIGHTINGS = ("complement", "product")
+POINT_ESTIMATES = ("mode", "mean")
 _SAMPLE_POOL = 4  # proposals per population member when sampling
 
 
@@ -183,6 +205,7 @@ class _KernelModel(BaseForwardModel):
         env_distance: float = 0.01,
         support_radius: float | None = 2.0,
         contact_weighting: str = "complement",
+        point_estimate: str = "mode",
         smoothing: int | str | None = "auto",
         random_state: int | None = None,
     ) -> None:
@@ -198,6 +221,7 @@ class _KernelModel(BaseForwardModel):
         self.env_distance = env_distance
         self.support_radius = support_radius
         self.contact_weighting = contact_weighting
+        self.point_estimate = point_estimate
         self.smoothing = smoothing
         self.random_state = random_state
 
@@ -230,6 +254,11 @@ class _KernelModel(BaseForwardModel):
             raise ValueError(
                 f"contact_weighting must be one of {list(CONTACT_WEIGHTINGS)}, "
                 f"got {self.contact_weighting!r}"
+            )
+        if self.point_estimate not in POINT_ESTIMATES:
+            raise ValueError(
+                f"point_estimate must be one of {list(POINT_ESTIMATES)}, "
+                f"got {self.point_estimate!r}"
             )
         if not 0.0 <= self.crossover <= 1.0:
             raise ValueError(f"crossover must be in [0, 1], got {self.crossover!r}")
@@ -436,6 +465,36 @@ class _KernelModel(BaseForwardModel):
         frame = np.ascontiguousarray(prob.frames[ii, f, 0])
         return map_to_object(np.ascontiguousarray(mean + noise), frame, kind_of(param))
 
+    def _importance_pool(
+        self, prob: _StepProblem, objective, rng: np.random.Generator
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Draws ``(m, P, D)`` from the first active factor and their log weights ``(m, P)``.
+
+        The proposal is the first active factor (the global one wherever it is on); its
+        kernels share one bandwidth, so its normaliser cancels in the weights
+        ``p(y) / p_1(y)``; draws the product rules out get weight 0 (``-inf``).
+        """
+        param = self.param_
+        m = prob.counts.shape[0]
+        first = np.argmax(prob.counts > 0, axis=1)
+        pool = self._draw(prob, _SAMPLE_POOL * self.population, rng, proposal=first)
+        logp = objective(np.arange(m), pool)
+        logq = np.empty_like(logp)
+        for f in np.unique(first):
+            rows = first == f
+            logq[rows] = log_product(
+                np.ascontiguousarray(pool[rows]),
+                np.ascontiguousarray(prob.frames[rows, f : f + 1, :1]),
+                np.ascontiguousarray(prob.counts[rows, f : f + 1]),
+                np.ascontiguousarray(prob.yhat[rows, f : f + 1, :, : param.dim]),
+                np.ascontiguousarray(prob.logw[rows, f : f + 1]),
+                np.ascontiguousarray(prob.hinv[f : f + 1, :1]),
+                np.ones((int(rows.sum()), 1)),
+                kind_of(param),
+            )
+        logr = logp - logq
+        return pool, np.where(np.isfinite(logr), logr, -np.inf)
+
     def _step(self, object_pose, finger_pose, finger_next, obj, rng, sample):
         n = len(object_pose)
         param = self.param_
@@ -459,31 +518,17 @@ class _KernelModel(BaseForwardModel):
             prob = prob.rows(usable)
         objective = self._objective(prob)
         m = int(usable.sum())
-        if sample:
-            # proposal: the first active factor (the global one wherever it is on); its
-            # kernels share one bandwidth, so its normaliser cancels in the weights
-            first = np.argmax(prob.counts > 0, axis=1)
-            pool = self._draw(prob, _SAMPLE_POOL * self.population, rng, proposal=first)
-            idx = np.arange(m)
-            logp = objective(idx, pool)
-            logq = np.empty_like(logp)
-            for f in np.unique(first):
-                rows = first == f
-                logq[rows] = log_product(
-                    np.ascontiguousarray(pool[rows]),
-                    np.ascontiguousarray(prob.frames[rows, f : f + 1, :1]),
-                    np.ascontiguousarray(prob.counts[rows, f : f + 1]),
-                    np.ascontiguousarray(prob.yhat[rows, f : f + 1, :, : param.dim]),
-                    np.ascontiguousarray(prob.logw[rows, f : f + 1]),
-                    np.ascontiguousarray(prob.hinv[f : f + 1, :1]),
-                    np.ones((int(rows.sum()), 1)),
-                    kind_of(param),
-                )
-            logr = logp - logq
-            logr = np.where(np.isfinite(logr), logr, -np.inf)
-            gumbel = -np.log(-np.log(rng.random(logr.shape)))
-            pick = np.argmax(logr + gumbel, axis=1)
-            best = pool[idx, pick]
+        if sample or self.point_estimate == "mean":
+            pool, logr = self._importance_pool(prob, objective, rng)
+            if sample:  # resample one draw
+                gumbel = -np.log(-np.log(rng.random(logr.shape)))
+                best = pool[np.arange(m), np.argmax(logr + gumbel, axis=1)]
+            else:  # the product's mean motion, estimated from the weighted draws
+                top = logr.max(axis=1, keepdims=True)
+                # a row whose every draw the product rules out falls back on the proposal
+                weights = np.where(np.isfinite(top), np.exp(logr - top), 1.0)
+                out[usable] = compose(object_pose[usable], mean_pose(param.decode(pool), weights))
+                return out
         else:
             pop = self._draw(prob, self.population, rng)
             options = {
@@ -604,6 +649,9 @@ class KDEF(_KernelModel):
             per input dimension, bandwidths of ``bandwidth_scale = 1``) from the query
             (:func:`~forward_models.kde.density.support_weights`); ``None``: always 1,
             as in the paper.
+        point_estimate: ``"mode"`` (the paper: DE's arg-max of the product) or
+            ``"mean"`` (the product's mean from importance-weighted draws; see the
+            module docstring for where each is better).
         random_state: default seed of ``predict_rollout`` when it is given none.
     """
 

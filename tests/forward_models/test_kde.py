@@ -291,6 +291,44 @@ def test_differential_evolution_stops_early_when_converged():
     assert ran < 200
 
 
+def test_mean_point_estimate_is_the_mean_of_the_product(monkeypatch):
+    """The importance-weighted mean of the draws against the product's mean by hand.
+
+    The product of the two mixtures of :func:`_two_mixture_problem` (variance s^2 = 0.01)
+    is a mixture of Gaussians N((a + b) / 2, s^2 / 2) over pairs of centres (a, b), with
+    weights proportional to w_a w_b N(a - b; 0, 2 s^2); every other coordinate has mean 0.
+    """
+    from forward_models.kde import model as kde_model
+
+    frames, counts, yhat, logw, hinv, tau = _two_mixture_problem(2)
+    std = np.full((2, 6), 0.1)
+    prob = kde_model._StepProblem(frames, counts, yhat, logw, tau, hinv, std)
+    model = KDEF(rotation="euler", population=12)
+    # the draws from factor 1 that land near the product are few (an effective sample of
+    # about 3% of them): 480k draws give a standard error of about 6e-4
+    monkeypatch.setattr(kde_model, "_SAMPLE_POOL", 40_000)
+    pool, logr = model._importance_pool(prob, model._objective(prob), np.random.default_rng(0))
+    weights = np.exp(logr - logr.max(axis=1, keepdims=True))
+    estimate = np.einsum("np,npd->nd", weights, pool) / weights.sum(axis=1, keepdims=True)
+    pairs = [(a, b) for a in (0.0, 1.0) for b in (0.4, 3.0)]
+    pair_weights = np.array([np.exp(-((a - b) ** 2) / (2 * 0.02)) for a, b in pairs])
+    expected = pair_weights @ [(a + b) / 2 for a, b in pairs] / pair_weights.sum()
+    assert expected == pytest.approx(0.2033, abs=1e-4)  # mostly the pair (0, 0.4)
+    np.testing.assert_allclose(estimate[:, 0], expected, atol=3e-3)
+    np.testing.assert_allclose(estimate[:, 1:], 0.0, atol=3e-3)
+
+
+def test_point_estimate_mean_rollouts_are_seeded_and_validated(box_pushes):
+    model = forward_models.make("KDEF-GAq", point_estimate="mean").fit(box_pushes)
+    pose0, finger = _query(box_pushes)
+    a = model.predict_rollout(pose0, finger, random_state=3)
+    np.testing.assert_array_equal(a, model.predict_rollout(pose0, finger, random_state=3))
+    mode = model.set_params(point_estimate="mode").predict_rollout(pose0, finger, random_state=3)
+    assert not np.array_equal(a, mode)
+    with pytest.raises(ValueError, match="point_estimate"):
+        KDEF(point_estimate="median").fit(box_pushes)
+
+
 # ------------------------------------------------------------------------ synthetic straight push
 def _straight_pushes(n_pushes=5, steps=60, contact=10, speed=0.002):
     """A box that slides straight along +x at ``speed`` per step once the finger touches it."""
@@ -323,10 +361,11 @@ def _straight_pushes(n_pushes=5, steps=60, contact=10, speed=0.002):
     return PushDataset(tuple(episodes))
 
 
+@pytest.mark.parametrize("point_estimate", ["mode", "mean"])
 @pytest.mark.parametrize("name", ["KDEF-GAq", "KDEF-GAEe", "KDE-Gv"])
-def test_straight_sliding_box_is_reproduced(name):
+def test_straight_sliding_box_is_reproduced(name, point_estimate):
     data = _straight_pushes()
-    model = forward_models.make(name).fit(data)
+    model = forward_models.make(name, point_estimate=point_estimate).fit(data)
     ep = _straight_pushes(3)[2]  # the middle push, finger y = 0
     out = model.predict_rollout(ep.object_poses[0], ep.finger_poses, random_state=0)
     np.testing.assert_allclose(out[:, :3], ep.object_poses[:, :3], atol=2e-3)

@@ -417,3 +417,35 @@ def test_algebra_rejects_wrong_shapes_naming_argument(func, args, name):
 def test_algebra_rejects_zero_quaternion():
     with pytest.raises(ValueError):
         P.compose(np.zeros(7), P.identity_pose())
+
+
+def test_mean_pose_matches_scipy_rotation_mean_per_row(rng):
+    centre = random_poses(rng, (3, 1))
+    spread = np.concatenate(
+        [
+            rng.normal(scale=0.01, size=(3, 5, 3)),
+            Rotation.from_rotvec(rng.normal(scale=0.4, size=(15, 3))).as_quat().reshape(3, 5, 4),
+        ],
+        axis=-1,
+    )
+    poses = P.compose(centre, spread)
+    poses[:, ::2, 3:] *= -1.0  # q and -q are the same rotation: the mean must not care
+    weights = rng.uniform(0.1, 1.0, (3, 5))
+    fast = P.mean_pose(poses, weights)
+    for i in range(3):  # the slow twin: scipy's (Markley) weighted mean, one row at a time
+        expected = Rotation.from_quat(poses[i, :, 3:]).mean(weights=weights[i])
+        assert (Rotation.from_quat(fast[i, 3:]) * expected.inv()).magnitude() < 1e-9
+        np.testing.assert_allclose(fast[i, :3], weights[i] @ poses[i, :, :3] / weights[i].sum())
+    np.testing.assert_array_equal(fast, P.canonical_quaternion(fast))
+    np.testing.assert_allclose(P.mean_pose(poses[0])[:3], poses[0, :, :3].mean(axis=0))
+
+
+def test_mean_pose_bad_input(rng):
+    mean_pose = P.mean_pose
+    poses = random_poses(rng, (2, 4))
+    with pytest.raises(ValueError, match="expected"):
+        mean_pose(poses[..., :6])
+    with pytest.raises(ValueError, match="weights has shape"):
+        mean_pose(poses, np.ones((2, 3)))
+    with pytest.raises(ValueError, match="non-negative"):
+        mean_pose(poses, np.zeros((2, 4)))
