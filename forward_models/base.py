@@ -17,6 +17,7 @@ is an optional base class that gives a predictor, scikit-learn style,
 from __future__ import annotations
 
 import inspect
+import warnings
 from typing import Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
@@ -217,7 +218,9 @@ class BaseForwardModel:
             if not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
                 raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
         obj = self._resolve_object(obj)
+        self._n_still = 0
         out = self._rollout(b0, f0, obj, n_samples, self._rng(random_state))
+        self._warn_still("rollout")
         out = normalise_quaternions(out)
         if n_samples is None:
             out[:, 0] = b0
@@ -249,8 +252,28 @@ class BaseForwardModel:
             )
         flat = [np.broadcast_to(v, shape).reshape(-1, 7) for v in (b, a, a1)]
         obj = self._resolve_object(obj)
+        self._n_still = 0
         out = normalise_quaternions(self._step(*flat, obj, self._rng(random_state), False))
+        self._warn_still("predict_step")
         return out.reshape(shape)
+
+    # why a model keeps the object still at a step it cannot predict (see _warn_still)
+    _still_reason: str = "could not be predicted"
+
+    def _count_still(self, n: int) -> None:
+        """Record ``n`` predicted steps at which the object was kept still (see _warn_still)."""
+        self._n_still = getattr(self, "_n_still", 0) + int(n)
+
+    def _warn_still(self, what: str) -> None:
+        """One ``RuntimeWarning`` per call, at the user's line, counting the still steps."""
+        n, self._n_still = getattr(self, "_n_still", 0), 0
+        if n:
+            warnings.warn(
+                f"{self.name}: {n} predicted step(s) of this {what} {self._still_reason}; "
+                "the object was kept still there",
+                RuntimeWarning,
+                stacklevel=3,  # _warn_still < predict_rollout / predict_step < caller
+            )
 
     def _rng(self, random_state: int | np.random.Generator | None) -> np.random.Generator:
         """The generator of one call; ``None`` falls back on the model's own seed, if any."""

@@ -194,6 +194,13 @@ class LWPRModel(BaseForwardModel):
     def name(self) -> str:
         return f"LWPR-{self.info}"
 
+    @property
+    def _still_reason(self) -> str:  # type: ignore[override]
+        return (
+            f"had a confidence bound over {self.confidence_limit} training spreads "
+            "(confidence_limit)"
+        )
+
     # ----------------------------------------------------------------- validation
     _RESERVED = ("n_in", "n_out", "init_D", "init_alpha", "norm_in", "norm_out")
 
@@ -350,34 +357,8 @@ class LWPRModel(BaseForwardModel):
                 untrusted = (bound > self.confidence_limit * self.lwpr_.norm_out).any(axis=1)
                 y[untrusted] = 0.0
                 Y[finite] = y
-                self._n_untrusted = getattr(self, "_n_untrusted", 0) + int(untrusted.sum())
+                self._count_still(untrusted.sum())
         return compose(object_pose, EULER.decode(Y))
-
-    def predict_step(self, object_pose, finger_pose, finger_next, *, obj=None, random_state=None):
-        """See :meth:`BaseForwardModel.predict_step` (warns on untrusted steps)."""
-        self._n_untrusted = 0
-        out = super().predict_step(
-            object_pose, finger_pose, finger_next, obj=obj, random_state=random_state
-        )
-        self._warn_untrusted("predict_step", stacklevel=3)
-        return out
-
-    def _rollout(self, pose0, finger, obj, n_samples, rng):
-        self._n_untrusted = 0
-        out = super()._rollout(pose0, finger, obj, n_samples, rng)
-        self._warn_untrusted("rollout", stacklevel=4)  # the caller of predict_rollout
-        return out
-
-    def _warn_untrusted(self, what: str, stacklevel: int) -> None:
-        n, self._n_untrusted = getattr(self, "_n_untrusted", 0), 0
-        if n:
-            warnings.warn(
-                f"{self.name}: {n} predicted step(s) of this {what} had a confidence bound "
-                f"over {self.confidence_limit} training spreads; the object was kept still "
-                "there (confidence_limit)",
-                RuntimeWarning,
-                stacklevel=stacklevel,
-            )
 
     # ----------------------------------------------------------------- storage
     def _get_state(self) -> dict[str, NDArray]:

@@ -102,7 +102,6 @@ whatever the point estimate.
 from __future__ import annotations
 
 import functools
-import warnings
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -187,6 +186,7 @@ class _KernelModel(BaseForwardModel):
     is_density: ClassVar[bool] = True
     _algorithm: ClassVar[str] = ""
     _log_weight_floor: float | None = None  # tests may set -inf to keep every kernel
+    _still_reason = "had no training kernel near the query in any factor"
     _atol: float = 0.05  # DE stops when the population's log-density spread is below this
     _optimiser: str = "numba"  # or "numpy" / "scipy": the variants measured by bench_kdef
 
@@ -310,35 +310,6 @@ class _KernelModel(BaseForwardModel):
         raise NotImplementedError
 
     # ------------------------------------------------------------------ prediction
-    def predict_step(self, object_pose, finger_pose, finger_next, *, obj=None, random_state=None):
-        """See :meth:`BaseForwardModel.predict_step` (warns on queries far from the data)."""
-        self._n_far = 0
-        out = super().predict_step(
-            object_pose,
-            finger_pose,
-            finger_next,
-            obj=obj,
-            random_state=random_state,
-        )
-        self._warn_far("predict_step", stacklevel=3)
-        return out
-
-    def _rollout(self, pose0, finger, obj, n_samples, rng):
-        self._n_far = 0
-        out = super()._rollout(pose0, finger, obj, n_samples, rng)
-        self._warn_far("rollout", stacklevel=4)  # the caller of predict_rollout
-        return out
-
-    def _warn_far(self, what: str, stacklevel: int) -> None:
-        if getattr(self, "_n_far", 0):
-            warnings.warn(
-                f"{self.name}: {self._n_far} predicted step(s) of this {what} had no training "
-                "kernel near the query in any factor; the object was kept still there",
-                RuntimeWarning,
-                stacklevel=stacklevel,
-            )
-        self._n_far = 0
-
     def _points(self, obj: ObjectSpec) -> NDArray[np.float64] | None:
         if "E" not in self.info:
             return None
@@ -511,7 +482,7 @@ class _KernelModel(BaseForwardModel):
         prob = self._problem(self._factors(si, n), n)
         usable = (prob.counts > 0).any(axis=1)
         out = object_pose.copy()
-        self._n_far = getattr(self, "_n_far", 0) + int((~usable).sum())
+        self._count_still((~usable).sum())
         if not usable.any():
             return out
         if not usable.all():

@@ -507,11 +507,17 @@ def test_far_query_keeps_still_and_warns_once_with_count(box_pushes):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         out = model.predict_rollout(far0, far_finger, random_state=0)
-    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    runtime = [w for w in caught if issubclass(w.category, RuntimeWarning)]
+    messages = [str(w.message) for w in runtime]
     assert len(messages) == 1 and "no training kernel" in messages[0]
     assert int(messages[0].split(": ")[1].split()[0]) > 0
+    assert runtime[0].filename == __file__  # it points at the caller's line
     assert np.all(np.isfinite(out))
     np.testing.assert_allclose(out, np.broadcast_to(far0, out.shape), atol=1e-9)
+    t = box_pushes[0].first_contact + 2
+    with pytest.warns(RuntimeWarning, match="1 predicted step.* predict_step") as step_warning:
+        model.predict_step(far0, far_finger[t], far_finger[t + 1])
+    assert step_warning[0].filename == __file__
 
 
 def test_n_samples_shape_and_spread_grows_with_bandwidth(box_pushes):

@@ -155,33 +155,38 @@ def test_same_random_state_same_model_other_state_other_order(box_pushes):
     )
 
 
-def test_non_finite_features_never_reach_lwpr(box_pushes, monkeypatch):
+def _three_states(box_pushes):
+    """A model fitted on two pushes, and three copies of one in-contact state ``(3, 7)``."""
     model = LWPRModel(epochs=1).fit(box_pushes[:2])
     ep = box_pushes[0]
     t = ep.first_contact + 2
     b = np.repeat(ep.object_poses[t][None], 3, axis=0)
     a = np.repeat(ep.finger_poses[t][None], 3, axis=0)
     a1 = np.repeat(ep.finger_poses[t + 1][None], 3, axis=0)
+    return model, ep, b, a, a1
+
+
+@pytest.mark.parametrize("confidence_limit", [2.0, None])  # predict_conf, predict
+def test_non_finite_features_never_reach_lwpr(box_pushes, monkeypatch, confidence_limit):
+    model, ep, b, a, a1 = _three_states(box_pushes)
+    model.set_params(confidence_limit=confidence_limit)
     good = model._features(ep.obj, b, a, a1)
     bad = good.copy()
     bad[1, 4] = np.nan  # as a degenerate contact frame or Euler decode would give
     monkeypatch.setattr(model, "_features", lambda *args: bad)
     seen = []
-    predict = model.lwpr_.predict
-    monkeypatch.setattr(model.lwpr_, "predict", lambda X: seen.append(X) or predict(X))
+    for method in ("predict", "predict_conf"):
+        original = getattr(model.lwpr_, method)
+        monkeypatch.setattr(model.lwpr_, method, lambda X, f=original: seen.append(X) or f(X))
     out = model._step(b, a, a1, ep.obj, np.random.default_rng(0), False)
-    assert all(np.isfinite(X).all() for X in seen)
+    assert len(seen) == 1 and len(seen[0]) == 2  # the two finite rows, in one call
+    assert np.isfinite(seen[0]).all()
     np.testing.assert_allclose(out[1], b[1], atol=1e-12)  # no information: no motion
     assert np.all(np.isfinite(out))
 
 
 def test_steps_beyond_the_confidence_limit_keep_the_object_still(box_pushes, monkeypatch):
-    model = LWPRModel(epochs=1).fit(box_pushes[:2])
-    ep = box_pushes[0]
-    t = ep.first_contact + 2
-    b = np.repeat(ep.object_poses[t][None], 3, axis=0)
-    a = np.repeat(ep.finger_poses[t][None], 3, axis=0)
-    a1 = np.repeat(ep.finger_poses[t + 1][None], 3, axis=0)
+    model, ep, b, a, a1 = _three_states(box_pushes)
     motion = np.tile([0.01, 0.0, 0.0, 0.0, 0.0, 0.1], (3, 1))
     spread = model.lwpr_.norm_out
     bound = np.tile(0.5 * spread, (3, 1))
