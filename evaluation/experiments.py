@@ -26,6 +26,8 @@ The experiments (:data:`EXPERIMENTS`), in simulation:
 
 Presets (:data:`PRESETS`) set the number of pushes, the predictors and the physics grid;
 ``quick`` takes a few minutes on two cores, ``paper`` the sizes of the issue figures.
+Predictors are :func:`forward_models.make` names or a :data:`VARIANTS` label (a registered
+predictor with other hyperparameters, such as ``KDEF-GAq-mean``, beyond the paper).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import numpy as np
 from evaluation.metrics import ErrorResult, normalised_error
 from push_envs.data import PushDataset, collect
 
-__all__ = ["EXPERIMENTS", "PRESETS", "Experiment", "Preset", "run"]
+__all__ = ["EXPERIMENTS", "PRESETS", "VARIANTS", "Experiment", "Preset", "run"]
 
 
 @dataclass(frozen=True)
@@ -98,7 +100,21 @@ class Preset:
     lwpr_epochs: int = 5
 
 
-_MODELS = ("Stationary", "LWPR-G", "KDEF-Gq", "KDEF-GAq", "KDEF-GAEq", "PyBullet")
+VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
+    # each step the product's mean instead of its mode (forward_models/kde/model.py)
+    "KDEF-GAq-mean": ("KDEF-GAq", {"point_estimate": "mean"}),
+}
+"""Predictor labels of the tables that are a registered name with other hyperparameters."""
+
+_MODELS = (
+    "Stationary",
+    "LWPR-G",
+    "KDEF-Gq",
+    "KDEF-GAq",
+    "KDEF-GAEq",
+    "KDEF-GAq-mean",
+    "PyBullet",
+)
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(6, 2, ("Stationary", "KDEF-Gq"), lwpr_epochs=1),
     "quick": Preset(
@@ -127,6 +143,9 @@ def _model(name: str, preset: Preset, workers: int):
         )
     if name.startswith("LWPR"):
         return forward_models.make(name, epochs=preset.lwpr_epochs)
+    if name in VARIANTS:
+        registered, params = VARIANTS[name]
+        return forward_models.make(registered, **params)
     return forward_models.make(name)
 
 
@@ -200,7 +219,7 @@ def _evaluate(
         record = _score_record(name, result, time.perf_counter() - t0, extra)
         np.save(rollout_path, pred, allow_pickle=False)
         path.write_text(json.dumps(record, indent=1))
-        log(f"  {exp.name} {name:10s} E_norm {result.norm:.3f} +/- {result.norm_se:.3f}")
+        log(f"  {exp.name} {name:13s} E_norm {result.norm:.3f} +/- {result.norm_se:.3f}")
         records.append(record)
         rollouts[name] = pred
     return records, rollouts

@@ -61,3 +61,11 @@ def test_bad_names_are_refused(tmp_path):
         experiments.run("tiny", experiments=("P4",), out=tmp_path)
     with pytest.raises(SystemExit):
         main(["run", "--preset", "huge"])
+
+
+def test_variant_labels_build_their_predictor():
+    preset = experiments.PRESETS["quick"]
+    assert "KDEF-GAq-mean" in preset.models
+    model = experiments._model("KDEF-GAq-mean", preset, workers=1)
+    assert model.name == "KDEF-GAq" and model.point_estimate == "mean"
+    assert experiments._model("KDEF-GAq", preset, workers=1).point_estimate == "mode"
