@@ -22,7 +22,12 @@ The experiments (:data:`EXPERIMENTS`), in simulation:
 - ``P1``: action interpolation, the box, ``reality="realistic"``, front pushes;
 - ``P2``: action transfer, the L-flap, ideal, trained on pushes from its base side
   (``push_side="back"``) and tested on the other side (the paper's Fig. 6);
-- ``P3``: shape transfer, trained on the polyflap and tested on the box (P3.A), ideal.
+- ``P3``: shape transfer, trained on the polyflap and tested on the box (P3.A), ideal;
+- ``P3B``: shape transfer, trained on the box and the upright cylinder (half of the
+  training pushes each) and tested on the double cylinder (the paper's P3.B), ideal.
+  A predictor that cannot pool several objects runs in the paper's modular scheme
+  (:class:`forward_models.ModularPredictor`: one per object, the most similar object's
+  for the novel one); the factorised models pool every object into one.
 
 Presets (:data:`PRESETS`) set the number of pushes, the predictors and the physics grid;
 ``quick`` takes a few minutes on two cores, ``paper`` the sizes of the issue figures.
@@ -54,7 +59,7 @@ class Experiment:
 
     name: str
     title: str
-    train_env: str
+    train_env: str | tuple[str, ...]  # several: the training pushes are split between them
     test_env: str
     train_kwargs: dict[str, Any] = field(default_factory=dict)
     test_kwargs: dict[str, Any] = field(default_factory=dict)
@@ -84,6 +89,12 @@ EXPERIMENTS: dict[str, Experiment] = {
         "P3 shape transfer: polyflap -> box",
         "PushPolyflap-v0",
         "PushBox-v0",
+    ),
+    "P3B": Experiment(
+        "P3B",
+        "P3.B shape transfer: box + cylinder -> double cylinder",
+        ("PushBox-v0", "PushCylinder-v0"),
+        "PushDoubleCylinder-v0",
     ),
 }
 
@@ -133,20 +144,23 @@ PRESETS: dict[str, Preset] = {
 }
 
 
-def _model(name: str, preset: Preset, workers: int):
+def _model(name: str, preset: Preset, workers: int, n_objects: int = 1):
+    """The predictor ``name`` of a table, for training data of ``n_objects`` objects."""
     import forward_models
 
-    if name == "PyBullet":
-        grid = preset.physics_grid or {}
-        return forward_models.make(
-            name, max_tuning_pushes=preset.max_tuning_pushes, workers=workers, **grid
-        )
-    if name.startswith("LWPR"):
-        return forward_models.make(name, epochs=preset.lwpr_epochs)
-    if name in VARIANTS:
-        registered, params = VARIANTS[name]
-        return forward_models.make(registered, **params)
-    return forward_models.make(name)
+    registered, params = VARIANTS.get(name, (name, {}))
+    if registered == "PyBullet":
+        params = {
+            "max_tuning_pushes": preset.max_tuning_pushes,
+            "workers": workers,
+            **(preset.physics_grid or {}),
+        }
+    elif registered.startswith("LWPR"):
+        params = {"epochs": preset.lwpr_epochs, **params}
+    model = forward_models.make(registered, **params)
+    if n_objects > 1 and not model.accepts_several_objects:
+        return forward_models.ModularPredictor(base=registered, base_params=params)
+    return model
 
 
 def _datasets(exp: Experiment, preset: Preset, root: Path, seed: int, workers: int):
@@ -160,7 +174,14 @@ def _datasets(exp: Experiment, preset: Preset, root: Path, seed: int, workers: i
     if exp.same_pool:
         pool = get(exp.train_env, preset.n_train + preset.n_test, seed, exp.train_kwargs, "pool")
         return pool.split(preset.n_train)
-    train = get(exp.train_env, preset.n_train, seed, exp.train_kwargs, "train")
+    if isinstance(exp.train_env, str):
+        train = get(exp.train_env, preset.n_train, seed, exp.train_kwargs, "train")
+    else:
+        share = -(-preset.n_train // len(exp.train_env))
+        train = PushDataset.concatenate(
+            get(env, share, seed + 2 + k, exp.train_kwargs, f"train{k}")
+            for k, env in enumerate(exp.train_env)
+        )
     test = get(exp.test_env, preset.n_test, seed + 1, exp.test_kwargs, "test")
     return train, test
 
@@ -178,6 +199,19 @@ def _score_record(model: str, result: ErrorResult, seconds: float, extra: dict) 
         "n_pushes": result.n_pushes,
         "seconds": seconds,
         **extra,
+    }
+
+
+def _tuned_parameters(model) -> dict[str, Any]:
+    """The grid-searched parameters of a tuned engine (per object if modular)."""
+    from forward_models import ModularPredictor
+
+    if isinstance(model, ModularPredictor):
+        return {key[0]: _tuned_parameters(m) for key, m in model.predictors_.items()}
+    return {
+        "restitution": model.restitution_,
+        "friction": model.friction_,
+        "finger_friction": model.finger_friction_,
     }
 
 
@@ -206,14 +240,10 @@ def _evaluate(
             if name == "oracle":
                 pred = oracle_rollouts(test)
             else:
-                model = _model(name, preset, workers).fit(train)
+                model = _model(name, preset, workers, len(train.objects)).fit(train)
                 pred = model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
                 if name == "PyBullet":
-                    extra = {
-                        "restitution": model.restitution_,
-                        "friction": model.friction_,
-                        "finger_friction": model.finger_friction_,
-                    }
+                    extra = _tuned_parameters(model)
         extra["warnings"] = sorted({str(w.message) for w in caught})
         result = normalised_error(truth, pred, obj=test.obj, finger_poses=finger)
         record = _score_record(name, result, time.perf_counter() - t0, extra)

@@ -69,3 +69,18 @@ def test_variant_labels_build_their_predictor():
     model = experiments._model("KDEF-GAq-mean", preset, workers=1)
     assert model.name == "KDEF-GAq" and model.point_estimate == "mean"
     assert experiments._model("KDEF-GAq", preset, workers=1).point_estimate == "mode"
+
+
+def test_several_training_objects_pool_or_run_modular(tmp_path):
+    exp = experiments.EXPERIMENTS["P3B"]
+    preset = experiments.PRESETS["tiny"]
+    train, test = experiments._datasets(exp, preset, tmp_path, seed=0, workers=1)
+    assert sorted(o.name for o in train.objects) == ["box", "cylinder"]
+    assert len(train) == 6 and len(test) == 2 and test.obj.name == "double_cylinder"
+    single = experiments._model("KDEF-Gq", preset, workers=1, n_objects=2)
+    assert isinstance(single, forward_models.ModularPredictor) and single.base == "KDEF-Gq"
+    pooled = experiments._model("KDEF-GAq", preset, workers=1, n_objects=2)
+    assert pooled.name == "KDEF-GAq"  # its contact experts pool every object
+    pose0 = np.stack([e.object_poses[0] for e in test])
+    pred = single.fit(train).predict_rollout(pose0, test.stack("finger_poses"), obj=test.obj)
+    assert pred.shape == test.stack("object_poses").shape and np.isfinite(pred).all()
