@@ -84,3 +84,16 @@ def test_several_training_objects_pool_or_run_modular(tmp_path):
     pose0 = np.stack([e.object_poses[0] for e in test])
     pred = single.fit(train).predict_rollout(pose0, test.stack("finger_poses"), obj=test.obj)
     assert pred.shape == test.stack("object_poses").shape and np.isfinite(pred).all()
+
+
+def test_p3b_runs_end_to_end_with_a_modular_engine(tmp_path):
+    names = forward_models.TunedPyBullet().get_params()
+    grid = {k: (0.5,) for k in names if k.endswith("_grid")}  # one combination
+    preset = experiments.Preset(4, 1, ("Stationary", "PyBullet"), physics_grid=grid)
+    rows = experiments.run(
+        preset, experiments=("P3B",), out=tmp_path, workers=1, pictures=False, log=lambda _: None
+    )
+    assert [r["model"] for r in rows] == ["Stationary", "PyBullet", "oracle"]
+    record = json.loads((tmp_path / "custom" / "scores" / "P3B__PyBullet.json").read_text())
+    assert set(record) >= {"box", "cylinder"}  # one tuned engine per training object
+    assert record["box"]["friction"] == 0.5 and np.isfinite(rows[1]["norm"])
