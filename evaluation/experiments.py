@@ -154,6 +154,7 @@ def _model(name: str, preset: Preset, workers: int, n_objects: int = 1):
             "max_tuning_pushes": preset.max_tuning_pushes,
             "workers": workers,
             **(preset.physics_grid or {}),
+            **params,
         }
     elif registered.startswith("LWPR"):
         params = {"epochs": preset.lwpr_epochs, **params}
@@ -344,7 +345,8 @@ def run(
         preset: a :data:`PRESETS` name or a :class:`Preset`.
         experiments: names from :data:`EXPERIMENTS`.
         out: results directory (``out/<preset name>/``).
-        seed: seed of the pushes (training ``seed``, separate test sets ``seed + 1``).
+        seed: seed of the pushes (training ``seed``, separate test sets ``seed + 1``,
+            the ``k``-th of several training objects ``seed + 2 + k``).
         workers: processes for collecting pushes and tuning the physics engine.
         pictures: render the predicted-vs-actual pictures.
         log: where progress lines go.

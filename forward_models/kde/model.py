@@ -493,13 +493,9 @@ class _KernelModel(BaseForwardModel):
             pool, logr = self._importance_pool(prob, objective, rng)
             if sample:  # resample one draw
                 gumbel = -np.log(-np.log(rng.random(logr.shape)))
-                best = pool[np.arange(m), np.argmax(logr + gumbel, axis=1)]
-            else:  # the product's mean motion, estimated from the weighted draws
-                top = logr.max(axis=1, keepdims=True)
-                # a row whose every draw the product rules out falls back on the proposal
-                weights = np.where(np.isfinite(top), np.exp(logr - top), 1.0)
-                out[usable] = compose(object_pose[usable], mean_pose(param.decode(pool), weights))
-                return out
+                motion = param.decode(pool[np.arange(m), np.argmax(logr + gumbel, axis=1)])
+            else:
+                motion = self._mean_motion(pool, logr)
         else:
             pop = self._draw(prob, self.population, rng)
             options = {
@@ -518,10 +514,21 @@ class _KernelModel(BaseForwardModel):
                     objective, pop, rng, project=self._project, **options
                 )
             self._last_generations = ran
-            best = pop[np.arange(m), np.argmax(fit, axis=1)]
-        motion = param.decode(best)
+            motion = param.decode(pop[np.arange(m), np.argmax(fit, axis=1)])
         out[usable] = compose(object_pose[usable], motion)
         return out
+
+    def _mean_motion(
+        self, pool: NDArray[np.float64], logr: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """The product's mean motion ``(m, 7)`` from draws ``(m, P, D)`` and log weights.
+
+        A row whose every draw the product rules out (all ``-inf``) falls back on the
+        plain mean of its proposal draws.
+        """
+        top = logr.max(axis=1, keepdims=True)
+        weights = np.where(np.isfinite(top), np.exp(logr - top), 1.0)
+        return mean_pose(self.param_.decode(pool), weights)
 
     # ------------------------------------------------------------------ densities
     def log_density(

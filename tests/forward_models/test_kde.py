@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 import forward_models
 from forward_models.contacts import factor_outputs
@@ -33,8 +34,6 @@ ROTATIONS = ("euler", "quat", "vmf")
 
 
 def _random_poses(rng, n, scale=0.05, angle=0.3):
-    from scipy.spatial.transform import Rotation
-
     pos = rng.normal(scale=scale, size=(n, 3))
     quat = Rotation.from_rotvec(rng.normal(scale=angle, size=(n, 3))).as_quat()
     return np.concatenate([pos, quat], axis=1)
@@ -308,14 +307,20 @@ def test_mean_point_estimate_is_the_mean_of_the_product(monkeypatch):
     # about 3% of them): 480k draws give a standard error of about 6e-4
     monkeypatch.setattr(kde_model, "_SAMPLE_POOL", 40_000)
     pool, logr = model._importance_pool(prob, model._objective(prob), np.random.default_rng(0))
-    weights = np.exp(logr - logr.max(axis=1, keepdims=True))
-    estimate = np.einsum("np,npd->nd", weights, pool) / weights.sum(axis=1, keepdims=True)
+    estimate = model._mean_motion(pool, logr)  # (2, 7) poses, what point_estimate="mean" applies
     pairs = [(a, b) for a in (0.0, 1.0) for b in (0.4, 3.0)]
     pair_weights = np.array([np.exp(-((a - b) ** 2) / (2 * 0.02)) for a, b in pairs])
     expected = pair_weights @ [(a + b) / 2 for a, b in pairs] / pair_weights.sum()
     assert expected == pytest.approx(0.2033, abs=1e-4)  # mostly the pair (0, 0.4)
     np.testing.assert_allclose(estimate[:, 0], expected, atol=3e-3)
-    np.testing.assert_allclose(estimate[:, 1:], 0.0, atol=3e-3)
+    np.testing.assert_allclose(estimate[:, 1:3], 0.0, atol=3e-3)
+    angles = Rotation.from_quat(estimate[:, 3:]).magnitude()
+    np.testing.assert_allclose(angles, 0.0, atol=3e-3)  # the angles have mean 0 too
+    # a row whose draws the product all rules out: the plain mean of the proposal draws
+    logr[1] = -np.inf
+    fallback = model._mean_motion(pool, logr)
+    np.testing.assert_allclose(fallback[1, :3], pool[1, :, :3].mean(axis=0), atol=1e-12)
+    np.testing.assert_array_equal(fallback[0], estimate[0])
 
 
 def test_point_estimate_mean_rollouts_are_seeded_and_validated(box_pushes):
@@ -375,8 +380,6 @@ def test_straight_sliding_box_is_reproduced(name, point_estimate):
 
 def _moved_scene(episode, yaw_deg=90.0, shift=(0.5, 0.3)):
     """The push's object and finger poses turned about the vertical and shifted (world)."""
-    from scipy.spatial.transform import Rotation
-
     turn = np.array([*shift, 0.0, *Rotation.from_euler("z", yaw_deg, degrees=True).as_quat()])
     return tuple(
         compose(np.broadcast_to(turn, p.shape), p)
