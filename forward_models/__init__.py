@@ -13,7 +13,7 @@ from forward_models.base import BaseForwardModel, ForwardModel, NotFittedError, 
 from forward_models.baselines import Stationary
 from forward_models.io import load_model as load
 from forward_models.kde import KDE, KDEF
-from forward_models.lwpr_model import LWPRModel
+from forward_models.lwpr.model import LWPRModel
 from forward_models.modular import ModularPredictor
 from forward_models.registry import available, make, register, register_alias
 from forward_models.tuned_pybullet import TunedPyBullet

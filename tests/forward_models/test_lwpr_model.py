@@ -14,10 +14,10 @@ import pytest
 
 import forward_models
 from evaluation.metrics import normalised_error
-from forward_models import lwpr_model
+from forward_models.lwpr import model as lwpr_model
 from forward_models.contacts import step_information
 from forward_models.features import training_transitions
-from forward_models.lwpr_model import LWPRModel, input_dim, lwpr_inputs, select_init_D
+from forward_models.lwpr.model import LWPRModel, input_dim, lwpr_inputs, select_init_D
 from push_envs import objects
 from push_envs.data import PushContext, PushDataset, PushEpisode, collect
 

@@ -83,7 +83,7 @@ from forward_models.contacts import (
 )
 from forward_models.features import training_transitions
 from forward_models.io import register_model_class
-from forward_models.lwpr import LWPR
+from forward_models.lwpr.core import LWPR
 from forward_models.parameterisation import EULER
 from forward_models.poses import compose
 from forward_models.registry import register
