@@ -15,7 +15,7 @@ from forward_models.io import load_model as load
 from forward_models.kde import KDE, KDEF
 from forward_models.lwpr.model import LWPRModel
 from forward_models.modular import ModularPredictor
-from forward_models.registry import available, make, register, register_alias
+from forward_models.registry import aliases, available, make, register
 from forward_models.tuned_pybullet import TunedPyBullet
 
 __all__ = [
@@ -28,13 +28,10 @@ __all__ = [
     "NotFittedError",
     "Stationary",
     "TunedPyBullet",
+    "aliases",
     "available",
     "clone",
     "load",
     "make",
     "register",
 ]
-
-# Table 4 spells the LWPR variants with their (only) parameterisation: LWPR-Ge, ...
-for _info in ("G", "GA", "GAE"):
-    register_alias(f"LWPR-{_info}e", f"LWPR-{_info}")

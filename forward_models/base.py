@@ -1,4 +1,4 @@
-"""The predictor contract (DESIGN.md) and the machinery every predictor shares.
+"""The predictor contract (:class:`ForwardModel`) and the machinery every predictor shares.
 
 Consumers depend on the :class:`ForwardModel` protocol only. :class:`BaseForwardModel`
 is an optional base class that gives a predictor, scikit-learn style,
@@ -23,21 +23,28 @@ from typing import Any, ClassVar, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from forward_models.metrics import DEFAULT_CONTACT_DISTANCE
 from forward_models.poses import normalise_quaternions, relative, validate_poses
 from push_envs.data import PushDataset
 from push_envs.geometry import closest_points
 from push_envs.objects import ObjectSpec
+from push_envs.objects import get as get_object
+from push_envs.scene import FingerGeometry
 from push_envs.terrain import Terrain
+from push_envs.validation import check_scalar
 
 __all__ = ["BaseForwardModel", "ForwardModel", "NotFittedError", "clone"]
-
-TIP_RADIUS = 0.015
-CONTACT_DISTANCE = 1e-3  # finger surface within 1 mm of the object counts as contact
 
 
 @runtime_checkable
 class ForwardModel(Protocol):
-    """What model-based planners and the evaluation call (see DESIGN.md)."""
+    """What model-based planners and the evaluation call.
+
+    ``fit(dataset)`` learns from a :class:`~push_envs.data.PushDataset` and returns the
+    model; ``predict_rollout(object_pose0, finger_poses)`` maps ``(7,)`` or ``(B, 7)``
+    start poses and ``(T+1, 7)`` or ``(B, T+1, 7)`` finger trajectories to ``(..., T+1, 7)``
+    object poses (see :meth:`BaseForwardModel.predict_rollout`).
+    """
 
     def fit(self, dataset: PushDataset) -> ForwardModel: ...
 
@@ -46,7 +53,7 @@ class ForwardModel(Protocol):
         object_pose0: ArrayLike,
         finger_poses: ArrayLike,
         *,
-        obj: ObjectSpec | None = None,
+        obj: ObjectSpec | str | None = None,
         n_samples: int | None = None,
         random_state: int | np.random.Generator | None = None,
     ) -> NDArray[np.float64]: ...
@@ -66,8 +73,8 @@ def first_contact_mask(
     object_poses: NDArray[np.float64],
     finger_poses: NDArray[np.float64],
     *,
-    tip_radius: float = TIP_RADIUS,
-    contact_distance: float = CONTACT_DISTANCE,
+    tip_radius: float = FingerGeometry.tip_radius,
+    contact_distance: float = DEFAULT_CONTACT_DISTANCE,
 ) -> NDArray[np.bool_]:
     """Whether the finger sphere touches the object, for poses ``(..., 7)``."""
     local = relative(object_poses, finger_poses)[..., :3]
@@ -153,15 +160,22 @@ class BaseForwardModel:
         if not self.is_fitted:
             raise NotFittedError(f"this {self.name} is not fitted yet: call fit(dataset) first")
 
-    def _resolve_object(self, obj: ObjectSpec | None) -> ObjectSpec:
+    def _resolve_object(self, obj: ObjectSpec | str | None) -> ObjectSpec:
+        """``obj`` as an :class:`ObjectSpec`: ``None`` is the fitted object, a string a
+        fitted object of that name or else a library object (:func:`push_envs.objects.get`)."""
         if obj is None:
             if len(self.objects_) != 1:
                 raise ValueError(
                     f"{self.name} was fitted on {[o.name for o in self.objects_]}: pass obj= to choose"
                 )
             return self.objects_[0]
+        if isinstance(obj, str):
+            fitted = [o for o in self.objects_ if o.name == obj]
+            return fitted[0] if fitted else get_object(obj)
         if not isinstance(obj, ObjectSpec):
-            raise ValueError(f"obj must be an ObjectSpec, got {type(obj).__name__}")
+            raise ValueError(
+                f"obj must be an ObjectSpec or an object name, got {type(obj).__name__}"
+            )
         return obj
 
     # ----------------------------------------------------------------- prediction
@@ -170,7 +184,7 @@ class BaseForwardModel:
         object_pose0: ArrayLike,
         finger_poses: ArrayLike,
         *,
-        obj: ObjectSpec | None = None,
+        obj: ObjectSpec | str | None = None,
         n_samples: int | None = None,
         random_state: int | np.random.Generator | None = None,
     ) -> NDArray[np.float64]:
@@ -179,7 +193,8 @@ class BaseForwardModel:
         Args:
             object_pose0: ``(7,)`` or ``(B, 7)`` initial object poses (frame O).
             finger_poses: ``(T+1, 7)`` or ``(B, T+1, 7)`` finger poses including the start.
-            obj: the object to predict for; ``None``: the fitted one. Another object is
+            obj: the object to predict for, an :class:`ObjectSpec` or a name (a fitted
+                object's or a library one's); ``None``: the fitted one. Another object is
                 shape transfer (P3).
             n_samples: density models: draw this many stochastic rollouts per input.
             random_state: seed or generator; the same value gives identical output.
@@ -215,8 +230,7 @@ class BaseForwardModel:
                 raise ValueError(
                     f"{self.name} is not a density model: n_samples is for KDE and KDEF models"
                 )
-            if not isinstance(n_samples, (int, np.integer)) or n_samples < 1:
-                raise ValueError(f"n_samples must be a positive integer, got {n_samples!r}")
+            check_scalar(n_samples, "n_samples", int, min_val=1)
         obj = self._resolve_object(obj)
         self._n_still = 0
         out = self._rollout(b0, f0, obj, n_samples, self._rng(random_state))
@@ -234,7 +248,7 @@ class BaseForwardModel:
         finger_pose: ArrayLike,
         finger_next: ArrayLike,
         *,
-        obj: ObjectSpec | None = None,
+        obj: ObjectSpec | str | None = None,
         random_state: int | np.random.Generator | None = None,
     ) -> NDArray[np.float64]:
         """One step ``B_t -> B_t+1`` for planners, batched: poses ``(7,)`` or ``(B, 7)``.

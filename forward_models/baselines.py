@@ -6,7 +6,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
-from forward_models.io import register_model_class
 from forward_models.registry import register
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
@@ -14,13 +13,14 @@ from push_envs.objects import ObjectSpec
 __all__ = ["Stationary"]
 
 
-@register_model_class
+@register("Stationary")
 class Stationary(BaseForwardModel):
     """Predicts that the object stays where it is: the reference of the normalised error.
 
     Scored against the poses it starts from, its normalised error is exactly 1 on any push
     that moves the object (``E_t = R_t``); against true poses when it starts from a noisy
-    observation (the realistic profile) it is slightly above 1 (1.02 on the P1 box).
+    observation (the realistic profile) it is slightly above 1 (docs/design-notes.md,
+    "Stationary against true poses").
     """
 
     accepts_several_objects = True
@@ -39,5 +39,3 @@ class Stationary(BaseForwardModel):
     def _rollout(self, pose0, finger, obj, n_samples, rng) -> NDArray[np.float64]:
         return np.repeat(pose0[:, None], finger.shape[1], axis=1)
 
-
-register("Stationary", Stationary)

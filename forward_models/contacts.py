@@ -19,42 +19,28 @@ by the object's motion, ``A^L_t+1`` by the finger's), so every factor's output i
 object's motion seen from that factor's frame: ``y_f = F^{-1} y_G F`` for the frame ``F``
 of the factor in the object frame, the similarity transform of eq. 1.
 
-Orientation of the local frames (a design choice that decides what transfers):
+Design choices, one line each (the reasoning and figures are in docs/design-notes.md, in
+the section named in brackets):
 
 - ``B^L`` and ``A^L``: z along the object's outward surface normal at the contact, x along
-  the projection of the world's vertical on the tangent plane (the "up" direction of the
-  face), y completing the frame; ``A^L`` shares ``B^L``'s orientation and sits on the
-  finger sphere, so ``T^{A^L,B^L}`` is the finger-surface gap along the normal. A face is
-  then described by what matters to pushing it (its normal and its tilt against gravity),
-  not by where it is on the object or how the object is labelled, which is what lets a
-  contact model learned on one object apply to another (P3). On a horizontal face the
-  object's own x axis stands in for "up".
-- ``E^Sk``: at the nearest point of the ground, z along the ground normal, x along the
-  object's heading (the twist of its rotation about the vertical, which stays continuous
-  while the object tips over) projected on the ground plane; ``B^Sk`` has the object's
-  orientation. ``T^{E,B}`` then holds the point's height and the object's tilt (the swing)
-  but not its heading on the table, which cannot matter to a flat ground contact.
-
-The environment points ``B^Sk`` are chosen from the geometry (the paper fixed them by
-hand): corners of the convex parts on the outer boundary, spread by farthest-point
-sampling from the lowest one. The same rule places them on a novel object for transfer.
-
-Applicability (the dynamic product of Fig. 7): the agent expert is on while the finger
-surface is within ``agent_distance`` of the object, an environment expert while its point
-is within ``env_distance`` of the ground.
-
-Penetration (``ContactConfig.carry_penetration``, beyond the paper): the simulator keeps
-the finger out of the object, so no training transition has it inside; but a predicted
-object pose that lags the finger has. Read literally, such a query lies outside the
-agent expert's data and the expert can say nothing, so a lag grows into the finger
-passing through the object. Instead a penetration ``p`` is read as what it means
-kinematically: the finger is at the surface and this step moves ``p`` further into it,
-so the expert predicts the object catching up. On P2 (L-flap, 300 pushes from the base
-side, 50 from the other) this took KDEF-GAEq from 1.15 to 0.70 normalised error and its
-finger penetration over 3 mm from 33% (penetration clamped to contact) to 2% of the steps;
-it cost KDEF-GAq on ideal P1 box 0.208 -> 0.243 under the paper's product, a cost the
-complement weighting of :mod:`forward_models.kde.model` removes (0.193). LWPR does not
-use it: its agent input is the gap alone, with no finger motion to carry it into.
+  the face's "up" (the world vertical projected on the tangent plane; the object's x axis
+  on a horizontal face), ``A^L`` with ``B^L``'s orientation on the finger sphere, so a face
+  is described by its normal and tilt, which transfers between objects ["Contact frames:
+  surface normal and face up"];
+- ``E^Sk``: at the nearest ground point, z along the ground normal, x along the object's
+  heading (the twist about the vertical, continuous while the object tips), ``B^Sk`` with
+  the object's orientation, so ``T^{E,B}`` holds the point's height and tilt but not its
+  heading ["Contact frames: swing-twist heading"];
+- the environment points ``B^Sk`` are chosen from the geometry (the paper fixed them by
+  hand), by :func:`env_points`, so the same rule places them on a novel object;
+- applicability (the dynamic product of Fig. 7): the agent expert is on while the finger
+  surface is within ``agent_distance`` of the object, an environment expert while its
+  point is within ``env_distance`` of the ground;
+- penetration (``ContactConfig.carry_penetration``, beyond the paper): a finger inside a
+  lagging predicted object is read as a finger at the surface moving that much further
+  in, so the agent expert predicts the object catching up instead of falling outside its
+  data; LWPR, whose agent input is the gap alone, does not use it ["Contact penetration
+  read kinematically"].
 """
 
 from __future__ import annotations
@@ -69,7 +55,9 @@ from scipy.spatial.transform import Rotation
 from forward_models.poses import body_motion, compose, inverse, relative
 from push_envs.geometry import closest_points, contains
 from push_envs.objects import ObjectSpec
+from push_envs.scene import FingerGeometry
 from push_envs.terrain import Terrain, get_terrain
+from push_envs.validation import check_scalar
 
 __all__ = [
     "INFO_SETS",
@@ -103,15 +91,15 @@ class ContactConfig:
     n_env_points: int = 8
     agent_distance: float = 0.02
     env_distance: float = 0.01
-    tip_radius: float = 0.015
+    tip_radius: float = FingerGeometry.tip_radius
     carry_penetration: bool = True
 
     def __post_init__(self) -> None:
-        if self.n_env_points < 1:
-            raise ValueError(f"n_env_points must be at least 1, got {self.n_env_points}")
+        check_scalar(self.n_env_points, "n_env_points", int, min_val=1)
         for name in ("agent_distance", "env_distance", "tip_radius"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+            check_scalar(
+                getattr(self, name), name, float, min_val=0.0, include_boundaries="neither"
+            )
 
 
 class StepInformation(NamedTuple):

@@ -9,7 +9,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from forward_models.base import BaseForwardModel
-from forward_models.io import model_arrays, model_from_arrays, register_model_class
+from forward_models.io import model_arrays, model_from_arrays
 from forward_models.registry import make, register
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
@@ -17,7 +17,7 @@ from push_envs.objects import ObjectSpec
 __all__ = ["ModularPredictor"]
 
 
-@register_model_class
+@register("Modular")
 class ModularPredictor(BaseForwardModel):
     """A mapping from context (object name, terrain) to predictors fitted on it.
 
@@ -40,7 +40,7 @@ class ModularPredictor(BaseForwardModel):
     def __init__(
         self,
         *,
-        base: str = "Stationary",
+        base: str,
         base_params: dict[str, Any] | None = None,
         transfer: bool = True,
     ) -> None:
@@ -93,7 +93,7 @@ class ModularPredictor(BaseForwardModel):
 
         return self.predictors_[min(candidates, key=gap)]
 
-    def _resolve_object(self, obj: ObjectSpec | None) -> ObjectSpec:
+    def _resolve_object(self, obj: ObjectSpec | str | None) -> ObjectSpec:
         if obj is None and len(self.objects_) > 1:
             raise ValueError(f"{self.name} holds contexts {self.contexts_}: pass obj= to choose")
         return super()._resolve_object(obj)
@@ -103,18 +103,19 @@ class ModularPredictor(BaseForwardModel):
         object_pose0: ArrayLike,
         finger_poses: ArrayLike,
         *,
-        obj: ObjectSpec | None = None,
+        obj: ObjectSpec | str | None = None,
         n_samples: int | None = None,
         random_state: int | np.random.Generator | None = None,
         terrain: str | None = None,
     ) -> NDArray[np.float64]:
         """As :meth:`BaseForwardModel.predict_rollout`, choosing the context by ``obj`` and ``terrain``."""
         self._check_fitted()
-        model = self.predictor_for(self._resolve_object(obj), terrain)
+        spec = self._resolve_object(obj)
+        model = self.predictor_for(spec, terrain)
         return model.predict_rollout(
             object_pose0,
             finger_poses,
-            obj=obj if obj is not None else model.objects_[0],
+            obj=spec,
             n_samples=n_samples,
             random_state=random_state,
         )
@@ -156,5 +157,3 @@ class ModularPredictor(BaseForwardModel):
         self.predictors_ = {tuple(k): m for k, m in zip(info["keys"], models, strict=False)}
         self.transfer_model_ = models[-1] if info["has_transfer"] else None
 
-
-register("Modular", ModularPredictor)

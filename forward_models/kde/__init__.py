@@ -12,6 +12,6 @@ Layout (one concern per module):
 """
 
 from forward_models.kde.bench import bench_kdef
-from forward_models.kde.model import KDE, KDEF, BandwidthSelection, select_bandwidth_scale
+from forward_models.kde.model import KDE, KDEF, select_bandwidth_scale
 
-__all__ = ["KDE", "KDEF", "BandwidthSelection", "bench_kdef", "select_bandwidth_scale"]
+__all__ = ["KDE", "KDEF", "bench_kdef", "select_bandwidth_scale"]

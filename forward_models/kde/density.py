@@ -8,9 +8,11 @@ the diagonal bandwidths of eq. 15. Conventions:
   *variances*, the vMF entry ``h^(q)`` a *concentration*. Silverman's multivariate rule of
   thumb (Scott & Sain 2004) gives a per-dimension standard deviation
   ``s_i = σ_i (4 / ((d + 2) M))^{1 / (d + 4)}`` with ``d`` the dimension of the joint
-  ``(x, y)`` space; the bandwidth scale ``θ`` multiplies ``s_i`` (so variances scale by
-  ``θ²``). For vMF rotations the four quaternion components share one ``s_q`` (the root
-  mean of their variances) and ``h^(q) = 1 / s_q²``, because for unit quaternions
+  ``(x, y)`` space and ``σ_i`` the robust spread ``min(std, IQR / 1.349)`` of component
+  ``i`` (docs/design-notes.md, "KDE bandwidths: robust Silverman"); the bandwidth scale
+  ``θ`` multiplies ``s_i`` (so variances scale by ``θ²``). For vMF rotations the four
+  quaternion components share one ``s_q`` (the root mean of their variances) and
+  ``h^(q) = 1 / s_q²``, because for unit quaternions
   ``d_V = 2 h^(q) (1 - |q·q̂|) = h^(q) |q - q̂|²``: the same width as a Gaussian of
   variance ``s_q²`` on each component. Each ``σ_i`` is floored (:data:`STD_FLOOR`) so a
   constant input (the table height) does not produce a zero bandwidth.
@@ -402,13 +404,23 @@ def support_weights(
     """Support weights ``tau`` ``(n,)`` in ``[0, 1]`` of a factor's queries.
 
     ``delta = best_distance / x_dim`` is the nearest kernel's squared distance per input
-    dimension, in bandwidths (about 0.05 inside the training data, measured; the caller
-    passes distances in the bandwidths of ``theta = 1``). A factor is
-    trusted fully while ``delta <= (radius / 2)^2``, not at all beyond ``radius^2``, and
-    linearly in between; its log density is multiplied by ``tau``. Without this, the
-    ``r`` nearest kernels of a query far from the data (a novel action) give as sharp a
-    conditional as a query inside it, and the product compromises with a factor that
-    knows nothing there. ``radius=None`` keeps every factor at full weight (the paper).
+    dimension, in bandwidths (the caller passes distances in the bandwidths of
+    ``theta = 1``; inside the training data ``delta`` is well below the trusted region). A
+    factor is trusted fully while ``delta <= (radius / 2)^2``, not at all beyond
+    ``radius^2``, and linearly in between; its log density is multiplied by ``tau``.
+    Without this, the ``r`` nearest kernels of a query far from the data (a novel action)
+    give as sharp a conditional as a query inside it, and the product compromises with a
+    factor that knows nothing there (docs/design-notes.md, "KDEF support tempering").
+
+    Args:
+        best_distance: ``(n,)`` kernel distance of each query's nearest kernel, summed over
+            the input dimensions (``inf``: no usable kernel).
+        x_dim: the factor's encoded input dimension.
+        radius: ``support_radius`` in bandwidths (RMS per input dimension); ``None``
+            keeps every factor at full weight (the paper).
+
+    Returns:
+        ``(n,)`` weights ``tau``; with ``radius=None`` 1 where a kernel is usable, else 0.
     """
     d = np.asarray(best_distance, dtype=np.float64)
     if radius is None:

@@ -8,109 +8,63 @@ environment expert pooled over all ``N`` points of every training object (only
 point-transitions where the point is near the ground); at prediction it is copied onto
 the ``N`` points that :func:`forward_models.contacts.env_points` picks on the object.
 
-One step (Fig. 8), batched over the ``n`` queries of a rollout step:
+Poses are ``(..., 7)`` arrays ``[x, y, z, qx, qy, qz, qw]`` (metres, scalar-last unit
+quaternions); kernels hold them encoded by the ``rotation`` parameterisation
+(:mod:`forward_models.parameterisation`).
 
-1. per factor, the query ``x_f``, its ``r`` most weighted kernels (KD-tree, see
-   :mod:`forward_models.kde.density`) and its support weight ``tau_f`` (below); a factor
-   with ``tau_f = 0`` or no usable kernel is dropped, and where no factor is left the
-   object is predicted not to move (counted; one warning per rollout);
-2. ``population`` candidates: a factor among the applicable ones in proportion to its
-   support weight (uniformly, as Fig. 8, where all are trusted), a kernel by weight,
-   ``y_f`` from that kernel's output Gaussian (in the factor's frame), mapped to the
-   object motion ``y_G = F y_f F^{-1}``;
-3. differential evolution maximises ``sum_f tau_f log p_f(F^{-1} y_G F)`` (the log of
-   eq. 9, each expert tempered by its support; only applicable experts) over all queries
-   at once; the objective is the numba kernel
-   :func:`forward_models.kde.density.log_product_one`. Quaternion candidates are kept
-   unit and canonical; the arg-max candidate is the step's motion.
+One step (Fig. 8), batched over the ``n`` queries of a rollout step: per factor, the
+query's ``r`` most weighted kernels (KD-tree, :mod:`forward_models.kde.density`) and its
+support weight ``tau_f``; ``population`` candidate motions drawn from the factors' output
+Gaussians (a factor in proportion to its support weight; Fig. 8 draws uniformly) and mapped
+to the object motion ``y_G = F y_f F^{-1}``; differential evolution then maximises the
+tempered log of eq. 9, ``sum_f tau_f log p_f(F^{-1} y_G F)``, over all queries at once, and
+the arg-max candidate is the step's motion. Where no factor has a usable kernel the object
+is predicted not to move (counted; one ``RuntimeWarning`` per rollout).
 
-Design choices where the paper is silent (each measured, see the issue-5 report):
+Design choices where the paper is silent, one line each (the figures and the alternatives
+tried are in docs/design-notes.md, in the section named in brackets):
 
-- bandwidths: Silverman's rule with the robust spread ``min(σ, IQR/1.349)`` per
-  component (about 9 % of simulated box pushes topple, and their 90° tilts would
-  otherwise inflate every orientation bandwidth); ``θ`` scales standard deviations;
-- the environment expert scores only what a ground contact constrains (height and tilt
-  of its point, :func:`env_output_mask`); its in-plane components are a pooled prior
-  that the product would count N times;
-- support tempering (beyond the paper, ``support_radius``): the ``r`` nearest kernels of
-  a query far from a factor's data give as sharp a conditional as a query inside it, so
-  in a novel action (P2) the global factor, which has only seen the training side,
-  insisted on its own motions and the product settled between it and the agent expert.
-  Each factor's log density is now multiplied by ``tau_f`` in ``[0, 1]``, 1 while its
-  nearest kernel is within ``support_radius / 2`` bandwidths (RMS per input dimension;
-  inside the data it is ~0.2; bandwidths of ``theta = 1``) and 0 beyond ``support_radius``
-  (:func:`~forward_models.kde.density.support_weights`). Measured on P2 (L-flap, 300
-  pushes from the base side, 50 from the other, ideal): KDEF-G 0.997 -> 1.002 (its
-  factor switches off: the flap is predicted still, the paper's finding), KDEF-GA 0.963 ->
-  0.719, KDEF-GAE 0.981 -> 0.698, with the penetration reading of
-  :mod:`forward_models.contacts` (without it 0.864 and 1.150); P1 box (400/50) KDEF-Gq is
-  unchanged (0.358 realistic, 0.190 ideal), KDEF-GAq 0.218 -> 0.243 ideal, 0.509 -> 0.460
-  realistic;
-- contact experts as a complement (``contact_weighting="complement"``): inside the
-  global expert's data the contact experts, learned from the same pushes with less
-  information (the agent expert is pooled over all faces), repeat part of what it knows
-  and pull the product off it (the product of experts assumes independent evidence).
-  Their weights are therefore ``tau_A (1 - tau_G)``, ``tau_E (1 - tau_G)``: they carry
-  the prediction where the global expert cannot (P2) and leave it alone where it can
-  (P1), as the paper found contact information neither helps nor hurts in P1. Measured
-  (P1 box 400/50, theta 0.5; P2 as above, theta 1), product -> complement (with the
-  population drawn from the factors in proportion to their weights): P1 realistic
-  KDEF-GAq 0.395 -> 0.323, KDEF-GAEq 0.315; P1 ideal KDEF-GAq 0.243 -> 0.193, KDEF-GAEq
-  0.243 -> 0.192 (KDEF-Gq 0.322 and 0.190); P2 KDEF-GAq 0.719 -> 0.716, KDEF-GAEq 0.698
-  -> 0.689 (penetration 2.0% -> 1.7%). The support is measured in the bandwidths of
-  ``theta = 1``, so the bandwidth scale sharpens the densities without shrinking the
-  region an expert is trusted in. P1 prefers narrow kernels (theta 0.25: KDEF-GAEq
-  0.292, theta 1: 0.327), P2 wide ones (theta 0.25: KDEF-GAq 0.689, KDEF-GAEq 0.739, whose
-  penetration is 2% against 40%; theta 1: 0.716, 0.689): the default stays 1;
-- noisy training poses (``smoothing="auto"``, :mod:`forward_models.smoothing`): with a
-  tracker's per-frame noise the one-step labels are mostly noise, and the arg-max of a
-  narrow-kernel density follows single noisy kernels (measured one-step translation
-  error 4.3 mm against 1.05 mm of true motion per step, realistic box); the training
-  poses are smoothed when the resting frames show noise. P1 realistic box: KDEF-Gq
-  0.358 -> 0.322, KDEF-GAq 0.460 -> 0.395; ideal data are learned as recorded;
+- bandwidths: Silverman's rule on the robust spread ``min(σ, IQR/1.349)`` per component,
+  so the 90° tilts of toppling pushes do not inflate every orientation bandwidth; ``θ``
+  (``bandwidth_scale``) scales standard deviations ["KDE bandwidths: robust Silverman"];
+- the environment expert scores only what a ground contact constrains, the height and tilt
+  of its point (:func:`env_output_mask`) ["KDEF environment expert: output mask"];
+- support tempering (``support_radius``): each factor's log density is multiplied by
+  ``tau_f`` in ``[0, 1]``, which falls to 0 as the query leaves the factor's data (distances
+  in the bandwidths of ``theta = 1``), so a factor far from its data cannot insist on its
+  motions ["KDEF support tempering"];
+- contact experts as a complement (``contact_weighting="complement"``): their weights are
+  ``tau_A (1 - tau_G)`` and ``tau_E (1 - tau_G)``, so they decide where the global expert has
+  no data and leave it alone where it has ["KDEF contact experts as a complement"];
+- noisy training poses are smoothed when the resting frames show tracking noise
+  (``smoothing="auto"``, :mod:`forward_models.smoothing`) ["Smoothing tracked training
+  poses"];
 - far queries: a kernel farther than 6 bandwidths per input dimension on average has
-  weight zero; a factor left without kernels is dropped, and with no factor left the
-  object keeps still for that step (counted, one ``RuntimeWarning`` per rollout);
-- the optimiser is a compiled batch DE
-  (:func:`forward_models.kde.optimise.numba_differential_evolution`): one call per step
-  for all queries, SciPy's ``best1bin`` with a stop when the population's log-density
-  spread is below 0.05; trials are rejected as soon as the partial product falls below
-  their parent (every factor's log density is at most 0, so this is exact).
-
-Sampling (``n_samples``): each step's motion is drawn from the product by
-sampling-importance-resampling with the first active factor as proposal (the global one
-wherever it is on): ``4 * population`` draws from ``p_1(y | x)`` are weighted by
-``p(y) / p_1(y)`` (for KDEF the tempered product over the proposal, for KDE the joint
-kernel sum over its G marginal), and one is kept. This is exact in the limit of many
-draws and needs no optimisation; the spread of the rollouts follows the bandwidths.
-
-Point estimate (beyond the paper, ``point_estimate="mean"``): instead of the arg-max of
-the product, each step's motion is the product's mean, estimated from the same
-importance-weighted draws (positions averaged, rotations by the weighted quaternion mean
-of :func:`forward_models.poses.mean_pose`); no DE runs. A mode follows one branch of a
-density a step can have several of (the box tips or slides on), the mean hedges between
-them, which is what an average-distance metric rewards. Measured, KDEF-GAq, P1 realistic
-box, mode -> mean: test pushes 400-449 of seeds 0 / 2024 / 101 0.274 -> 0.228, 0.327 ->
-0.279, 0.232 -> 0.178; hold-out pushes 350-399 (fitted on 0-349) 0.307 -> 0.268, 0.279
--> 0.200, 0.252 -> 0.221. It does not carry over to P2 (L-flap, 300 / 50 pushes, seeds
-202 / 303): KDEF-GAq 0.716 -> 0.638, but KDEF-GAEq 0.689 -> 0.847, whose product is
-narrow where the environment experts forbid the table and which the global expert's
-draws rarely reach; the default stays the paper's mode. ``n_samples`` draws are samples
-whatever the point estimate.
+  weight zero, and a factor left without kernels is dropped;
+- the optimiser is one compiled batch DE per step for all queries
+  (:func:`~forward_models.kde.optimise.numba_differential_evolution`, SciPy's ``best1bin``
+  on :func:`~forward_models.kde.density.log_product_one`) ["KDEF optimiser: compiled batch
+  DE"];
+- sampling (``n_samples``) is sampling-importance-resampling: ``4 * population`` draws from
+  the first active factor (the global one wherever it is on), weighted by ``p(y) / p_1(y)``,
+  one kept, with no optimisation;
+- ``point_estimate="mean"`` (beyond the paper) takes the product's mean from those
+  importance-weighted draws instead of DE's mode, which helps on P1 but not on P2, so the
+  default stays the paper's mode; ``n_samples`` draws are samples either way ["KDEF point
+  estimate: mode or mean"].
 """
 
 from __future__ import annotations
 
-import functools
+import math
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from forward_models.base import BaseForwardModel, clone
+from forward_models.base import BaseForwardModel
 from forward_models.contacts import INFO_SETS, ContactConfig, env_points, step_information
 from forward_models.features import training_transitions
-from forward_models.io import register_model_class
 from forward_models.kde.density import (
     KernelSet,
     inverse_variances,
@@ -130,23 +84,30 @@ from forward_models.parameterisation import (
     get_parameterisation,
 )
 from forward_models.poses import compose, mean_pose
-from forward_models.registry import register
+from forward_models.registry import make, register
+from forward_models.selection import Selection, select_hyperparameter
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
+from push_envs.validation import check_choice, check_scalar
 
 __all__ = [
     "CONTACT_WEIGHTINGS",
     "KDE",
     "KDEF",
+    "OPTIMISERS",
     "POINT_ESTIMATES",
-    "BandwidthSelection",
     "select_bandwidth_scale",
 ]
 
 _IDENTITY = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 CONTACT_WEIGHTINGS = ("complement", "product")
 POINT_ESTIMATES = ("mode", "mean")
+OPTIMISERS = (
+    "numba",
+    "numpy",
+    "scipy",
+)  # the compiled batch DE and the two it was measured against
 _SAMPLE_POOL = 4  # proposals per population member when sampling
 
 
@@ -185,10 +146,7 @@ class _KernelModel(BaseForwardModel):
 
     is_density: ClassVar[bool] = True
     _algorithm: ClassVar[str] = ""
-    _log_weight_floor: float | None = None  # tests may set -inf to keep every kernel
     _still_reason = "had no training kernel near the query in any factor"
-    _atol: float = 0.05  # DE stops when the population's log-density spread is below this
-    _optimiser: str = "numba"  # or "numpy" / "scipy": the variants measured by bench_kdef
 
     def __init__(
         self,
@@ -207,7 +165,10 @@ class _KernelModel(BaseForwardModel):
         contact_weighting: str = "complement",
         point_estimate: str = "mode",
         smoothing: int | str | None = "auto",
-        random_state: int | None = None,
+        kernel_weight_floor: float = 1e-8,
+        de_tol: float = 0.05,
+        optimiser: str = "numba",
+        random_state: int | None = 0,
     ) -> None:
         self.info = info
         self.rotation = rotation
@@ -223,6 +184,9 @@ class _KernelModel(BaseForwardModel):
         self.contact_weighting = contact_weighting
         self.point_estimate = point_estimate
         self.smoothing = smoothing
+        self.kernel_weight_floor = kernel_weight_floor
+        self.de_tol = de_tol
+        self.optimiser = optimiser
         self.random_state = random_state
 
     # ------------------------------------------------------------------ parameters
@@ -235,35 +199,35 @@ class _KernelModel(BaseForwardModel):
         return f"{self._algorithm}-{self.info}{letter}"
 
     def _validate(self) -> None:
-        if self.info not in INFO_SETS:
-            raise ValueError(f"info must be one of {list(INFO_SETS)}, got {self.info!r}")
+        check_choice(self.info, "info", INFO_SETS)
         get_parameterisation(self.rotation)
-        if not (np.isscalar(self.bandwidth_scale) and self.bandwidth_scale > 0):
-            raise ValueError(f"bandwidth_scale must be positive, got {self.bandwidth_scale!r}")
-        for name, low in (("n_kernels", 1), ("population", 4), ("generations", 0)):
-            value = getattr(self, name)
-            if not isinstance(value, (int, np.integer)) or value < low:
-                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
-        if self.support_radius is not None and not (
-            np.isscalar(self.support_radius) and self.support_radius > 0
-        ):
-            raise ValueError(
-                f"support_radius must be positive or None, got {self.support_radius!r}"
-            )
-        if self.contact_weighting not in CONTACT_WEIGHTINGS:
-            raise ValueError(
-                f"contact_weighting must be one of {list(CONTACT_WEIGHTINGS)}, "
-                f"got {self.contact_weighting!r}"
-            )
-        if self.point_estimate not in POINT_ESTIMATES:
-            raise ValueError(
-                f"point_estimate must be one of {list(POINT_ESTIMATES)}, "
-                f"got {self.point_estimate!r}"
-            )
-        if not 0.0 <= self.crossover <= 1.0:
-            raise ValueError(f"crossover must be in [0, 1], got {self.crossover!r}")
-        if self.random_state is not None and not isinstance(self.random_state, (int, np.integer)):
-            raise ValueError(f"random_state must be an int or None, got {self.random_state!r}")
+        check_scalar(
+            self.bandwidth_scale,
+            "bandwidth_scale",
+            float,
+            min_val=0.0,
+            include_boundaries="neither",
+        )
+        check_scalar(self.n_kernels, "n_kernels", int, min_val=1)
+        check_scalar(self.population, "population", int, min_val=4)
+        check_scalar(self.generations, "generations", int, min_val=0)
+        check_scalar(
+            self.support_radius,
+            "support_radius",
+            float,
+            min_val=0.0,
+            include_boundaries="neither",
+            allow_none=True,
+        )
+        check_choice(self.contact_weighting, "contact_weighting", CONTACT_WEIGHTINGS)
+        check_choice(self.point_estimate, "point_estimate", POINT_ESTIMATES)
+        check_scalar(self.crossover, "crossover", float, min_val=0.0, max_val=1.0)
+        check_scalar(
+            self.kernel_weight_floor, "kernel_weight_floor", float, min_val=0.0, max_val=1.0
+        )
+        check_scalar(self.de_tol, "de_tol", float, min_val=0.0)
+        check_choice(self.optimiser, "optimiser", OPTIMISERS)
+        check_scalar(self.random_state, "random_state", int, allow_none=True)
         self._config()
 
     def _config(self) -> ContactConfig:
@@ -327,7 +291,8 @@ class _KernelModel(BaseForwardModel):
     def _problem(self, factors: list[_Factor], n: int) -> _StepProblem:
         param = self.param_
         dim = param.dim
-        kw = {} if self._log_weight_floor is None else {"log_weight_floor": self._log_weight_floor}
+        floor = self.kernel_weight_floor
+        kw = {"log_weight_floor": math.log(floor) if floor > 0 else -math.inf}
         groups: dict[int, list[int]] = {}  # factors sharing kernels: one tree query
         for f, fac in enumerate(factors):
             groups.setdefault(id(fac.kernels), []).append(f)
@@ -373,7 +338,7 @@ class _KernelModel(BaseForwardModel):
             else:
                 std[f] = np.sqrt(h0)
         if self.contact_weighting == "complement" and nf > 1:
-            # contact experts speak where the global expert cannot (see the module notes)
+            # contact experts speak where the global expert cannot (see the module docstring)
             tau[:, 1:] *= 1.0 - tau[:, :1]
             counts = np.where(tau > 0, counts, 0)
         return _StepProblem(frames, counts, yhat, logw, tau, hinv, std)
@@ -501,16 +466,16 @@ class _KernelModel(BaseForwardModel):
             options = {
                 "generations": self.generations,
                 "crossover": self.crossover,
-                "atol": self._atol,
+                "atol": self.de_tol,
             }
-            if self._optimiser == "numba":
+            if self.optimiser == "numba":
                 fit = objective(np.arange(m), pop)
                 pop, fit, ran = numba_differential_evolution(
                     pop, fit, prob.kernel_args, kind_of(param), rng, **options
                 )
             else:
                 de = {"numpy": batch_differential_evolution, "scipy": scipy_differential_evolution}
-                pop, fit, ran = de[self._optimiser](
+                pop, fit, ran = de[self.optimiser](
                     objective, pop, rng, project=self._project, **options
                 )
             self._last_generations = ran
@@ -538,7 +503,7 @@ class _KernelModel(BaseForwardModel):
         finger_next: ArrayLike,
         motion: ArrayLike,
         *,
-        obj: ObjectSpec | None = None,
+        obj: ObjectSpec | str | None = None,
     ) -> NDArray[np.float64]:
         """Log of the (unnormalised) product density of object motions, eq. 9 / eq. 15.
 
@@ -580,9 +545,9 @@ def env_output_mask(param: Parameterisation) -> NDArray[np.float64]:
     slides: the expert scores ``z`` and the tilt components (Euler roll and pitch; the
     quaternion's ``qx``, ``qy``) and ignores ``x``, ``y`` and the heading (yaw; ``qz``,
     ``qw``). Learned from pooled data those components are only the training prior of
-    corner motions, which a product of N experts would count N times (measured on P2:
-    it drove back-push rollouts the way the front pushes went). The vMF kernel has one
-    rotation concentration, so for ``v`` the whole rotation stays in.
+    corner motions, which a product of N experts would count N times (docs/design-notes.md,
+    "KDEF environment expert: output mask"). The vMF kernel has one rotation
+    concentration, so for ``v`` the whole rotation stays in.
     """
     mask = np.zeros((1, param.dim))
     mask[0, 2] = 1.0
@@ -595,11 +560,20 @@ def env_output_mask(param: Parameterisation) -> NDArray[np.float64]:
     return mask
 
 
+def _variant_names(algorithm: str) -> dict[str, dict[str, str]]:
+    """Table 3 x e/q/v: ``{"KDEF-GAq": {"info": "GA", "rotation": "quat"}, ...}``."""
+    return {
+        f"{algorithm}-{info}{rot.letter}": {"info": info, "rotation": rot.name}
+        for info in INFO_SETS
+        for rot in PARAMETERISATIONS.values()
+    }
+
+
 def _identity_frames(n: int) -> NDArray[np.float64]:
     return np.broadcast_to(_IDENTITY, (n, 1, 7))
 
 
-@register_model_class
+@register(_variant_names("KDEF"))
 class KDEF(_KernelModel):
     """The factorised kernel density predictor (KDEF, eqs. 7-9), see the module docstring.
 
@@ -628,8 +602,8 @@ class KDEF(_KernelModel):
             (:func:`~forward_models.kde.density.support_weights`); ``None``: always 1,
             as in the paper.
         point_estimate: ``"mode"`` (the paper: DE's arg-max of the product) or
-            ``"mean"`` (the product's mean from importance-weighted draws; see the
-            module docstring for where each is better).
+            ``"mean"`` (the product's mean from importance-weighted draws; where each
+            is better: docs/design-notes.md, "KDEF point estimate: mode or mean").
         random_state: default seed of ``predict_rollout`` when it is given none.
     """
 
@@ -682,7 +656,7 @@ class KDEF(_KernelModel):
         return factors
 
 
-@register_model_class
+@register(_variant_names("KDE"))
 class KDE(_KernelModel):
     """The unfactorised kernel density predictor (KDE, eqs. 13-15): one joint density.
 
@@ -717,32 +691,7 @@ class KDE(_KernelModel):
         return [_Factor(self.joint_, x, np.concatenate(frames, axis=1), np.ones(n, bool))]
 
 
-def _register_names() -> None:
-    for cls in (KDE, KDEF):
-        for info in INFO_SETS:
-            for rot in PARAMETERISATIONS.values():
-                name = f"{cls._algorithm}-{info}{rot.letter}"
-                register(name, functools.partial(cls, info=info, rotation=rot.name))
-
-
-_register_names()
-
-
 # ---------------------------------------------------------------------- model selection
-class BandwidthSelection(NamedTuple):
-    """Result of :func:`select_bandwidth_scale`.
-
-    Attributes:
-        best: the bandwidth scale with the lowest hold-out normalised error.
-        scores: ``{scale: E_av^norm}`` of every candidate on the hold-out pushes.
-        model: the model refitted on ``dataset`` with ``best``.
-    """
-
-    best: float
-    scores: dict[float, float]
-    model: BaseForwardModel
-
-
 def select_bandwidth_scale(
     dataset: PushDataset,
     holdout: PushDataset,
@@ -750,34 +699,23 @@ def select_bandwidth_scale(
     *,
     model: str | BaseForwardModel = "KDEF-GAq",
     random_state: int = 0,
-) -> BandwidthSelection:
-    """The paper's model selection (§9.2): three bandwidth scales tried on a hold-out set.
+) -> Selection:
+    """The paper's model selection (§9.2): bandwidth scales tried on hold-out pushes.
 
-    Each candidate ``θ`` is fitted on ``dataset`` and scored by the normalised error
-    ``E_av^norm`` (:func:`evaluation.metrics.normalised_error`) of its arg-max rollouts of
-    the ``holdout`` pushes.
+    :func:`forward_models.selection.select_hyperparameter` over ``bandwidth_scale``: each
+    candidate ``θ`` is fitted on ``dataset`` and scored by the normalised error of its
+    rollouts of the ``holdout`` pushes against their observed poses.
 
-    Note: this helper imports :mod:`evaluation.metrics` lazily (the one place the model
-    layer calls the evaluation layer; the metric is the selection criterion of the paper).
+    Args:
+        dataset: training pushes.
+        holdout: hold-out pushes (never the test pushes).
+        candidates: bandwidth scales to try (ties go to the first).
+        model: a registered KDE/KDEF name or a predictor whose other hyperparameters
+            are kept.
+        random_state: seed of the hold-out rollouts.
     """
-    from evaluation.metrics import normalised_error
-    from forward_models.registry import make
-
-    proto = make(model) if isinstance(model, str) else clone(model)
-    if len(holdout) == 0:
-        raise ValueError("select_bandwidth_scale needs a non-empty holdout dataset")
-    obj = holdout.obj
-    pose0 = np.stack([e.object_poses[0] for e in holdout])
-    finger = np.stack([e.finger_poses for e in holdout])
-    truth = np.stack([e.object_poses_true for e in holdout])
-    scores: dict[float, float] = {}
-    fitted: dict[float, BaseForwardModel] = {}
-    for theta in candidates:
-        m = clone(proto).set_params(bandwidth_scale=float(theta)).fit(dataset)
-        pred = m.predict_rollout(pose0, finger, obj=obj, random_state=random_state)
-        scores[float(theta)] = float(
-            normalised_error(truth, pred, obj=obj, finger_poses=finger).norm
-        )
-        fitted[float(theta)] = m
-    best = min(scores, key=lambda k: (np.nan_to_num(scores[k], nan=np.inf), k))
-    return BandwidthSelection(best, scores, fitted[best])
+    proto = make(model) if isinstance(model, str) else model
+    values = [float(theta) for theta in candidates]
+    return select_hyperparameter(
+        proto, "bandwidth_scale", values, dataset, holdout, random_state=random_state
+    )

@@ -8,22 +8,13 @@ absolute tolerance: the objective is a log density, whose offset is arbitrary). 
 strategy is SciPy's default ``best1bin`` with dithered mutation in ``[0.5, 1)`` and a
 greedy selection; crossover probability ``alpha`` as in the paper.
 
-:func:`scipy_differential_evolution` runs :func:`scipy.optimize.differential_evolution`
-once per query (initial population given, vectorised objective) for the speed comparison
-of :func:`forward_models.kde.bench.bench_kdef`; it gives the same kind of answer and is
-kept only for that measurement.
-
-Which one runs (measured by ``bench_kdef`` on KDEF-GAEq, 700 polyflap pushes, ~84k/71k/
-503k kernels in the global/agent/environment factors, 12 candidates, at most 15
-generations, the same 64 step problems; a 2-core machine shared with other jobs, load
-~5, so absolute figures are noisy): the compiled
-:func:`numba_differential_evolution` takes 1.8 ms per query at batch 64 and 0.9 ms at
-batch 1; the numpy-vectorised :func:`batch_differential_evolution` 2.8 ms and 10 ms
-(its per-generation Python overhead is paid once per batch, so it only nearly catches
-up on big batches); SciPy, one ``differential_evolution`` call per query, 18 ms and
-11 ms. The compiled batch DE is kept: ~10x faster than SciPy, 1.5x (batch 64) to 10x
-(batch 1) faster than the numpy batch, with the same final log-densities (-1.27,
--1.38, -1.32 on average).
+:func:`numba_differential_evolution` is the same strategy compiled, one call for the whole
+batch with the objective inlined; it is the one KDEF runs, being the fastest of the three
+(docs/design-notes.md, "KDEF optimiser: compiled batch DE"). The numpy batch and
+:func:`scipy_differential_evolution` (one :func:`scipy.optimize.differential_evolution` per
+query, initial population given, vectorised objective) are kept as the alternatives it is
+measured against by :func:`forward_models.kde.bench.bench_kdef`
+(``python -m forward_models bench kdef``).
 """
 
 from __future__ import annotations
@@ -137,7 +128,12 @@ def scipy_differential_evolution(
     """The same maximisation with one :func:`scipy.optimize.differential_evolution` per query.
 
     Bounds (required by SciPy) are the box of the initial population widened by its own
-    size on each side. Returns the best candidate as a population of one ``(n, 1, D)``.
+    size on each side. Arguments as :func:`batch_differential_evolution`.
+
+    Returns:
+        ``(best, fitness, generations_run)``: the best candidate of each query as a
+        population of one ``(n, 1, D)``, its ``(n, 1)`` fitness and the most iterations
+        any query ran.
     """
     from scipy.optimize import differential_evolution
 
@@ -261,9 +257,21 @@ def numba_differential_evolution(
     selection, stop at ``std(fitness) <= atol``) but with SciPy's *immediate* updating (a
     better trial replaces its parent at once) and the objective inlined
     (:func:`forward_models.kde.density.log_product_one`). Quaternion trials are
-    renormalised. ``problem`` is ``(frames, counts, yhat, logw, hinv, tau)`` as taken by
-    :func:`forward_models.kde.density.log_product`; numba's generator is seeded from
-    ``rng``, so results are reproducible.
+    renormalised. numba's generator is seeded from ``rng``, so results are reproducible.
+
+    Args:
+        population: ``(n, S, D)`` initial candidates.
+        fitness: ``(n, S)`` their log densities.
+        problem: ``(frames, counts, yhat, logw, hinv, tau)``, the arrays taken by
+            :func:`forward_models.kde.density.log_product`.
+        kind: parameterisation code (:func:`forward_models.kde.density.kind_of`).
+        rng: the random generator.
+        generations: the most generations to run.
+        crossover: binomial crossover probability ``alpha``.
+        atol: a query stops when ``std(fitness) <= atol``.
+
+    Returns:
+        ``(population, fitness, generations_run)`` as :func:`batch_differential_evolution`.
     """
     pop = np.array(population, dtype=np.float64)
     fit = np.array(fitness, dtype=np.float64)

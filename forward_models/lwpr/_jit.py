@@ -3,11 +3,11 @@
 These loop over the RF table laid out by :class:`.receptive_field.RFLayout` and compute
 the same quantities, in the same order of steps, as the numpy implementation in
 :mod:`.receptive_field` and :meth:`.core.LWPR._predict_normalised`, which stay the
-reference ("slow twin") the tests compare these kernels with.  numpy alone is too slow
-for the speed targets (a numpy update costs ~300 array operations of ~1 us each whatever
-the number of RFs; see ``forward_models.lwpr.bench``).
-
-Importing this module fails without numba; :mod:`.core` then uses numpy only.
+reference ("slow twin") the tests compare these kernels with, selectable with
+``LWPR(backend="numpy")``.  numpy alone is too slow for the speed targets: its per-update
+cost is a fixed number of small array operations whatever the number of RFs
+(docs/design-notes.md, "LWPR compiled kernels"; ``python -m forward_models bench lwpr``).
+numba is a required dependency of the package, and these kernels are the default backend.
 """
 
 from __future__ import annotations
@@ -422,19 +422,25 @@ def update_model(
 ):  # fmt: skip
     """One LWPR update of every output's RFs, in place.
 
-    Parameters
-    ----------
-    table : (n_out, k_cap, width) RF table; count : (n_out,) RFs per output.
-    scan : (n_out, k_cap, n + msize) contiguous copy of each RF's ``c`` and ``diag(D)``
-        (``diag``) or ``M`` (full), which every update reads for every RF; kept in sync.
-    xn : (n,) normalised input; yn : (n_out,) normalised target.
-    y_pred : (n_out,) out, the prediction (normalised units).
-    w_top, i_top : (n_out, 2) out, the two largest activations per output and their
-        indices (-1 if absent), measured before the update.
+    The remaining arguments are the :class:`.core.LWPR` hyperparameters of the same
+    names (``diag``: ``diag_only``; ``kernel``: 0 Gaussian, 1 bisquare), ``off`` the
+    field offsets of :data:`FIELDS`, ``n`` the input dimension and ``rcap`` the stored PLS
+    columns.
 
-    Returns
-    -------
-    int
+    Args:
+        table: ``(n_out, k_cap, width)`` RF table.
+        scan: ``(n_out, k_cap, n + msize)`` contiguous copy of each RF's ``c`` and
+            ``diag(D)`` (``diag``) or ``M`` (full), which every update reads for every RF;
+            kept in sync.
+        count: ``(n_out,)`` RFs per output.
+        xn: ``(n,)`` normalised input.
+        yn: ``(n_out,)`` normalised target.
+        y_pred: ``(n_out,)`` output, the prediction (normalised units).
+        w_top: ``(n_out, 2)`` output, the two largest activations per output, taken
+            before the update.
+        i_top: ``(n_out, 2)`` output, their RF indices (-1 if absent).
+
+    Returns:
         The largest R of the updated RFs.
     """
     n_out = table.shape[0]

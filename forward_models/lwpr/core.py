@@ -1,17 +1,17 @@
 """Locally Weighted Projection Regression (Vijayakumar, D'Souza & Schaal 2005).
 
-A clean reimplementation written from the algorithm (the project notes ``shared/lwpr_notes.md``), with
-the defaults of the reference library (Klanke, Vijayakumar & Schaal 2008).  Each output
+A clean reimplementation written from the published algorithm, with the defaults of the
+reference library (Klanke, Vijayakumar & Schaal 2008).  Each output
 dimension has its own set of receptive fields (RFs); each RF is a locally weighted
 partial-least-squares regression with a Gaussian (or bisquare) activation whose distance
 metric ``D = M^T M`` is learnt by gradient descent on a leave-one-out cost.
 
 The RFs of all outputs are rows of one table (see :mod:`.receptive_field`).  Two
-implementations of the hot paths work on it: compiled numba kernels (:mod:`._jit`, used
-when numba is installed) and a numpy one vectorised over the active RFs
-(:func:`.receptive_field.update_rfs`), which is the reference the tests hold the kernels
-to.  numpy alone reaches ~1,400 updates/s and ~5,000 predictions/s at n_in = 18,
-n_out = 6; the kernels ~9,000 and ~40,000 (``forward_models.lwpr.bench``).
+implementations of the hot paths work on it: compiled numba kernels (:mod:`._jit`, the
+default; numba is a required dependency) and a numpy one vectorised over the active RFs
+(:func:`.receptive_field.update_rfs`), the reference twin the tests hold the kernels to,
+selectable with ``LWPR(backend="numpy")``.  The kernels are several times faster
+(docs/design-notes.md, "LWPR compiled kernels"; ``python -m forward_models bench lwpr``).
 
 Serialisation (:meth:`LWPR.to_arrays`, :meth:`LWPR.save`) uses plain numeric arrays and a
 JSON string; nothing is pickled.
@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from push_envs.validation import check_scalar
+
 from .receptive_field import (
     FIELD_NAMES,
     W_UPDATE_MIN,
@@ -40,7 +42,7 @@ from .receptive_field import (
     update_rfs,
 )
 
-try:  # optional accelerator; see _jit's docstring
+try:  # numba is a required dependency; the fallback only keeps a broken install importable
     from . import _jit
 except ImportError:  # pragma: no cover - exercised only without numba
     _jit = None  # type: ignore[assignment]
@@ -59,65 +61,58 @@ _PREDICT_BUDGET = 1 << 20
 class LWPR:
     """Incremental LWPR regressor with ``n_in`` inputs and ``n_out`` outputs.
 
-    Parameters
-    ----------
-    n_in, n_out : int
-        Input and output dimensions.
-    init_D : float, array of shape (n_in,) or (n_in, n_in), optional
-        Distance metric of a new RF: a scalar (times the identity), a diagonal, or a
-        symmetric positive-definite matrix.  Default ``25 * I``.
-    init_alpha : float or array of shape (n_in, n_in)
-        Learning rates of the metric's Cholesky factor (one per element).  Default 50.
-    w_gen : float
-        A new RF is added where no RF of an output is activated more than this.
-    w_prune : float
-        Of two RFs both activated more than this, the narrower one (larger ``trace(D)``)
-        is pruned.  With the default 1.0 this never happens (activations are <= 1).
-    diag_only : bool
-        Learn only a diagonal distance metric.
-    update_D : bool
-        Learn the distance metric at all.
-    meta : bool
-        Meta-learn the learning rates (incremental delta-bar-delta).
-    meta_rate : float
-        Meta learning rate.
-    penalty : float
-        Weight ``gamma`` of the smoothness penalty ``gamma / n_in * sum(D_ij^2)``.
-    init_lambda, final_lambda, tau_lambda : float
-        Forgetting factor schedule ``lambda <- tau * lambda + final * (1 - tau)``.
-    norm_in : float or array of shape (n_in,), optional
-        Input scales; the model works on ``x / norm_in``.  Default 1.
-    norm_out : float or array of shape (n_out,), optional
-        Output scales; the model works on ``y / norm_out``.  Default 1.
-    kernel : {"gaussian", "bisquare"}
-        Activation profile.
-    add_threshold : float
-        A PLS direction is added when the last one has cut the leave-one-out error to
-        below this fraction of the previous one (the library's ``add_threshold``).
-    backend : {"auto", "numba", "numpy"}
-        Implementation of the hot loops: compiled numba kernels (``"auto"`` uses them when
-        numba is installed) or the vectorised numpy reference.  Both compute the same
-        algorithm; results agree to rounding.  Not part of the saved model.
-
-    Raises
-    ------
-    ValueError
-        Naming the argument, for wrong shapes, a non-positive-definite ``init_D``, a
-        non-diagonal ``init_D`` with ``diag_only``, non-positive norms, an unknown kernel.
-
-    Notes
-    -----
     Unlike a scikit-learn estimator, the model is incremental and its shape is fixed at
     construction, so the arguments are validated here (to fail early).
 
-    Examples
-    --------
-    >>> import numpy as np
-    >>> model = LWPR(1, 1, init_D=20.0, init_alpha=40.0, penalty=1e-4)
-    >>> for x in np.linspace(0, 1, 50):
-    ...     _ = model.update([x], [np.sin(3 * x)])
-    >>> model.predict([0.5]).shape
-    (1,)
+    Args:
+        n_in: input dimension (a positive int).
+        n_out: output dimension (a positive int).
+        init_D: distance metric of a new RF: a scalar (times the identity), a diagonal
+            ``(n_in,)``, or a symmetric positive-definite matrix ``(n_in, n_in)``, in
+            normalised input units.  Default ``25 * I``.
+        init_alpha: learning rates of the metric's Cholesky factor (one per element), a
+            float or an ``(n_in, n_in)`` array.  Default 50.
+        w_gen: a new RF is added where no RF of an output is activated more than this
+            (default 0.1).
+        w_prune: of two RFs both activated more than this, the narrower one (larger
+            ``trace(D)``) is pruned.  With the default 1.0 this never happens
+            (activations are <= 1).
+        diag_only: learn only a diagonal distance metric (default ``True``).
+        update_D: learn the distance metric at all (default ``True``).
+        meta: meta-learn the learning rates (incremental delta-bar-delta; default
+            ``False``).
+        meta_rate: meta learning rate (default 250).
+        penalty: weight ``gamma`` of the smoothness penalty ``gamma / n_in * sum(D_ij^2)``
+            (default 1e-6).
+        init_lambda: initial forgetting factor of the schedule
+            ``lambda <- tau * lambda + final * (1 - tau)`` (default 0.999).
+        final_lambda: its final value ``final`` (default 0.99999).
+        tau_lambda: its rate ``tau`` (default 0.9999).
+        norm_in: input scales, a float or an ``(n_in,)`` array in input units; the model
+            works on ``x / norm_in``.  Default 1.
+        norm_out: output scales, a float or an ``(n_out,)`` array in output units; the
+            model works on ``y / norm_out``.  Default 1.
+        kernel: activation profile, ``"gaussian"`` (default) or ``"bisquare"``.
+        add_threshold: a PLS direction is added when the last one has cut the
+            leave-one-out error to below this fraction of the previous one (the library's
+            ``add_threshold``; default 0.5).
+        backend: implementation of the hot loops, ``"auto"`` (default) or ``"numba"``:
+            the compiled numba kernels (numba is a required dependency); ``"numpy"``: the
+            vectorised numpy reference twin the tests hold the kernels to.  Both compute
+            the same algorithm; results agree to rounding.  Not part of the saved model.
+
+    Raises:
+        ValueError: naming the argument, for wrong shapes, a non-positive-definite
+            ``init_D``, a non-diagonal ``init_D`` with ``diag_only``, non-positive norms,
+            an unknown kernel.
+
+    Examples:
+        >>> import numpy as np
+        >>> model = LWPR(1, 1, init_D=20.0, init_alpha=40.0, penalty=1e-4)
+        >>> for x in np.linspace(0, 1, 50):
+        ...     _ = model.update([x], [np.sin(3 * x)])
+        >>> model.predict([0.5]).shape
+        (1,)
     """
 
     def __init__(
@@ -143,9 +138,8 @@ class LWPR:
         add_threshold: float = 0.5,
         backend: str = "auto",
     ) -> None:
-        for name, value in (("n_in", n_in), ("n_out", n_out)):
-            if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        check_scalar(n_in, "n_in", int, min_val=1)
+        check_scalar(n_out, "n_out", int, min_val=1)
         if kernel not in _KERNELS:
             raise ValueError(f"kernel must be one of {_KERNELS}, got {kernel!r}")
         if backend not in ("auto", "numba", "numpy"):
@@ -232,14 +226,10 @@ class LWPR:
     def rf_params(self, output: int) -> dict[str, NDArray[np.float64]]:
         """Copies of the parameters of the RFs of one output.
 
-        Parameters
-        ----------
-        output : int
-            Output dimension, ``0 <= output < n_out``.
+        Args:
+            output: output dimension, ``0 <= output < n_out``.
 
-        Returns
-        -------
-        dict of str to ndarray
+        Returns:
             Field name (see :mod:`.receptive_field`) to an array of shape
             ``(num_rfs[output], *field_shape)``, in normalised units.
         """
@@ -258,23 +248,18 @@ class LWPR:
     def update(self, x: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
         """Train on one sample.
 
-        Parameters
-        ----------
-        x : array_like, shape (n_in,)
-        y : array_like, shape (n_out,)
+        Args:
+            x: ``(n_in,)`` input, in input units.
+            y: ``(n_out,)`` target, in output units.
 
-        Returns
-        -------
-        y_pred : ndarray, shape (n_out,)
-            The model's prediction at ``x`` from the trustworthy RFs active there, each
-            taken after its regression update on ``(x, y)`` (as the reference library
-            returns it); 0 for an output without such an RF.
+        Returns:
+            ``y_pred`` ``(n_out,)``: the model's prediction at ``x`` from the trustworthy
+            RFs active there, each taken after its regression update on ``(x, y)`` (as the
+            reference library returns it); 0 for an output without such an RF.
 
-        Raises
-        ------
-        ValueError
-            If ``x`` or ``y`` has the wrong shape or a non-finite entry; the model is then
-            unchanged.
+        Raises:
+            ValueError: if ``x`` or ``y`` has the wrong shape or a non-finite entry; the
+                model is then unchanged.
         """
         x = _check_vector(x, self.n_in, "x")
         y = _check_vector(y, self.n_out, "y")
@@ -303,12 +288,15 @@ class LWPR:
     def _update_numpy(self, xn: NDArray, yn: NDArray) -> tuple[NDArray, NDArray, NDArray, int]:
         """Update all active RFs with numpy; the reference for :meth:`_update_jit`.
 
-        Returns
-        -------
-        y_pred : (n_out,) prediction in normalised units.
-        w_top, i_top : (n_out, 2) the two largest activations of each output (before the
-            update) and their RF indices (-1 where absent).
-        r_max : largest number of projections among the updated RFs.
+        Args:
+            xn: ``(n_in,)`` normalised input.
+            yn: ``(n_out,)`` normalised target.
+
+        Returns:
+            ``(y_pred, w_top, i_top, r_max)``: the ``(n_out,)`` prediction in normalised
+            units; the ``(n_out, 2)`` two largest activations of each output (before the
+            update) and their RF indices (-1 where absent); the largest number of
+            projections among the updated RFs.
         """
         lay = self._layout
         n_out = self.n_out
@@ -433,16 +421,13 @@ class LWPR:
     def predict(self, X: ArrayLike, *, cutoff: float = 0.0) -> NDArray[np.float64]:
         """Predict outputs.
 
-        Parameters
-        ----------
-        X : array_like, shape (n_in,) or (B, n_in)
-        cutoff : float
-            Only RFs activated more than this contribute.
+        Args:
+            X: ``(n_in,)`` or ``(B, n_in)`` inputs, in input units.
+            cutoff: only RFs activated more than this contribute.
 
-        Returns
-        -------
-        ndarray, shape (n_out,) or (B, n_out)
-            Weighted mean of the trustworthy RFs' predictions; 0 where none is active.
+        Returns:
+            ``(n_out,)`` or ``(B, n_out)``: the weighted mean of the trustworthy RFs'
+            predictions, in output units; 0 where none is active.
         """
         Xn, single = self._check_inputs(X)
         Y, _ = self._predict_normalised(Xn, cutoff, conf=False)
@@ -454,20 +439,16 @@ class LWPR:
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Predict outputs with confidence bounds.
 
-        Parameters
-        ----------
-        X : array_like, shape (n_in,) or (B, n_in)
-        cutoff : float
-            Only RFs activated more than this contribute.
+        Args:
+            X: ``(n_in,)`` or ``(B, n_in)`` inputs, in input units.
+            cutoff: only RFs activated more than this contribute.
 
-        Returns
-        -------
-        y : ndarray, shape (n_out,) or (B, n_out)
-            As :meth:`predict`.
-        conf : ndarray, shape of ``y``
-            Confidence bound (a standard deviation, in output units) combining each RF's
-            leave-one-out error variance, inflated by its leverage at ``x``, and the spread
-            of the RFs' predictions; ``1e20 * norm_out`` where no RF is active.
+        Returns:
+            ``(y, conf)``: ``y`` ``(n_out,)`` or ``(B, n_out)`` as :meth:`predict`;
+            ``conf``, of the shape of ``y``, the confidence bound (a standard deviation,
+            in output units) combining each RF's leave-one-out error variance, inflated by
+            its leverage at ``x``, and the spread of the RFs' predictions;
+            ``1e20 * norm_out`` where no RF is active.
         """
         Xn, single = self._check_inputs(X)
         Y, C = self._predict_normalised(Xn, cutoff, conf=True)
@@ -571,15 +552,12 @@ class LWPR:
     def to_arrays(self, prefix: str = "lwpr.") -> dict[str, NDArray]:
         """The whole model as a flat dict of numpy arrays (no object arrays).
 
-        Parameters
-        ----------
-        prefix : str
-            Prepended to every key, so that the dict can be merged into a larger file.
+        Args:
+            prefix: prepended to every key, so that the dict can be merged into a larger
+                file.
 
-        Returns
-        -------
-        dict of str to ndarray
-            With ``p = prefix``:
+        Returns:
+            A dict of str to ndarray; with ``p = prefix``:
 
             - ``p + "params"``: 0-d unicode array, JSON of :meth:`get_params` plus
               ``"format"`` (:data:`FORMAT`) and ``"r_cap"`` (stored PLS columns);
@@ -611,10 +589,8 @@ class LWPR:
 
         ``backend`` is chosen anew (see :class:`LWPR`); it is not part of the saved state.
 
-        Raises
-        ------
-        ValueError
-            Naming the key, if a key is missing or an array is malformed.
+        Raises:
+            ValueError: naming the key, if a key is missing or an array is malformed.
         """
 
         def get(key: str) -> NDArray:
@@ -688,10 +664,9 @@ class LWPR:
     def load(cls, path: str | os.PathLike[str], *, backend: str = "auto") -> LWPR:
         """Read a model written by :meth:`save` (``backend`` as in :meth:`from_arrays`).
 
-        Raises
-        ------
-        ValueError
-            Naming the file, if it is missing, not an ``.npz`` archive, or malformed.
+        Raises:
+            ValueError: naming the file, if it is missing, not an ``.npz`` archive, or
+                malformed.
         """
         try:
             with np.load(path, allow_pickle=False) as data:

@@ -24,43 +24,23 @@ not an LWPR input, which is how Table 1 counts 24.
 Training (one LWPR with ``n_out = 6``): every transition after first contact of the
 dataset (:func:`forward_models.features.training_transitions`), presented one at a time
 for ``epochs`` passes, each in a fresh seeded random order. Inputs and outputs are scaled
-by their spread over the training set (LWPR's ``norm_in`` / ``norm_out``), so one
-isotropic ``init_D`` means the same in metres and radians, in every variant.
+by their spread over the training set (LWPR's ``norm_in`` / ``norm_out``, one scale per
+transform and kind, :func:`_scales`), so one isotropic ``init_D`` means the same in metres
+and radians, in every variant.
 
 Model selection: :func:`select_init_D` scores a few ``init_D`` on hold-out pushes (the
 paper's grid search on a hold-out set of the test set's size, Section 9.2);
 ``LWPRModel(init_D="select")`` runs it inside ``fit`` on a split of the training pushes.
 
-Defaults (``init_D=0.5``, ``epochs=5``) were chosen that way on the P1 box with the
-realistic profile (``collect("PushBox-v0", 450, seed=2024, reality="realistic")``; pushes
-0-349 fitted, 350-399 held out; hold-out ``E_av^norm`` of ``init_D`` 0.25/0.5/1/2/4/8 =
-0.51/0.34/0.48/0.35/0.52/0.39). Fitted on pushes 0-399, LWPR-G scores 0.40 +/- 0.03 on
-pushes 400-449 against the true poses (Stationary 1.02), see the slow test in
-``tests/forward_models/test_lwpr_model.py``. About 30% of those pushes topple the box,
-and whether a rollout topples is decided by a small bias of the learned pitch rate fed
-back over 100 steps: at 2 epochs the hold-out error of one fit ranged from 0.30 to 0.78
-over ``init_D`` and the presentation order (``random_state``); more epochs narrow that
-(``init_D=1``: 0.71, 0.44, 0.36 at 2, 4, 8 epochs), hence 5. On the same split with
-the same defaults LWPR-GA scores 0.39 +/- 0.03 (and the finger or table penetrates the
-prediction by > 3 mm in 37% of steps, against 79% for LWPR-G). LWPR-GAE (N = 8, 72
-inputs) is unstable: 1.06 +/- 0.24 (4 of 50 rollouts run away, median 0.65) with
-``init_D=0.5``, 0.44 +/- 0.03 with 0.125, while the hold-out ranks the two the other way
-round (0.55 and 0.63); the paper also found LWPR-GAE its weakest LWPR.
+Defaults, one line each (the figures are in docs/design-notes.md, in the section named in
+brackets):
 
-Confidence limit (``confidence_limit=2``): on the P1 set of ``python -m evaluation run
---preset paper`` (seed 0) LWPR-G without it scored 1.351 +/- 0.171, its median push 0.65:
-a box toppling too slowly in the prediction reaches tilted poses the training pushes
-pass through in a step or two, where the local models extrapolate it down through the
-table and 0.5 m away (the confidence bound there grows from 1-2 mm to metres). Keeping
-the object still at a step whose bound exceeds ``k`` training spreads in any output,
-``k`` = none/3/2/1.5/1, scores 1.351/0.650/0.409/0.331/0.388 on seed 0, 0.401/0.407/
-0.408/0.409/0.481 on seed 2024 and 0.326/0.326/0.326/0.327/0.388 on seed 101 (same
-400/50 split each; 0.3% of the training inputs of seed 0 exceed 2, 0.9% exceed 1).
-``k = 2``, a round value on the flat part of that curve, not the best of any seed, is the
-default. It leaves LWPR-GA (seed 0: 0.375 either way; seed 2024: 0.388 none, 0.394 with
-2) and LWPR-GAE (seed 0: 0.386, 0.387) as they were on P1; in P2's transfer (L-flap, 300
-base-side pushes, seed 202, to 50 other-side pushes, seed 303) it takes LWPR-G from 1.861
-to 1.511 and LWPR-GA from 5.636 to 0.817.
+- ``init_D=0.5`` and ``epochs=5`` were chosen that way on hold-out pushes of the P1 box
+  (realistic profile); fewer epochs leave whether a fed-back rollout topples the box to
+  the presentation order ["LWPR init_D and epochs"];
+- ``confidence_limit=2``: a step whose confidence bound exceeds two training spreads keeps
+  the object still, since there the local linear models extrapolate a rollout that has
+  left the data through the table ["LWPR confidence limit"].
 """
 
 from __future__ import annotations
@@ -82,14 +62,15 @@ from forward_models.contacts import (
     step_information,
 )
 from forward_models.features import training_transitions
-from forward_models.io import register_model_class
 from forward_models.lwpr.core import LWPR
 from forward_models.parameterisation import EULER
 from forward_models.poses import compose
 from forward_models.registry import register
+from forward_models.selection import Selection, select_hyperparameter
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
+from push_envs.validation import check_choice, check_scalar
 
 __all__ = ["INIT_D_CANDIDATES", "LWPRModel", "input_dim", "lwpr_inputs", "select_init_D"]
 
@@ -127,7 +108,11 @@ def lwpr_inputs(si: StepInformation, info: str) -> NDArray[np.float64]:
     return np.concatenate(parts, axis=-1)
 
 
-@register_model_class
+@register(
+    {f"LWPR-{info}": {"info": info} for info in INFO_SETS},
+    # Table 4 spells the variants with their (only) parameterisation: LWPR-Ge, ...
+    aliases={f"LWPR-{info}e": f"LWPR-{info}" for info in INFO_SETS},
+)
 class LWPRModel(BaseForwardModel):
     """LWPR regression of the object's one-step motion (``LWPR-G``, ``-GA``, ``-GAE``).
 
@@ -148,21 +133,24 @@ class LWPRModel(BaseForwardModel):
             KDE does far from its kernels; ``None`` trusts every step. LWPR's local linear
             models extrapolate without bound, and a fed-back rollout that leaves the
             data (a box toppling too slowly, then sinking through the table) otherwise
-            runs away; see the module docstring for the measurements behind 2.
+            runs away (why 2: docs/design-notes.md, "LWPR confidence limit").
         smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
             ``"auto"`` (smooth only data with tracking noise) or ``None`` (the default:
-            a least-squares regressor averages zero-mean label noise out by itself;
-            measured on P1 realistic box, LWPR-G 0.401 unsmoothed, 0.426 with "auto");
-            see :mod:`forward_models.smoothing`.
+            a least-squares regressor averages zero-mean label noise out by itself,
+            docs/design-notes.md, "LWPR without smoothing"); see
+            :mod:`forward_models.smoothing`.
         random_state: seed of the presentation order (and of the selection split); the
             default 0 makes ``fit`` reproducible, ``None`` draws fresh entropy.
         lwpr_kwargs: further :class:`~forward_models.lwpr.LWPR` arguments (``penalty``,
             ``w_gen``, ``meta``, ...); not ``n_in``, ``n_out``, ``init_D``, ``init_alpha``,
             ``norm_in`` or ``norm_out``, which this class sets.
 
-    Fitted attributes: ``lwpr_`` (the regressor), ``init_D_`` (the value used),
-    ``n_transitions_`` (training transitions per epoch), ``smoothing_window_`` (``None``:
-    learned as recorded).
+    Attributes:
+        lwpr_: the fitted :class:`~forward_models.lwpr.LWPR` regressor.
+        init_D_: the ``init_D`` used (the selected value with ``init_D="select"``).
+        n_transitions_: training transitions per epoch.
+        smoothing_window_: the smoothing window used (frames); ``None``: learned as
+            recorded.
     """
 
     def __init__(
@@ -205,32 +193,36 @@ class LWPRModel(BaseForwardModel):
     _RESERVED = ("n_in", "n_out", "init_D", "init_alpha", "norm_in", "norm_out")
 
     def _validate(self) -> None:
-        if self.info not in INFO_SETS:
-            raise ValueError(f"info must be one of {list(INFO_SETS)}, got {self.info!r}")
-        if isinstance(self.init_D, str):
-            if self.init_D != "select":
-                raise ValueError(
-                    f"init_D must be a positive number or 'select', got {self.init_D!r}"
+        check_choice(self.info, "info", INFO_SETS)
+        if self.init_D != "select":
+            try:
+                check_scalar(
+                    self.init_D, "init_D", float, min_val=0.0, include_boundaries="neither"
                 )
-        elif isinstance(self.init_D, bool) or not (
-            isinstance(self.init_D, (int, float, np.integer, np.floating)) and self.init_D > 0
-        ):
-            raise ValueError(f"init_D must be a positive number or 'select', got {self.init_D!r}")
-        if not (isinstance(self.init_alpha, (int, float)) and self.init_alpha > 0):
-            raise ValueError(f"init_alpha must be positive, got {self.init_alpha!r}")
-        for name in ("epochs", "n_env_points"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if not 0.0 < self.select_fraction < 1.0:
-            raise ValueError(f"select_fraction must be in (0, 1), got {self.select_fraction!r}")
-        limit = self.confidence_limit
-        if limit is not None and (
-            isinstance(limit, bool)
-            or not isinstance(limit, (int, float, np.integer, np.floating))
-            or not limit > 0
-        ):
-            raise ValueError(f"confidence_limit must be a positive number or None, got {limit!r}")
+            except ValueError as exc:
+                raise ValueError(f"{exc} (or 'select')") from None
+        check_scalar(
+            self.init_alpha, "init_alpha", float, min_val=0.0, include_boundaries="neither"
+        )
+        check_scalar(self.epochs, "epochs", int, min_val=1)
+        check_scalar(self.n_env_points, "n_env_points", int, min_val=1)
+        check_scalar(
+            self.select_fraction,
+            "select_fraction",
+            float,
+            min_val=0.0,
+            max_val=1.0,
+            include_boundaries="neither",
+        )
+        check_scalar(
+            self.confidence_limit,
+            "confidence_limit",
+            float,
+            min_val=0.0,
+            include_boundaries="neither",
+            allow_none=True,
+        )
+        check_scalar(self.random_state, "random_state", int, allow_none=True)
         extra = self.lwpr_kwargs or {}
         if not isinstance(extra, dict):
             raise ValueError(f"lwpr_kwargs must be a dict, got {type(extra).__name__}")
@@ -251,8 +243,8 @@ class LWPRModel(BaseForwardModel):
     @property
     def _config(self) -> ContactConfig:
         # LWPR's agent input is the gap T^{A^L,B^L} alone, without the finger's local
-        # motion, so a carried penetration would only be clamped away (P1 realistic box,
-        # LWPR-GA: 0.388 +/- 0.026 raw, 0.675 +/- 0.133 carried)
+        # motion, so a carried penetration would only be clamped away (docs/design-notes.md,
+        # "LWPR agent input: penetration not carried")
         return ContactConfig(n_env_points=self.n_env_points, carry_penetration=False)
 
     # ----------------------------------------------------------------- fitting
@@ -307,8 +299,7 @@ class LWPRModel(BaseForwardModel):
         order = np.random.default_rng(self.random_state).permutation(len(dataset))
         train, hold = dataset.subset(order[n_hold:]), dataset.subset(order[:n_hold])
         params = {k: v for k, v in self.get_params().items() if k != "init_D"}
-        best, _ = select_init_D(train, hold, candidates=INIT_D_CANDIDATES, **params)
-        return best
+        return float(select_init_D(train, hold, candidates=INIT_D_CANDIDATES, **params).best)
 
     # ----------------------------------------------------------------- prediction
     def _features(
@@ -386,8 +377,13 @@ def _scales(values: NDArray[np.float64]) -> NDArray[np.float64]:
     finger's height change, the tilt of a resting object, which the tracking noise alone
     moves) from being blown up to the weight of the numbers that carry the push, as a
     per-number standard deviation would: distances stay those of each transform's own
-    geometry, in units of its spread. (On the P1 box this made the rollout error of
-    LWPR-G less sensitive to ``init_D`` than per-number scaling.)
+    geometry, in units of its spread (docs/design-notes.md, "LWPR input scaling").
+
+    Args:
+        values: ``(M, 6k)`` Euler vectors of ``k`` transforms (metres, radians).
+
+    Returns:
+        ``(6k,)`` scales, metres for positions and radians for angles.
     """
     std = values.std(axis=0).reshape(-1, 2, 3)
     shared = np.broadcast_to(std.max(axis=-1, keepdims=True), std.shape).reshape(-1)
@@ -401,67 +397,29 @@ def select_init_D(
     info: str = "G",
     candidates: Sequence[float] = INIT_D_CANDIDATES,
     **kwargs: Any,
-) -> tuple[float, dict[float, float]]:
+) -> Selection:
     """Choose ``init_D`` by the normalised error of rollouts on hold-out pushes.
 
-    For each candidate an ``LWPRModel(info=info, init_D=candidate, **kwargs)`` is fitted
-    on ``dataset`` and predicts every push of ``holdout`` from its first observed pose and
-    the finger trajectory; the score is ``E_av^norm``
-    (:func:`evaluation.metrics.normalised_error`) against the pushes' observed poses
-    (``object_poses``: all a real experiment has, and what the paper scored against; in
-    the realistic profile they carry tracking noise, so Stationary scores about 1.0 +/-
-    noise rather than exactly 1).
+    :func:`forward_models.selection.select_hyperparameter` over ``init_D``: each candidate
+    ``LWPRModel(info=info, init_D=candidate, **kwargs)`` is fitted on ``dataset`` and
+    scored by the normalised error of its rollouts of the ``holdout`` pushes against
+    their observed poses (all a real experiment has).
 
     Args:
         dataset: training pushes (one object).
         holdout: hold-out pushes of the same object.
         info: information set.
-        candidates: ``init_D`` values to try (positive numbers).
+        candidates: ``init_D`` values to try (positive numbers; ties go to the first).
         **kwargs: other :class:`LWPRModel` hyperparameters.
 
     Returns:
-        ``(best, scores)``: the candidate with the lowest hold-out error and
-        ``{candidate: E_av^norm}``.
+        The :class:`~forward_models.selection.Selection` (``best``, ``scores``, and the
+        model fitted with ``best``).
     """
-    from evaluation.metrics import normalised_error
-
     if "init_D" in kwargs:
         raise ValueError("select_init_D chooses init_D: pass the values as candidates=")
-    candidates = [float(c) for c in candidates]
-    if not candidates or not all(c > 0 for c in candidates):
-        raise ValueError(f"candidates must be positive numbers, got {candidates}")
-    if len(holdout) == 0:
-        raise ValueError("holdout is empty")
-    pose0 = np.stack([ep.object_poses[0] for ep in holdout])
-    finger = holdout.stack("finger_poses")
-    true = holdout.stack("object_poses")
-    obj = holdout.obj
-    scores: dict[float, float] = {}
-    for value in candidates:
-        model = LWPRModel(info=info, init_D=value, **kwargs).fit(dataset)
-        predicted = model.predict_rollout(pose0, finger, obj=obj)
-        result = normalised_error(
-            true, predicted, obj=obj, finger_poses=finger, terrain=holdout.contexts[0].terrain
-        )
-        scores[value] = float(result.norm)
-    valid = {k: v for k, v in scores.items() if np.isfinite(v)}
-    if not valid:
-        raise ValueError(f"no candidate init_D gave a finite hold-out error: {scores}")
-    return min(valid, key=valid.__getitem__), scores
-
-
-def _variant(info: str):
-    def factory(**kwargs: Any) -> LWPRModel:
-        if kwargs.get("info", info) != info:
-            raise ValueError(
-                f"LWPR-{info} uses info={info!r}; got info={kwargs['info']!r} "
-                f"(use LWPR-{kwargs['info']})"
-            )
-        return LWPRModel(**{**kwargs, "info": info})
-
-    factory.__name__ = f"make_lwpr_{info.lower()}"
-    return factory
-
-
-for _info in INFO_SETS:
-    register(f"LWPR-{_info}", _variant(_info))
+    values = [float(c) for c in candidates]
+    if not values or not all(c > 0 for c in values):
+        raise ValueError(f"candidates must be positive numbers, got {list(candidates)}")
+    proto = LWPRModel(info=info, **kwargs)
+    return select_hyperparameter(proto, "init_D", values, dataset, holdout)

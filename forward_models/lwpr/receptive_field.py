@@ -7,9 +7,9 @@ Gathering the rows of the active RFs is then a single fancy-indexing copy, the l
 updates run as numpy expressions over all active RFs at once, and one assignment writes
 them back.  A Python object per RF would instead cost a loop per update.
 
-Symbols follow the LWPR paper (Vijayakumar, D'Souza & Schaal 2005) and the notes in
-``shared/lwpr_notes.md``.  Per RF, with ``n = n_in``, ``R`` the number of PLS
-directions in use and ``r_cap >= R`` the number of stored columns:
+Symbols follow the LWPR paper (Vijayakumar, D'Souza & Schaal 2005) and the reference
+library (Klanke, Vijayakumar & Schaal 2008).  Per RF, with ``n = n_in``, ``R`` the number
+of PLS directions in use and ``r_cap >= R`` the number of stored columns:
 
 =============  ===============  ===========================================================
 field          shape            meaning
@@ -109,14 +109,11 @@ class LocalParams:
 class RFLayout:
     """Column layout of the RF table for a given input dimension and projection capacity.
 
-    Parameters
-    ----------
-    n_in : int
-        Input dimension ``n``.
-    r_cap : int
-        Number of stored PLS columns, ``1 <= r_cap <= n_in``.
-    diag_only : bool
-        Store the metric fields as diagonals ``(n,)`` instead of matrices ``(n, n)``.
+    Args:
+        n_in: input dimension ``n``.
+        r_cap: number of stored PLS columns, ``1 <= r_cap <= n_in``.
+        diag_only: store the metric fields as diagonals ``(n,)`` instead of matrices
+            ``(n, n)``.
     """
 
     def __init__(self, n_in: int, r_cap: int, diag_only: bool) -> None:
@@ -180,15 +177,12 @@ def kernel_weights(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Activation ``w`` and its first two derivatives with respect to ``q``.
 
-    Parameters
-    ----------
-    q : ndarray, any shape
-        Squared Mahalanobis distances ``(x - c)^T D (x - c)``.
-    kernel : {"gaussian", "bisquare"}
+    Args:
+        q: squared Mahalanobis distances ``(x - c)^T D (x - c)``, any shape.
+        kernel: ``"gaussian"`` or ``"bisquare"``.
 
-    Returns
-    -------
-    w, dwdq, d2wdq2 : ndarray, shape of ``q``
+    Returns:
+        ``(w, dwdq, d2wdq2)``, each of the shape of ``q``.
     """
     if kernel == "gaussian":
         w = np.exp(-0.5 * q)
@@ -204,16 +198,14 @@ def activation_q(
 ) -> NDArray[np.float64]:
     """Squared distance ``dx^T D dx`` for stacked RFs.
 
-    Parameters
-    ----------
-    dx : ndarray, shape (..., n)
-        Input minus centre.
-    metric : ndarray, shape (..., n) or (..., n, n)
-        Diagonal of D (``diag_only``) or the Cholesky factor M (D = M^T M).
+    Args:
+        dx: ``(..., n)`` input minus centre.
+        metric: ``(..., n)`` diagonal of D (``diag_only``) or ``(..., n, n)`` Cholesky
+            factor M (D = M^T M).
+        diag_only: which of the two ``metric`` is.
 
-    Returns
-    -------
-    q : ndarray, shape (...)
+    Returns:
+        ``q`` ``(...)``.
     """
     if diag_only:
         return np.sum(dx * dx * metric, axis=-1)
@@ -232,23 +224,18 @@ def init_rf_rows(
     beta0: float,
     init_lambda: float,
 ) -> None:
-    """Initialise RF rows in place (the notes' "RF init").
+    """Initialise RF rows in place (the reference library's RF initialisation).
 
-    Parameters
-    ----------
-    layout : RFLayout
-    rows : ndarray, shape (width,) or (k, width)
-        Rows to overwrite.
-    centre : ndarray, shape (n,)
-        Centre ``c`` (normalised input).
-    n_proj : int
-        Number of PLS directions ``R`` to start with.
-    M, D, alpha : ndarray, metric shape
-        Distance metric, its Cholesky factor and the learning rates.
-    beta0 : float
-        Initial offset.
-    init_lambda : float
-        Initial forgetting factor.
+    Args:
+        layout: the table's :class:`RFLayout`.
+        rows: ``(width,)`` or ``(k, width)`` rows to overwrite.
+        centre: ``(n,)`` centre ``c`` (normalised input).
+        n_proj: number of PLS directions ``R`` to start with.
+        M: the Cholesky factor of the distance metric (metric shape).
+        D: the distance metric (metric shape).
+        alpha: the learning rates (metric shape).
+        beta0: initial offset.
+        init_lambda: initial forgetting factor.
     """
     rows[...] = 0.0
     eye = np.eye(layout.r_cap, layout.n_in)
@@ -276,23 +263,17 @@ def project(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """PLS projections of centred inputs.
 
-    Parameters
-    ----------
-    xc : ndarray, shape (..., n)
-        Inputs minus the RF mean.
-    U, P : ndarray, shape (..., r_cap, n)
-        Projection directions and input-residual regressions (broadcast against ``xc``).
-    n_proj : int
-        Number of leading columns to compute.
-    residuals : bool
-        Also return the input residuals.
+    Args:
+        xc: ``(..., n)`` inputs minus the RF mean.
+        U: ``(..., r_cap, n)`` projection directions (broadcast against ``xc``).
+        P: ``(..., r_cap, n)`` input-residual regressions (broadcast against ``xc``).
+        n_proj: number of leading columns to compute.
+        residuals: also return the input residuals.
 
-    Returns
-    -------
-    s : ndarray, shape (..., n_proj)
-        Projections ``s_j = U_j . x_j`` with ``x_1 = xc`` and ``x_{j+1} = x_j - P_j s_j``.
-    xres : ndarray, shape (..., n_proj, n), or None
-        The input residuals ``x_j`` entering each projection, if ``residuals``.
+    Returns:
+        ``(s, xres)``: ``s`` ``(..., n_proj)``, the projections ``s_j = U_j . x_j`` with
+        ``x_1 = xc`` and ``x_{j+1} = x_j - P_j s_j``; ``xres`` ``(..., n_proj, n)``, the
+        input residuals ``x_j`` entering each projection if ``residuals``, else ``None``.
     """
     shape = np.broadcast_shapes(xc.shape[:-1], U.shape[:-2])
     s = np.empty((*shape, n_proj))
@@ -323,30 +304,25 @@ def update_rfs(
 ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
     """One incremental update of a block of active RFs, in place.
 
-    Implements the notes' ``update(x, y)`` body for every row of ``G`` at once: the
+    Implements the body of LWPR's ``update(x, y)`` for every row of ``G`` at once: the
     running means, the PLS regression update, the error statistics, the distance-metric
     gradient step (``prm.update_D``), the forgetting-factor schedule, and the test for a
     new projection direction (appended in the free column the table keeps).
 
-    Parameters
-    ----------
-    layout : RFLayout
-    G : ndarray, shape (a, width)
-        Rows of the active RFs; updated in place.
-    xn : ndarray, shape (n,)
-        Normalised input.
-    yn : ndarray, shape (a,)
-        Normalised target of each RF's output dimension.
-    w, dwdq, d2wdq2 : ndarray, shape (a,)
-        Activations and their derivatives with respect to ``q``.
-    prm : LocalParams
+    Args:
+        layout: the table's :class:`RFLayout`.
+        G: ``(a, width)`` rows of the active RFs; updated in place.
+        xn: ``(n,)`` normalised input.
+        yn: ``(a,)`` normalised target of each RF's output dimension.
+        w: ``(a,)`` activations.
+        dwdq: ``(a,)`` their first derivatives with respect to ``q``.
+        d2wdq2: ``(a,)`` their second derivatives with respect to ``q``.
+        prm: the local hyperparameters.
 
-    Returns
-    -------
-    y_local : ndarray, shape (a,)
-        Prediction of each RF at ``xn`` after its regression update (normalised units).
-    trust : ndarray of bool, shape (a,)
-        RFs trustworthy enough to enter the model's prediction.
+    Returns:
+        ``(y_local, trust)``: ``(a,)`` prediction of each RF at ``xn`` after its
+        regression update (normalised units), and ``(a,)`` bool, the RFs trustworthy
+        enough to enter the model's prediction.
     """
     n = prm.n_in
     a = G.shape[0]
@@ -412,7 +388,7 @@ def update_rfs(
     n_used = np.where(n_data[ar, last] > 2 * n, R, R - 1)  # R'
     used = np.arange(rm) < n_used[:, None]
     y_local = np.sum(beta * s * used, axis=1)
-    # with R' = 0 (one input dimension, little data) use e_cv_R, as the notes say
+    # with R' = 0 (one input dimension, little data) use e_cv_R, as there is no e_cv_0
     i_cv = np.maximum(n_used, 1) - 1
     e_cv_used = e_cv[ar, i_cv]
     e = yc - y_local
@@ -489,7 +465,7 @@ def _update_metric(
     valid: NDArray[np.bool_],
     prm: LocalParams,
 ) -> None:
-    """Gradient step on the Cholesky factor M of D (notes: ``update_distance_metric``).
+    """Gradient step on the Cholesky factor M of D (the library's ``update_distance_metric``).
 
     Rows whose first projection has too little forgetting-weighted data are left alone.
     A step on an element larger than a tenth of the largest ``|M|`` halves that element's

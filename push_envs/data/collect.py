@@ -14,6 +14,7 @@ from tqdm.auto import tqdm
 
 from push_envs.data.episode import PushContext, PushDataset, PushEpisode
 from push_envs.data.hdf5 import append_episode, read_collection, read_dataset
+from push_envs.validation import check_scalar
 
 __all__ = ["collect", "episode_seeds", "record_push"]
 
@@ -178,10 +179,8 @@ def collect(
         env_id = f"push_envs/{env_id}"
     if env_id not in gym.registry:
         raise ValueError(f"unknown env id {env_id!r}; push envs: {list(push_envs.ENV_IDS)}")
-    if not isinstance(n_pushes, (int, np.integer)) or n_pushes < 1:
-        raise ValueError(f"n_pushes must be a positive integer, got {n_pushes!r}")
-    if not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    check_scalar(n_pushes, "n_pushes", int, min_val=1)
+    check_scalar(workers, "workers", int, min_val=1)
     seeds = episode_seeds(seed, n_pushes)
     record = _collection_record(env_id, n_pushes, seed, env_kwargs)
 

@@ -21,6 +21,7 @@ QUICK_FIT = {
         "finger_friction_grid": [0.25, 0.5],
         "max_tuning_pushes": 2,
     },
+    "Modular": {"base": "KDEF-Gq"},  # a modular scheme needs a base predictor
 }
 
 
@@ -105,8 +106,18 @@ def test_bad_input_names_the_problem(fitted, box_pushes):
         fitted.predict_rollout(pose0, bad)
     with pytest.raises(ValueError, match="3 poses but finger_poses 2"):
         fitted.predict_rollout(np.concatenate([pose0, pose0[:1]]), finger)
-    with pytest.raises(ValueError, match="ObjectSpec"):
-        fitted.predict_rollout(pose0, finger, obj="box")
+    with pytest.raises(ValueError, match="ObjectSpec or an object name"):
+        fitted.predict_rollout(pose0, finger, obj=3)
+    with pytest.raises(ValueError, match="unknown object 'teapot'"):
+        fitted.predict_rollout(pose0, finger, obj="teapot")
+
+
+def test_obj_by_name_is_the_same_object(fitted, box_pushes):
+    pose0, finger = _query(box_pushes)
+    by_spec = fitted.predict_rollout(pose0, finger, obj=objects.get("box"), random_state=2)
+    np.testing.assert_array_equal(
+        fitted.predict_rollout(pose0, finger, obj="box", random_state=2), by_spec
+    )
 
 
 def test_fit_rejects_bad_datasets(box_pushes, cylinder_pushes):
@@ -126,6 +137,8 @@ def test_fit_rejects_bad_datasets(box_pushes, cylinder_pushes):
 def test_make_lists_valid_names_and_knows_table_4_aliases():
     with pytest.raises(ValueError, match="Stationary"):
         forward_models.make("KDEF-XYZq")
+    for alias, name in forward_models.aliases().items():
+        assert forward_models.make(alias).get_params() == forward_models.make(name).get_params()
     alias = forward_models.make("LWPR-GAe")
     assert alias.get_params() == forward_models.make("LWPR-GA").get_params()
 
@@ -179,3 +192,46 @@ def test_loading_bad_files_fails_clearly(box_pushes, tmp_path):
         forward_models.load(foreign)
     with pytest.raises(ValueError, match="does not exist"):
         forward_models.load(tmp_path / "missing.npz")
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_make_rejects_unknown_keywords_listing_the_valid_ones(name):
+    with pytest.raises(ValueError, match=r"no hyperparameter\(s\) \['not_a_parameter'\]; valid: "):
+        forward_models.make(name, not_a_parameter=1, **QUICK_FIT.get(name, {}))
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_make_rejects_keywords_that_contradict_the_name(name):
+    fixed = forward_models.registry.spec(name).fixed
+    for key, value in fixed.items():
+        forward_models.make(name, **{key: value}, **QUICK_FIT.get(name, {}))  # agrees: fine
+        with pytest.raises(ValueError, match=f"{name} uses {key}={value!r}"):
+            forward_models.make(name, **{key: "something else"}, **QUICK_FIT.get(name, {}))
+
+
+def test_make_suggests_the_name_that_fits():
+    with pytest.raises(ValueError, match=r"KDEF-GAq uses info='GA'; got info='G' \(use KDEF-Gq\)"):
+        forward_models.make("KDEF-GAq", info="G")
+    with pytest.raises(ValueError, match=r"\(use KDE-GAe\)"):
+        forward_models.make("KDE-GAq", rotation="euler")
+
+
+def test_modular_needs_a_base_predictor():
+    with pytest.raises(ValueError, match="Modular needs base="):
+        forward_models.make("Modular")
+
+
+def test_every_registered_class_is_loadable():
+    from forward_models.io import MODEL_CLASSES
+
+    classes = {forward_models.registry.spec(name).cls for name in NAMES}
+    assert classes <= set(MODEL_CLASSES.values())
+
+
+def test_no_random_state_is_still_deterministic(fitted, box_pushes):
+    """Without random_state the same call gives the same prediction (default seed 0)."""
+    pose0, finger = _query(box_pushes)
+    a = fitted.predict_rollout(pose0, finger)
+    np.testing.assert_array_equal(fitted.predict_rollout(pose0, finger), a)
+    if fitted.is_density:
+        np.testing.assert_array_equal(fitted.predict_rollout(pose0, finger, random_state=0), a)

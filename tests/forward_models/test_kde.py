@@ -205,7 +205,7 @@ def test_tiny_model_density_equals_brute_force_sum(name, weighting, theta, box_p
         contact_weighting=weighting,
         bandwidth_scale=theta,
     ).fit(tiny)
-    model._log_weight_floor = -np.inf  # keep every kernel: the exact sum
+    model.set_params(kernel_weight_floor=0.0)  # keep every kernel: the exact sum
     ep = tiny[0]
     t = np.arange(ep.first_contact + 2, ep.n_steps, 25)
     b, a, a1 = ep.object_poses[t], ep.finger_poses[t].copy(), ep.finger_poses[t + 1].copy()

@@ -14,9 +14,9 @@ import pytest
 
 import forward_models
 from evaluation.metrics import normalised_error
-from forward_models.lwpr import model as lwpr_model
 from forward_models.contacts import step_information
 from forward_models.features import training_transitions
+from forward_models.lwpr import model as lwpr_model
 from forward_models.lwpr.model import LWPRModel, input_dim, lwpr_inputs, select_init_D
 from push_envs import objects
 from push_envs.data import PushContext, PushDataset, PushEpisode, collect
@@ -238,7 +238,7 @@ def test_lwpr_kwargs_reach_the_regressor(box_pushes):
 
 
 def test_select_init_D_scores_every_candidate(box_pushes, monkeypatch):
-    best, scores = select_init_D(
+    best, scores, _ = select_init_D(
         box_pushes[:4], box_pushes[4:], info="G", candidates=(1.0, 6.0), epochs=1
     )
     assert set(scores) == {1.0, 6.0}

@@ -17,19 +17,21 @@ import forward_models
 from evaluation.metrics import normalised_error
 from forward_models import tuned_pybullet as tp
 from forward_models.poses import normalise_quaternions
-from forward_models.tuned_pybullet import (
-    TunedPyBullet,
-    approach_step,
-    check_buildable,
-    rollout_push,
-    simulate_push,
-    start_pose,
-)
+from forward_models.tuned_pybullet import TunedPyBullet
 from push_envs import objects
+from push_envs import simulation as sim
 from push_envs.data import PushContext, PushDataset, PushEpisode, collect
 from push_envs.geometry import ConvexPart
 from push_envs.objects import ObjectSpec
-from push_envs.scene import PhysicalObject, PushScene
+from push_envs.scene import FINGER_TIP_RADIUS, PhysicalObject, PushScene
+from push_envs.simulation import (
+    approach_step,
+    check_buildable,
+    shared_scene,
+    simulate_push,
+    simulate_rollout,
+    start_pose,
+)
 from push_envs.terrain import Terrain
 
 BOX = objects.get("box")  # truth: restitution 0.1875, friction 0.3125, finger friction 0.5
@@ -86,7 +88,7 @@ def test_registered_as_pybullet_with_table_2_defaults():
 # --------------------------------------------------------------------- the same simulator
 def test_started_as_the_env_starts_it_is_bitwise_the_recorded_truth(box_pushes):
     # nominal rest pose, settling, the planned finger targets: exactly what the env does
-    scene = tp._process_scene(Terrain("flat"), 20)
+    scene = shared_scene("flat", 20)
     for ep in box_pushes[:2]:
         out = simulate_push(scene, BOX, BOX.rest_pose(), ep.push.finger_positions, TRUE_PHYSICS)
         np.testing.assert_array_equal(out, ep.object_poses_true)
@@ -95,7 +97,7 @@ def test_started_as_the_env_starts_it_is_bitwise_the_recorded_truth(box_pushes):
 def test_rollout_from_recorded_inputs_is_close_to_the_truth(box_pushes):
     # Not bitwise: the recorded finger positions trail the env's motor targets by ~15 um
     # and re-creating the object at its settled pose drops its micro-velocities; sliding
-    # and rotating contacts amplify that to at most a few millimetres (module docstring).
+    # and rotating contacts amplify that to at most a few millimetres (docs/notes/simulation.md).
     model = _truth_only().fit(box_pushes)
     pose0, finger = _inputs(box_pushes)
     true = box_pushes.stack("object_poses_true")
@@ -111,9 +113,9 @@ def test_rollout_from_recorded_inputs_is_close_to_the_truth(box_pushes):
 
 def test_resting_object_is_not_simulated_while_the_finger_is_away(monkeypatch):
     """A finger that pushes, pulls back out of reach, waits, and pushes again."""
-    scene = tp._process_scene(Terrain("flat"), 20)
+    scene = shared_scene("flat", 20)
     pose0 = BOX.rest_pose()
-    x_face = -BOX.half_extents[0] - 0.015
+    x_face = -BOX.half_extents[0] - FINGER_TIP_RADIUS
     x = np.r_[
         np.linspace(x_face - 0.01, x_face + 0.02, 16),  # approach and push 2 cm
         np.linspace(x_face + 0.02, x_face - 0.05, 10),  # back off 7 cm
@@ -139,12 +141,12 @@ def test_resting_object_is_not_simulated_while_the_finger_is_away(monkeypatch):
 
 
 def test_simulation_starts_just_before_the_finger_arrives(box_pushes):
-    scene = tp._process_scene(Terrain("flat"), 20)
+    scene = shared_scene("flat", 20)
     for ep in box_pushes[:3]:
         pose0 = ep.object_poses[0]
         s = approach_step(BOX, pose0, ep.finger_poses)
         assert 10 < s < ep.first_contact  # the still second and most of the approach
-        out = rollout_push(scene, BOX, pose0, ep.finger_poses, TRUE_PHYSICS)
+        out = simulate_rollout(scene, BOX, pose0, ep.finger_poses, TRUE_PHYSICS)
         np.testing.assert_array_equal(out[: s + 1], np.broadcast_to(pose0, (s + 1, 7)))
         # the object rests until then: starting at s or at 0 agrees when the push begins
         full = simulate_push(scene, BOX, pose0, ep.finger_poses, TRUE_PHYSICS)
@@ -154,7 +156,7 @@ def test_simulation_starts_just_before_the_finger_arrives(box_pushes):
     far[:, 1] = np.linspace(0.0, 0.1, 30)
     assert approach_step(BOX, BOX.rest_pose(), far) == 29
     np.testing.assert_array_equal(
-        rollout_push(scene, BOX, BOX.rest_pose(), far), np.broadcast_to(BOX.rest_pose(), (30, 7))
+        simulate_rollout(scene, BOX, BOX.rest_pose(), far), np.broadcast_to(BOX.rest_pose(), (30, 7))
     )
 
 
@@ -201,7 +203,7 @@ def test_noisy_start_inside_the_table_does_not_explode(name):
     np.testing.assert_array_equal(start_pose(obj, rest, Terrain("flat")), rest)  # no-op
 
     finger = np.tile([-0.2, 0.0, 0.03, 0, 0, 0, 1.0], (20, 1))  # far away: nothing touches
-    scene = tp._process_scene(Terrain("flat"), 20)
+    scene = shared_scene("flat", 20)
     out = simulate_push(scene, obj, noisy, finger, PhysicalObject())
     # it came to rest on its face where it was observed: no jump, no flight
     assert np.all(np.abs(out[:, :2] - noisy[:2]) < 2e-3)
@@ -223,9 +225,9 @@ def test_small_grid_oracle_recovers_the_frictions(tuned, box_pushes):
     pose0, finger = _inputs(held_out)
     pred = tuned.predict_rollout(pose0, finger)
     # what the tuned model simulates is the truth's physics
-    scene = tp._process_scene(Terrain("flat"), 20)
+    scene = shared_scene("flat", 20)
     reference = [
-        rollout_push(scene, BOX, p, f, TRUE_PHYSICS) for p, f in zip(pose0, finger, strict=True)
+        simulate_rollout(scene, BOX, p, f, TRUE_PHYSICS) for p, f in zip(pose0, finger, strict=True)
     ]
     np.testing.assert_array_equal(pred, _as_predicted(np.stack(reference), pose0))
     result = normalised_error(held_out.stack("object_poses"), pred, obj=BOX, finger_poses=finger)
@@ -276,8 +278,8 @@ def test_transfer_to_another_object_uses_the_tuned_parameters(tuned, box_pushes,
     out = tuned.predict_rollout(ep.object_poses[0], ep.finger_poses, obj=cylinder)
     assert out.shape == ep.finger_poses.shape and np.all(np.isfinite(out))
     assert np.linalg.norm(out[-1, :2] - out[0, :2]) > 0.02  # it was pushed
-    scene = tp._process_scene(Terrain("flat"), 20)
-    twin = rollout_push(scene, cylinder, ep.object_poses[0], ep.finger_poses, tuned.physical_)
+    scene = shared_scene("flat", 20)
+    twin = simulate_rollout(scene, cylinder, ep.object_poses[0], ep.finger_poses, tuned.physical_)
     np.testing.assert_array_equal(out, _as_predicted(twin, ep.object_poses[0]))
     # other tuned values give another prediction: the tuned ones are what is simulated
     slippery = TunedPyBullet(
@@ -307,11 +309,11 @@ def test_uses_the_terrain_it_was_fitted_on(box_pushes):
     model = _truth_only().fit(PushDataset((short,)))
     assert model.terrain_.name == "uneven"
     pred = model.predict_rollout(short.object_poses[0], short.finger_poses)
-    scene = tp._process_scene(Terrain("uneven"), 20)
-    twin = rollout_push(scene, BOX, short.object_poses[0], short.finger_poses, TRUE_PHYSICS)
+    scene = shared_scene("uneven", 20)
+    twin = simulate_rollout(scene, BOX, short.object_poses[0], short.finger_poses, TRUE_PHYSICS)
     np.testing.assert_array_equal(pred, _as_predicted(twin, short.object_poses[0]))
-    flat = tp._process_scene(Terrain("flat"), 20)
-    on_flat = rollout_push(flat, BOX, short.object_poses[0], short.finger_poses, TRUE_PHYSICS)
+    flat = shared_scene("flat", 20)
+    on_flat = simulate_rollout(flat, BOX, short.object_poses[0], short.finger_poses, TRUE_PHYSICS)
     assert np.abs(on_flat - twin).max() > 1e-6
 
 
@@ -339,6 +341,7 @@ def no_simulation(monkeypatch):
         raise AssertionError("a simulation started before the input was validated")
 
     monkeypatch.setattr(tp, "simulate_push", forbidden)
+    monkeypatch.setattr(sim, "simulate_push", forbidden)
     monkeypatch.setattr(PushScene, "step", forbidden)
 
 
@@ -366,9 +369,10 @@ def test_object_the_engine_cannot_build(case, tuned, box_pushes, no_simulation):
         ({"friction_grid": [[0.25, 0.5]]}, r"1-D"),
         ({"finger_friction_grid": "0.5"}, r"sequence of numbers"),
         ({"finger_friction_grid": ["a"]}, r"sequence of numbers"),
-        ({"max_tuning_pushes": 0}, r"max_tuning_pushes must be a positive integer"),
-        ({"workers": 0}, r"workers must be a positive integer"),
-        ({"solver_iterations": 2.5}, r"solver_iterations must be a positive integer"),
+        ({"max_tuning_pushes": 0}, r"max_tuning_pushes must be an integer in \[1, inf\)"),
+        ({"workers": 0}, r"workers must be an integer in \[1, inf\)"),
+        ({"workers": True}, r"workers must be an integer"),
+        ({"solver_iterations": 2.5}, r"solver_iterations must be an integer"),
     ],
 )
 def test_bad_hyperparameters_fail_before_simulating(params, match, box_pushes, no_simulation):

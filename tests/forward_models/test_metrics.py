@@ -14,7 +14,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import push_envs
-from evaluation.metrics import ErrorResult, first_contact_steps, normalised_error
+from forward_models.metrics import ErrorResult, first_contact_steps, normalised_error
 from forward_models.poses import transform_points
 from push_envs import objects
 from push_envs.scene import FingerGeometry

@@ -1,0 +1,119 @@
+"""Model selection on hold-out pushes: one hyperparameter, a few candidates, rollout error.
+
+The paper chose its bandwidths and LWPR parameters by a grid search on a hold-out set the
+size of the test set (Section 9.2). :func:`select_hyperparameter` is that loop for any
+predictor; :func:`holdout_error` is its criterion: the normalised error E_av^norm
+(:func:`forward_models.metrics.normalised_error`) of the model's rollouts of the hold-out
+pushes, from each push's first observed pose and its finger trajectory, against the
+*observed* object poses (all a real experiment has; the physics engine is tuned against
+the same) on the hold-out pushes' own terrain.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from forward_models.base import BaseForwardModel, clone
+from forward_models.metrics import normalised_error
+from push_envs.data import PushDataset
+
+__all__ = ["Selection", "holdout_error", "select_hyperparameter"]
+
+
+class Selection(NamedTuple):
+    """Result of :func:`select_hyperparameter`.
+
+    Attributes:
+        best: the candidate with the lowest hold-out error (ties: the first given).
+        scores: ``{candidate: E_av^norm}`` on the hold-out pushes (NaN: nothing scored).
+        model: the model fitted on the training pushes with ``best``.
+    """
+
+    best: Any
+    scores: dict[Any, float]
+    model: BaseForwardModel
+
+
+def holdout_error(
+    model: BaseForwardModel, holdout: PushDataset, *, random_state: int | None = 0
+) -> float:
+    """E_av^norm of a fitted ``model``'s rollouts of ``holdout`` against its observed poses.
+
+    Args:
+        model: a fitted predictor.
+        holdout: pushes of one object on one terrain, not used to fit ``model``.
+        random_state: seed of the rollouts (density models).
+
+    Returns:
+        The normalised error (NaN if no hold-out push moves the object measurably).
+
+    Raises:
+        ValueError: ``holdout`` is empty, mixes terrains, or no push of it touches the
+            object (the metric is undefined).
+    """
+    if len(holdout) == 0:
+        raise ValueError("the hold-out dataset is empty")
+    terrains = {c.terrain for c in holdout.contexts}
+    if len(terrains) > 1:
+        raise ValueError(f"the hold-out pushes mix terrains {sorted(terrains)}")
+    obj = holdout.obj
+    pose0 = np.stack([ep.object_poses[0] for ep in holdout])
+    finger = holdout.stack("finger_poses")
+    observed = holdout.stack("object_poses")
+    predicted = model.predict_rollout(pose0, finger, obj=obj, random_state=random_state)
+    result = normalised_error(
+        observed, predicted, obj=obj, finger_poses=finger, terrain=terrains.pop()
+    )
+    return float(result.norm)
+
+
+def select_hyperparameter(
+    model: BaseForwardModel,
+    param: str,
+    candidates: Sequence[Any],
+    dataset: PushDataset,
+    holdout: PushDataset,
+    *,
+    random_state: int | None = 0,
+) -> Selection:
+    """Fit ``model`` with each candidate value of ``param`` and keep the best on ``holdout``.
+
+    Args:
+        model: the predictor whose other hyperparameters are kept (it is cloned, not
+            changed).
+        param: the hyperparameter to choose (one of ``model.get_params()``).
+        candidates: values to try, in order (ties go to the first).
+        dataset: training pushes.
+        holdout: hold-out pushes (never the test pushes), scored by :func:`holdout_error`.
+        random_state: seed of the hold-out rollouts.
+
+    Returns:
+        A :class:`Selection`.
+
+    Raises:
+        ValueError: ``param`` is not a hyperparameter of ``model``, ``candidates`` is
+            empty, or no candidate gives a finite hold-out error.
+    """
+    if param not in model.get_params():
+        raise ValueError(
+            f"{model.name} has no hyperparameter {param!r}; valid: {sorted(model.get_params())}"
+        )
+    values = list(candidates)
+    if not values:
+        raise ValueError(f"no candidate values of {param} to select from")
+    if len(holdout) == 0:
+        raise ValueError("the hold-out dataset is empty")
+    scores: dict[Any, float] = {}
+    fitted: dict[Any, BaseForwardModel] = {}
+    for value in values:
+        candidate = clone(model).set_params(**{param: value}).fit(dataset)
+        scores[value] = holdout_error(candidate, holdout, random_state=random_state)
+        fitted[value] = candidate
+    finite = [v for v in values if np.isfinite(scores[v])]
+    if not finite:
+        raise ValueError(f"no candidate {param} gave a finite hold-out error: {scores}")
+    best = min(finite, key=lambda v: scores[v])  # min keeps the first of equal scores
+    return Selection(best, scores, fitted[best])
