@@ -1,7 +1,7 @@
 """Forward models of push-manipulated objects (Kopicki et al.).
 
 Every predictor keeps the :class:`ForwardModel` contract (``fit`` and
-``predict_rollout``, see DESIGN.md) and is built by its paper name::
+``predict_rollout``, see :class:`ForwardModel`) and is built by its paper name::
 
     import forward_models
     model = forward_models.make("Stationary").fit(dataset)

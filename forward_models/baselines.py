@@ -38,4 +38,3 @@ class Stationary(BaseForwardModel):
 
     def _rollout(self, pose0, finger, obj, n_samples, rng) -> NDArray[np.float64]:
         return np.repeat(pose0[:, None], finger.shape[1], axis=1)
-

@@ -80,6 +80,13 @@ def training_transitions(
         config: contact parameters.
         smoothing: a Savitzky-Golay window (frames) applied to the observed object poses
             first (:func:`forward_models.smoothing.smooth_poses`), or ``None``.
+
+    Returns:
+        The ``M`` transitions of every push from its first contact on, grouped by object
+        (shapes in :class:`Transitions`); the same object on a repeated call.
+
+    Raises:
+        ValueError: if no push of the dataset ever touches the object.
     """
     config = config or ContactConfig()
     key = (info, config, smoothing)

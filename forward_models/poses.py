@@ -96,10 +96,10 @@ def _unit(quats: NDArray[np.float64]) -> NDArray[np.float64]:
 def _quat_multiply(qa: NDArray[np.float64], qb: NDArray[np.float64]) -> NDArray[np.float64]:
     """Hamilton product of scalar-last quaternions ``(..., 4)``.
 
-    Written out because ``Rotation.__mul__`` of SciPy 1.17 costs ~1-2 us per element
-    (0.11-0.26 s for 100k products here, against 0.018 s for this broadcast); composing
-    every frame of a 700-push dataset went from ~18 s to a few seconds. The slow twin in
-    the tests is ``Rotation.as_matrix`` products.
+    Written out as numpy broadcasts because ``Rotation.__mul__`` costs microseconds per
+    element, which dominated composing the frames of a large dataset
+    (docs/design-notes.md, "Pose algebra: written-out quaternion product"). The slow twin
+    in the tests is ``Rotation.as_matrix`` products.
     """
     x1, y1, z1, w1 = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
     x2, y2, z2, w2 = qb[..., 0], qb[..., 1], qb[..., 2], qb[..., 3]

@@ -15,8 +15,8 @@ per-frame noise the models smooth the *training* poses themselves (never a test 
   only where the estimated noise exceeds :data:`NOISE_THRESHOLD`, so noise-free
   (simulated, ``reality="ideal"``) data are learned as recorded.
 
-Measured on P1 box, realistic, 400 training / 50 test pushes (seed 2024), window 9:
-KDEF-Gq 0.358 -> 0.322, KDEF-GAq 0.460 -> 0.395 normalised error.
+KDE/KDEF smooth by default (``"auto"``), LWPR does not (docs/design-notes.md, "Smoothing
+tracked training poses" and "LWPR without smoothing").
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 The numpy version in :func:`push_envs.geometry.closest_points_reference` is the slow
 twin the tests hold this kernel to. Per query the kernel keeps the best squared distance
 seen and skips a triangle whose plane is already farther than it, which numpy's
-all-pairs broadcast cannot do: about 20x faster on a 124-triangle cylinder.
+all-pairs broadcast cannot do (docs/design-notes.md, "Closest points: compiled kernel").
 """
 
 from __future__ import annotations

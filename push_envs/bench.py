@@ -19,11 +19,13 @@ import gymnasium as gym
 
 import push_envs
 from push_envs.data import collect, episode_seeds
+from push_envs.env import push_env_of
 from push_envs.scene import CONTROL_HZ
 
 
 def _env_rate(env_id: str, seeds: list[int]) -> tuple[float, float]:
     env = gym.make(env_id)
+    base = push_env_of(env)
     policy = push_envs.ConePushPolicy(env)
     stepping = total = 0.0
     n = 0
@@ -31,26 +33,26 @@ def _env_rate(env_id: str, seeds: list[int]) -> tuple[float, float]:
         t0 = time.perf_counter()
         obs, _ = env.reset(seed=seed)
         t1 = time.perf_counter()
-        for _ in range(env.unwrapped.push.n_steps):
+        for _ in range(base.current_push.n_steps):
             obs, *_ = env.step(policy(obs))
         t2 = time.perf_counter()
         stepping += t2 - t1
         total += t2 - t0
-        n += env.unwrapped.push.n_steps
+        n += base.current_push.n_steps
     env.close()
     return n / stepping, n / total
 
 
 def _raw_rate(env_id: str, seeds: list[int]) -> float:
     env = gym.make(env_id)
-    base = env.unwrapped
+    base = push_env_of(env)
     elapsed = 0.0
     n = 0
     for seed in seeds:
         env.reset(seed=seed)
         scene = base.scene
         client = scene.client
-        for target in base.push.finger_positions[1:]:
+        for target in base.current_push.finger_positions[1:]:
             scene._drive((target - scene._finger_position()) * CONTROL_HZ)
             t0 = time.perf_counter()
             client.stepSimulation()

@@ -17,7 +17,7 @@ from push_envs.rendering import Camera
 from push_envs.scene import CONTROL_HZ, SETTLE_STEPS, FingerGeometry, PhysicalObject, PushScene
 from push_envs.terrain import Terrain, get_terrain
 
-__all__ = ["PushEnv"]
+__all__ = ["PushEnv", "push_env_of"]
 
 
 class PushEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -216,6 +216,13 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
             "object_table_friction": self._friction,
         }
 
+    @property
+    def current_push(self) -> ConePush:
+        """The cone push of the current episode (drawn by :meth:`reset`)."""
+        if self.push is None:
+            raise RuntimeError("no push yet: call reset() first")
+        return self.push
+
     def step(self, action: npt.ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self.push is None:
             raise RuntimeError("call reset() before step()")
@@ -265,3 +272,15 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._scene is not None:
             self._scene.close()
             self._scene = None
+
+
+def push_env_of(env: gym.Env[Any, Any]) -> PushEnv:
+    """The :class:`PushEnv` under ``env``'s wrappers (``gym.make`` adds some).
+
+    Raises:
+        ValueError: ``env`` is not a push environment.
+    """
+    base = env.unwrapped
+    if not isinstance(base, PushEnv):
+        raise ValueError(f"expected a push_envs environment, got {type(base).__name__}")
+    return base

@@ -17,7 +17,7 @@ restitution in {0.125, 0.1875, 0.25, 0.375, 0.5}, frictions in {0.25, 0.3125, 0.
 from __future__ import annotations
 
 import json
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -94,7 +94,7 @@ class ObjectSpec:
     def from_parts(
         cls,
         name: str,
-        parts: list[npt.ArrayLike] | tuple[ConvexPart, ...],
+        parts: Sequence[npt.ArrayLike | ConvexPart],
         *,
         mass: float | None = None,
         density: float | None = None,
@@ -113,6 +113,7 @@ class ObjectSpec:
         shift[:3, 3] = -com
         centred = tuple(p.transformed(shift) for p in convex)
         if mass is None:
+            assert density is not None  # exactly one of the two, checked above
             mass = float(density) * volume
         return cls(name=name, parts=centred, mass=float(mass), **surface)  # type: ignore[arg-type]
 
@@ -148,6 +149,7 @@ class ObjectSpec:
         """
         path = Path(path)
         mesh = _load_mesh(path, scale)
+        point_sets: Sequence[npt.ArrayLike]
         if parts:
             point_sets = [_load_mesh(Path(p), scale).vertices for p in parts]
         elif _is_convex(mesh, convexity_tolerance):
@@ -181,7 +183,9 @@ class ObjectSpec:
     @cached_property
     def mesh(self) -> trimesh.Trimesh:
         """All parts as one triangle mesh (for display; internal faces are kept)."""
-        return trimesh.util.concatenate([p.to_trimesh() for p in self.parts])
+        mesh = trimesh.util.concatenate([p.to_trimesh() for p in self.parts])
+        assert isinstance(mesh, trimesh.Trimesh)  # a list of meshes concatenates to one
+        return mesh
 
     @property
     def default_orientation(self) -> str:
@@ -340,19 +344,20 @@ def _vhacd_parts(mesh: trimesh.Trimesh) -> list[np.ndarray]:
     """Convex decomposition with the V-HACD that ships inside PyBullet."""
     import tempfile
 
-    import pybullet
-    from pybullet_utils import bullet_client
+    from push_envs._quiet import connect
 
     with tempfile.TemporaryDirectory() as tmp:
         src, dst, log = (str(Path(tmp) / n) for n in ("in.obj", "out.obj", "log.txt"))
         mesh.export(src)
-        client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        client = connect()
         try:
             client.vhacd(src, dst, log)
         finally:
             client.disconnect()
         # V-HACD writes one OBJ object per hull; they are disconnected pieces of one mesh
-        hulls = trimesh.load(dst, force="mesh").split(only_watertight=False)
+        loaded = trimesh.load(dst, force="mesh")
+        assert isinstance(loaded, trimesh.Trimesh)  # force="mesh" merges the file's objects
+        hulls = loaded.split(only_watertight=False)
         parts = [np.asarray(h.vertices) for h in hulls if len(h.vertices) >= 4]
     if not parts:
         raise ValueError("convex decomposition produced no parts; give parts= explicitly")

@@ -5,6 +5,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from push_envs.env import push_env_of
+
 __all__ = ["ConePushPolicy"]
 
 
@@ -25,7 +27,7 @@ class ConePushPolicy:
         self.env = env
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        base = self.env.unwrapped
+        base = push_env_of(self.env)
         push = getattr(base, "push", None)
         if push is None:
             raise RuntimeError("the env has no current push: call env.reset() first")

@@ -3,10 +3,10 @@
 Frame O is the table surface (``z = 0``). The uneven terrain of the paper's simulated
 cylinder experiment adds, on that table, a ramp rising along +x to a plateau and a few
 low bumps (spherical caps) in the region where pushed objects travel. Each piece is
-convex, so the simulator collides objects with a handful of convex shapes (a fine
-triangle mesh of the same surface made every step 20-80x slower), and the height
-``z = h(x, y)`` is the exact upper envelope of the pieces, the same function for the
-simulator and for learned models (nearest points).
+convex, so the simulator collides objects with a handful of convex shapes (much faster
+than a triangle mesh of the same surface; docs/design-notes.md, "Uneven terrain as convex
+pieces"), and the height ``z = h(x, y)`` is the exact upper envelope of the pieces, the
+same function for the simulator and for learned models (nearest points).
 """
 
 from __future__ import annotations

@@ -58,7 +58,7 @@ def check_scalar(
         kind += " or None"
     if isinstance(value, bool) or not isinstance(value, abstract):
         raise ValueError(f"{name} must be {kind}, got {value!r}")
-    out = int(value) if target_type is int else float(value)
+    out = int(value) if target_type is int else float(value)  # type: ignore[call-overload]
     if out != out or out in (float("inf"), float("-inf")):
         raise ValueError(f"{name} must be finite, got {value!r}")
     low_closed = include_boundaries in ("both", "left")

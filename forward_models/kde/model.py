@@ -21,37 +21,32 @@ tempered log of eq. 9, ``sum_f tau_f log p_f(F^{-1} y_G F)``, over all queries a
 the arg-max candidate is the step's motion. Where no factor has a usable kernel the object
 is predicted not to move (counted; one ``RuntimeWarning`` per rollout).
 
-Design choices where the paper is silent, one line each (the figures and the alternatives
-tried are in docs/design-notes.md, in the section named in brackets):
+Design choices where the paper is silent, one sentence each (the figures and the
+alternatives tried are in docs/design-notes.md, in the section named in brackets):
 
 - bandwidths: Silverman's rule on the robust spread ``min(σ, IQR/1.349)`` per component,
-  so the 90° tilts of toppling pushes do not inflate every orientation bandwidth; ``θ``
+  so the tilts of toppling pushes do not inflate every orientation bandwidth; ``θ``
   (``bandwidth_scale``) scales standard deviations ["KDE bandwidths: robust Silverman"];
 - the environment expert scores only what a ground contact constrains, the height and tilt
   of its point (:func:`env_output_mask`) ["KDEF environment expert: output mask"];
 - support tempering (``support_radius``): each factor's log density is multiplied by
-  ``tau_f`` in ``[0, 1]``, which falls to 0 as the query leaves the factor's data (distances
-  in the bandwidths of ``theta = 1``), so a factor far from its data cannot insist on its
-  motions ["KDEF support tempering"];
+  ``tau_f`` in ``[0, 1]``, which falls to 0 as the query leaves the factor's data
+  (distances in the bandwidths of ``theta = 1``) ["KDEF support tempering"];
 - contact experts as a complement (``contact_weighting="complement"``): their weights are
-  ``tau_A (1 - tau_G)`` and ``tau_E (1 - tau_G)``, so they decide where the global expert has
-  no data and leave it alone where it has ["KDEF contact experts as a complement"];
-- noisy training poses are smoothed when the resting frames show tracking noise
-  (``smoothing="auto"``, :mod:`forward_models.smoothing`) ["Smoothing tracked training
-  poses"];
+  ``tau_A (1 - tau_G)``, ``tau_E (1 - tau_G)``, so they speak where the global expert has
+  no data and step back where it has ["KDEF contact experts as a complement"];
+- ``smoothing="auto"`` smooths the tracked training poses when their resting frames show
+  noise (:mod:`forward_models.smoothing`) ["Smoothing tracked training poses"];
 - far queries: a kernel farther than 6 bandwidths per input dimension on average has
   weight zero, and a factor left without kernels is dropped;
-- the optimiser is one compiled batch DE per step for all queries
-  (:func:`~forward_models.kde.optimise.numba_differential_evolution`, SciPy's ``best1bin``
-  on :func:`~forward_models.kde.density.log_product_one`) ["KDEF optimiser: compiled batch
-  DE"];
-- sampling (``n_samples``) is sampling-importance-resampling: ``4 * population`` draws from
-  the first active factor (the global one wherever it is on), weighted by ``p(y) / p_1(y)``,
-  one kept, with no optimisation;
+- the optimiser is one compiled batch DE per step for all queries, SciPy's ``best1bin``
+  (:func:`~forward_models.kde.optimise.numba_differential_evolution`) ["KDEF optimiser:
+  compiled batch DE"];
+- sampling (``n_samples``) is importance resampling: ``4 * population`` draws from the
+  first active factor, weighted by ``p(y) / p_1(y)``, one kept, with no optimisation;
 - ``point_estimate="mean"`` (beyond the paper) takes the product's mean from those
-  importance-weighted draws instead of DE's mode, which helps on P1 but not on P2, so the
-  default stays the paper's mode; ``n_samples`` draws are samples either way ["KDEF point
-  estimate: mode or mean"].
+  weighted draws instead of DE's mode; it helps on P1 but not on P2, so the default stays
+  the paper's mode ["KDEF point estimate: mode or mean"].
 """
 
 from __future__ import annotations

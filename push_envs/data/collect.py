@@ -14,6 +14,7 @@ from tqdm.auto import tqdm
 
 from push_envs.data.episode import PushContext, PushDataset, PushEpisode
 from push_envs.data.hdf5 import append_episode, read_collection, read_dataset
+from push_envs.env import push_env_of
 from push_envs.validation import check_scalar
 
 __all__ = ["collect", "episode_seeds", "record_push"]
@@ -29,8 +30,8 @@ def episode_seeds(seed: int, n_pushes: int) -> list[int]:
     return [int(c.generate_state(1, dtype=np.uint32)[0]) for c in children]
 
 
-def _context_of(env: gym.Env) -> PushContext:
-    base = env.unwrapped
+def _context_of(env: gym.Env[Any, Any]) -> PushContext:
+    base = push_env_of(env)
     orientation = base.orientation
     if orientation is not None and not isinstance(orientation, str):
         orientation = [float(v) for v in np.asarray(orientation)]
@@ -44,7 +45,9 @@ def _context_of(env: gym.Env) -> PushContext:
     )
 
 
-def record_push(env: gym.Env, seed: int, context: PushContext | None = None) -> PushEpisode:
+def record_push(
+    env: gym.Env[Any, Any], seed: int, context: PushContext | None = None
+) -> PushEpisode:
     """Run one cone push in ``env`` from ``reset(seed=seed)`` and record it."""
     from push_envs.policy import ConePushPolicy
 
@@ -58,7 +61,8 @@ def record_push(env: gym.Env, seed: int, context: PushContext | None = None) -> 
         [info["contact"]],
     )
     friction = info["object_table_friction"]
-    n_steps = env.unwrapped.push.n_steps
+    push = push_env_of(env).current_push
+    n_steps = push.n_steps
     for _ in range(n_steps):
         obs, _, terminated, _, info = env.step(policy(obs))
         finger.append(obs[:7])
@@ -73,7 +77,7 @@ def record_push(env: gym.Env, seed: int, context: PushContext | None = None) -> 
         object_poses_true=np.array(true),
         contacts=np.array(contacts),
         context=context,
-        push=env.unwrapped.push,
+        push=push,
         seed=seed,
         object_table_friction=float(friction),
     )
@@ -201,15 +205,18 @@ def collect(
     jobs = [(i, s) for i, s in enumerate(seeds) if i not in done]
 
     results: dict[int, PushEpisode] = {}
-    context = None
+    context: PushContext | None = None
     bar = tqdm(
         total=n_pushes, initial=n_pushes - len(jobs), disable=not progress, desc=env_id, unit="push"
     )
     try:
         for index, fields in _run(env_id, env_kwargs, jobs, min(workers, max(len(jobs), 1))):
             if context is None:
-                with gym.make(env_id, **env_kwargs) as probe:
+                probe = gym.make(env_id, **env_kwargs)
+                try:
                     context = _context_of(probe)
+                finally:
+                    probe.close()
             episode = PushEpisode(context=context, **fields)
             if path is not None:
                 append_episode(path, index, episode, record)
@@ -219,10 +226,10 @@ def collect(
         bar.close()
 
     if path is not None:
-        stored = read_dataset(path)
-        if len(stored) < n_pushes:
+        dataset = read_dataset(path)
+        if len(dataset) < n_pushes:
             raise RuntimeError(
-                f"{str(path)!r} holds {len(stored)} pushes after collection, expected {n_pushes}"
+                f"{str(path)!r} holds {len(dataset)} pushes after collection, expected {n_pushes}"
             )
-        return stored[:n_pushes]
+        return dataset[:n_pushes]
     return PushDataset(tuple(results[i] for i in range(n_pushes)))

@@ -196,7 +196,7 @@ class PushDataset(Sequence[PushEpisode]):
     # building
     def subset(self, indices: Iterable[int] | npt.ArrayLike) -> PushDataset:
         """The pushes at ``indices`` (ints or a boolean mask), in that order."""
-        idx = np.asarray(list(indices) if not isinstance(indices, np.ndarray) else indices)
+        idx = np.asarray(indices if isinstance(indices, np.ndarray) else list(indices))  # type: ignore[arg-type]
         if idx.dtype == bool:
             if len(idx) != len(self):
                 raise ValueError(f"mask has length {len(idx)}, dataset has {len(self)} pushes")

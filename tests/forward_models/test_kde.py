@@ -1,4 +1,4 @@
-"""KDE and KDEF (issue 5): densities against brute force, the optimiser, the predictors."""
+"""KDE and KDEF: densities against brute force, the optimiser, the predictors."""
 
 from __future__ import annotations
 
@@ -627,10 +627,10 @@ def test_p1_box_realistic_kdef_ga_halves_stationary_error(p1_scores):
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="issue 5's 0.10 is below what the world's own physics scores from a predictor's "
+    reason="a target of 0.10 is below what the world's own physics scores from a predictor's "
     "information on such sets (evaluation.oracle: 0.095-0.163 over three seeds)",
 )
-def test_p1_box_realistic_kdef_ga_reaches_the_issue_figure(p1_scores):
+def test_p1_box_realistic_kdef_ga_reaches_0_10(p1_scores):
     assert p1_scores["KDEF-GAq"] <= 0.10, p1_scores
 
 
@@ -657,7 +657,7 @@ def test_p2_lflap_action_transfer_ordering(tmp_path_factory):
     }
     norms = {n: r.norm for n, r in scores.items()}
     assert all(np.isfinite(v) for v in norms.values())
-    # the paper's H2 finding and the issue's figure (measured 0.689 < 0.716 < 1.002)
+    # the paper's H2 finding (measured 0.689 < 0.716 < 1.002)
     assert norms["KDEF-GAEq"] < norms["KDEF-GAq"] < norms["KDEF-Gq"], norms
     assert scores["KDEF-GAEq"].penetration_fraction <= 0.05, scores["KDEF-GAEq"]
     # without the environment experts the flap goes into the table (paper Fig. 15)

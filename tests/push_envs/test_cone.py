@@ -1,7 +1,7 @@
 """Statistics of random cone pushes (paper Section 9.2), drawn without simulation.
 
 Each property is checked over ~300 pushes from a seeded generator. The references are
-the issue's numbers (a 20-degree cone, 25 +/- 5 cm, 15 still steps of 150) and, for
+the specified numbers (a 20-degree cone, 25 +/- 5 cm, 15 still steps of 150) and, for
 face coverage, the object's silhouette rebuilt here from its convex parts (a convex
 part's shadow is the 2-D hull of its projected vertices).
 """
@@ -23,7 +23,7 @@ from push_envs.geometry import contains, signed_distance_lower_bound
 from push_envs.terrain import Terrain
 
 N = 300
-TIP_RADIUS = 0.015  # the finger tip (issue and scene docs)
+TIP_RADIUS = 0.015  # the finger tip, typed from the specification
 MIN_TIP_Z = TIP_RADIUS + 0.005  # tip centre height above the ground: radius plus a margin
 NAMES = ("polyflap", "box", "cylinder", "lflap", "double_cylinder")
 SIDES = ("front", "back")

@@ -3,7 +3,7 @@
 Every contract test is parametrised over ``push_envs.ENV_IDS``. Physical claims are
 checked against references that do not come from the code under test: the planned
 finger trajectory, exact point-to-polytope distances (trimesh's closest point on each
-part's triangles), PyBullet's own dynamics and contact queries, and the issue's numbers.
+part's triangles), PyBullet's own dynamics and contact queries, and the specified numbers.
 """
 
 from __future__ import annotations
@@ -453,7 +453,7 @@ def test_custom_object_in_the_env_class() -> None:
 
 
 def test_custom_object_is_pushed() -> None:
-    """Through gym.make, which deep-copies its kwargs (the issue's ``obj=`` option)."""
+    """Through gym.make, which deep-copies its kwargs (the ``obj=`` option)."""
     slab = ObjectSpec.from_parts(
         "slab",
         [[(x, y, z) for x in (0, 0.1) for y in (0, 0.08) for z in (0, 0.03)]],

@@ -25,7 +25,7 @@ from push_envs import objects
 from push_envs.geometry import contains, signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
 
-# the paper's Table 2 grid, typed from the issue (not imported from the code)
+# the paper's Table 2 grid, typed from the paper (not imported from the code)
 RESTITUTION_GRID = {0.125, 0.1875, 0.25, 0.375, 0.5}
 FRICTION_GRID = {0.25, 0.3125, 0.5, 0.75, 1.0}
 NAMES = ("polyflap", "box", "cylinder", "lflap", "double_cylinder")
