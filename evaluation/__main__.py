@@ -1,4 +1,4 @@
-"""Command line: ``python -m evaluation run [--preset quick] [--experiments P1 P2 P3]``."""
+"""Command line: ``python -m evaluation run [--preset quick] [--experiments P1 P2 P3 P3B]``."""
 
 from __future__ import annotations
 
@@ -7,18 +7,42 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
-    from evaluation.experiments import EXPERIMENTS, PRESETS, run
+    """Parse ``argv`` (default: ``sys.argv[1:]``) and run; returns the exit status."""
+    from evaluation.experiments import DEFAULT_EXPERIMENTS, EXPERIMENTS, PRESETS, run
 
+    names = " ".join(EXPERIMENTS)
     parser = argparse.ArgumentParser(prog="python -m evaluation")
     sub = parser.add_subparsers(dest="command", required=True)
-    cmd = sub.add_parser("run", help="the experiments P1-P3: table, plots, pictures")
-    cmd.add_argument("--preset", default="quick", choices=list(PRESETS))
+    cmd = sub.add_parser("run", help=f"the experiments {names}: table, plots, pictures")
     cmd.add_argument(
-        "--experiments", nargs="+", default=list(EXPERIMENTS), choices=list(EXPERIMENTS)
+        "--preset",
+        default="quick",
+        choices=list(PRESETS),
+        help="sizes, predictors and their settings: tiny (a smoke test), quick (minutes on "
+        "two cores), paper (the issue figures); default: quick",
+    )
+    cmd.add_argument(
+        "--experiments",
+        nargs="+",
+        default=list(DEFAULT_EXPERIMENTS),
+        choices=list(EXPERIMENTS),
+        help=f"which experiments (default: {' '.join(DEFAULT_EXPERIMENTS)})",
     )
     cmd.add_argument("--out", default="results", help="results directory (default: results)")
-    cmd.add_argument("--seed", type=int, default=0)
-    cmd.add_argument("--workers", type=int, default=2)
+    cmd.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the pushes: training k, test k+1, the i-th of several training "
+        "objects k+2+i; its datasets go to <out>/<preset>/seed<k>/ (default: 0)",
+    )
+    cmd.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="processes for collecting pushes and tuning the physics engine; the results "
+        "do not depend on it (default: 2)",
+    )
     cmd.add_argument("--no-pictures", action="store_true", help="skip the rendered pictures")
     args = parser.parse_args(argv)
     run(

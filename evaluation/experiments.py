@@ -1,14 +1,18 @@
-"""The paper's experiments P1-P3 as one resumable run: data, models, table, plots, pictures.
+"""The paper's experiments P1-P3B as one resumable run: data, models, table, plots, pictures.
 
 ``python -m evaluation run --preset quick`` (or :func:`run`) collects the pushes of each
 experiment with the push worlds, fits every predictor of the preset on the training
 pushes, rolls it out over the test pushes from their first observed pose and the known
-finger trajectory, and writes into ``out/<preset>/``:
+finger trajectory, and writes into ``out/<preset>/`` (``custom`` for a :class:`Preset`):
 
-- ``data/*.h5``: the datasets (:func:`push_envs.data.collect`; an interrupted collection
-  resumes);
-- ``scores/<experiment>__<model>.json``: one result per experiment and predictor, written
-  as soon as it is known, so a rerun skips what is done;
+- ``seed<k>/data/*.h5``: the datasets of seed ``k`` (:func:`push_envs.data.collect`; an
+  interrupted collection resumes, a larger preset extends it);
+- ``scores/<experiment>__<model>__<key>.json`` and ``.npy``: one result row
+  (:class:`evaluation.results.ResultRow`) and its rollouts per experiment and predictor,
+  written as soon as they are known. ``<key>`` is a short hash of everything that produced
+  them (the experiment's definition, the preset's sizes, the seed, the predictor's
+  registered name and resolved hyperparameters, also stored in the file): a rerun skips
+  what is done, and a run that differs in any of these computes its own;
 - ``table.csv`` and ``table.md``: normalised error E_av^norm (mean and standard error over
   the test pushes), E_av in millimetres and the fraction of steps with a penetration over
   3 mm, per experiment and predictor; the oracle row is the world's own physics from a
@@ -17,7 +21,8 @@ finger trajectory, and writes into ``out/<preset>/``:
 - ``<experiment>_pictures.png``: the first test push at its last step, the true object
   solid and each predictor's final pose as a ghost (Fig. 13/15).
 
-The experiments (:data:`EXPERIMENTS`), in simulation:
+The experiments (:data:`EXPERIMENTS`; :data:`DEFAULT_EXPERIMENTS` runs them all), in
+simulation:
 
 - ``P1``: action interpolation, the box, ``reality="realistic"``, front pushes;
 - ``P2``: action transfer, the L-flap, ideal, trained on pushes from its base side
@@ -29,28 +34,46 @@ The experiments (:data:`EXPERIMENTS`), in simulation:
   (:class:`forward_models.ModularPredictor`: one per object, the most similar object's
   for the novel one); the factorised models pool every object into one.
 
-Presets (:data:`PRESETS`) set the number of pushes, the predictors and the physics grid;
-``quick`` takes a few minutes on two cores, ``paper`` the sizes of the issue figures.
-Predictors are :func:`forward_models.make` names or a :data:`VARIANTS` label (a registered
-predictor with other hyperparameters, such as ``KDEF-GAq-mean``, beyond the paper).
+Presets (:data:`PRESETS`) set the number of pushes, the predictors and their
+hyperparameters (``Preset.model_params``, per registered predictor: the physics grid,
+LWPR's epochs); ``quick`` takes a few minutes on two cores, ``paper`` the sizes of the
+issue figures. Predictors are :func:`forward_models.make` names or a :data:`VARIANTS`
+label (a registered predictor with other hyperparameters, such as ``KDEF-GAq-mean``,
+beyond the paper). The runner itself gives a predictor only ``workers`` (if it takes
+that parameter): processes, a resource that is no part of the results' key.
 """
 
 from __future__ import annotations
 
-import csv
+import hashlib
 import json
 import time
 import warnings
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
-from evaluation.metrics import ErrorResult, normalised_error
+from evaluation.metrics import normalised_error
+from evaluation.results import ResultRow, read_score, write_score, write_table
 from push_envs.data import PushDataset, collect
 
-__all__ = ["EXPERIMENTS", "PRESETS", "VARIANTS", "Experiment", "Preset", "run"]
+if TYPE_CHECKING:
+    from forward_models import BaseForwardModel
+
+__all__ = [
+    "DEFAULT_EXPERIMENTS",
+    "EXPERIMENTS",
+    "PRESETS",
+    "VARIANTS",
+    "Experiment",
+    "Preset",
+    "ResultRow",
+    "run",
+]
 
 
 @dataclass(frozen=True)
@@ -98,17 +121,29 @@ EXPERIMENTS: dict[str, Experiment] = {
     ),
 }
 
+DEFAULT_EXPERIMENTS: tuple[str, ...] = tuple(EXPERIMENTS)
+"""What :func:`run` and ``python -m evaluation run`` run unless told: every experiment."""
+
 
 @dataclass(frozen=True)
 class Preset:
-    """Sizes and predictors of a run (``models`` are :func:`forward_models.make` names)."""
+    """Sizes, predictors and their hyperparameters of a run.
+
+    Attributes:
+        n_train: training pushes per experiment (split between several training objects,
+            each getting ``ceil(n_train / n_objects)``).
+        n_test: test pushes per experiment.
+        models: the predictors' labels in the table: :func:`forward_models.make` names or
+            :data:`VARIANTS` labels.
+        model_params: hyperparameters per registered predictor name (as spelled in
+            ``models`` or in a variant), given to every label that builds it; a variant's
+            own parameters win. A predictor not named here keeps its defaults.
+    """
 
     n_train: int
     n_test: int
     models: tuple[str, ...]
-    physics_grid: dict[str, tuple[float, ...]] | None = None  # None: Table 2
-    max_tuning_pushes: int = 50
-    lwpr_epochs: int = 5
+    model_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
 
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -126,46 +161,115 @@ _MODELS = (
     "KDEF-GAq-mean",
     "PyBullet",
 )
+_QUICK_PHYSICS_GRID = {  # 2 x 2 x 2 of Table 2's 5 x 5 x 5 (the paper preset's)
+    "restitution_grid": (0.125, 0.25),
+    "friction_grid": (0.25, 0.5),
+    "finger_friction_grid": (0.25, 0.5),
+}
 PRESETS: dict[str, Preset] = {
-    "tiny": Preset(6, 2, ("Stationary", "KDEF-Gq"), lwpr_epochs=1),
+    "tiny": Preset(6, 2, ("Stationary", "KDEF-Gq"), model_params={"LWPR-G": {"epochs": 1}}),
     "quick": Preset(
         60,
         10,
         _MODELS,
-        physics_grid={
-            "restitution_grid": (0.125, 0.25),
-            "friction_grid": (0.25, 0.5),
-            "finger_friction_grid": (0.25, 0.5),
+        model_params={
+            "PyBullet": {**_QUICK_PHYSICS_GRID, "max_tuning_pushes": 10},
+            "LWPR-G": {"epochs": 2},
         },
-        max_tuning_pushes=10,
-        lwpr_epochs=2,
     ),
-    "paper": Preset(400, 50, _MODELS),
+    # the physics grid is TunedPyBullet's default, Table 2
+    "paper": Preset(
+        400,
+        50,
+        _MODELS,
+        model_params={"PyBullet": {"max_tuning_pushes": 50}, "LWPR-G": {"epochs": 5}},
+    ),
 }
 
 
-def _model(name: str, preset: Preset, workers: int, n_objects: int = 1):
-    """The predictor ``name`` of a table, for training data of ``n_objects`` objects."""
+def _check_preset(preset: Preset) -> None:
+    """Refuse what would silently do something else than asked (a misspelt predictor)."""
     import forward_models
 
-    registered, params = VARIANTS.get(name, (name, {}))
-    if registered == "PyBullet":
-        params = {
-            "max_tuning_pushes": preset.max_tuning_pushes,
-            "workers": workers,
-            **(preset.physics_grid or {}),
-            **params,
-        }
-    elif registered.startswith("LWPR"):
-        params = {"epochs": preset.lwpr_epochs, **params}
+    if "oracle" in preset.models:
+        raise ValueError("'oracle' is the runner's own row; it cannot be a preset model")
+    known = set(forward_models.available()) | {_settings(m, preset)[0] for m in preset.models}
+    unknown = sorted(set(preset.model_params) - known)
+    if unknown:
+        raise ValueError(
+            f"model_params for unknown predictors {unknown}; registered: "
+            f"{forward_models.available()}"
+        )
+
+
+def _settings(label: str, preset: Preset) -> tuple[str, dict[str, Any]]:
+    """The registered name and the hyperparameters ``preset`` gives the predictor ``label``."""
+    registered, variant = VARIANTS.get(label, (label, {}))
+    return registered, {**preset.model_params.get(registered, {}), **variant}
+
+
+def _build(
+    label: str, preset: Preset, workers: int, n_objects: int = 1
+) -> tuple[BaseForwardModel, str]:
+    """The predictor ``label`` for training data of ``n_objects`` objects, and its paper name.
+
+    The paper name is the registered predictor's own (it begins its warnings); a modular
+    predictor's is that of the predictors it holds.
+    """
+    import forward_models
+
+    registered, params = _settings(label, preset)
     model = forward_models.make(registered, **params)
+    if "workers" in model.get_params() and "workers" not in params:
+        params["workers"] = workers
+        model = forward_models.make(registered, **params)
+    name = str(model.name)
     if n_objects > 1 and not model.accepts_several_objects:
-        return forward_models.ModularPredictor(base=registered, base_params=params)
-    return model
+        return forward_models.ModularPredictor(base=registered, base_params=params), name
+    return model, name
 
 
-def _datasets(exp: Experiment, preset: Preset, root: Path, seed: int, workers: int):
-    """Training and test pushes of ``exp`` (collected once, resumable)."""
+def _model(label: str, preset: Preset, workers: int, n_objects: int = 1) -> BaseForwardModel:
+    """The predictor ``label`` of a table, for training data of ``n_objects`` objects."""
+    return _build(label, preset, workers, n_objects)[0]
+
+
+def _json_value(value: Any) -> Any:
+    """``json.dumps``'s fallback for the NumPy values a hyperparameter may hold."""
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    raise TypeError(
+        f"cannot key results by a setting of type {type(value).__name__} ({value!r}); "
+        "give predictors numbers, texts, lists or mappings"
+    )
+
+
+def _key(exp: Experiment, preset: Preset, seed: int, label: str) -> tuple[str, dict[str, Any]]:
+    """Short hash of what produces ``label``'s result on ``exp``, and that (JSON-ready).
+
+    ``workers`` given by the runner is left out: it changes no result.
+    """
+    if label == "oracle":
+        predictor: dict[str, Any] = {"name": "oracle"}
+    else:
+        registered, params = _settings(label, preset)
+        predictor = {"name": registered, "params": params}
+    definition = {k: v for k, v in asdict(exp).items() if k != "title"}  # title: cosmetic
+    produced_by = {
+        "experiment": definition,
+        "n_train": preset.n_train,
+        "n_test": preset.n_test,
+        "seed": seed,
+        "predictor": predictor,
+    }
+    text = json.dumps(produced_by, sort_keys=True, default=_json_value)
+    return hashlib.sha256(text.encode()).hexdigest()[:12], json.loads(text)
+
+
+def _datasets(
+    exp: Experiment, preset: Preset, root: Path, seed: int, workers: int
+) -> tuple[PushDataset, PushDataset]:
+    """Training and test pushes of ``exp`` (collected once into ``root``, resumable)."""
     root.mkdir(parents=True, exist_ok=True)
 
     def get(env_id: str, n: int, s: int, kwargs: dict[str, Any], tag: str) -> PushDataset:
@@ -173,6 +277,8 @@ def _datasets(exp: Experiment, preset: Preset, root: Path, seed: int, workers: i
         return collect(env_id, n, seed=s, path=path, workers=workers, progress=False, **kwargs)
 
     if exp.same_pool:
+        if not isinstance(exp.train_env, str):
+            raise ValueError(f"{exp.name}: the test pushes can share the pool of one env only")
         pool = get(exp.train_env, preset.n_train + preset.n_test, seed, exp.train_kwargs, "pool")
         return pool.split(preset.n_train)
     if isinstance(exp.train_env, str):
@@ -187,104 +293,116 @@ def _datasets(exp: Experiment, preset: Preset, root: Path, seed: int, workers: i
     return train, test
 
 
-def _score_record(model: str, result: ErrorResult, seconds: float, extra: dict) -> dict:
-    return {
-        "model": model,
-        "norm": result.norm,
-        "norm_se": result.norm_se,
-        "avg_mm": 1e3 * result.avg,
-        "avg_se_mm": 1e3 * result.avg_se,
-        "penetration_fraction": result.penetration_fraction,
-        "table_penetration_fraction": result.table_penetration_fraction,
-        "finger_penetration_fraction": result.finger_penetration_fraction,
-        "n_pushes": result.n_pushes,
-        "seconds": seconds,
-        **extra,
-    }
-
-
-def _tuned_parameters(model) -> dict[str, Any]:
-    """The grid-searched parameters of a tuned engine (per object if modular)."""
-    from forward_models import ModularPredictor
+def _tuned_parameters(model: BaseForwardModel) -> dict[str, Any] | None:
+    """The grid-searched parameters of a tuned engine (per object if modular), else None."""
+    from forward_models import ModularPredictor, TunedPyBullet
 
     if isinstance(model, ModularPredictor):
-        return {key[0]: _tuned_parameters(m) for key, m in model.predictors_.items()}
-    return {
-        "restitution": model.restitution_,
-        "friction": model.friction_,
-        "finger_friction": model.finger_friction_,
-    }
+        parts = {key[0]: _tuned_parameters(m) for key, m in model.predictors_.items()}
+        return parts if all(p is not None for p in parts.values()) else None
+    if isinstance(model, TunedPyBullet):
+        return {
+            "restitution": model.restitution_,
+            "friction": model.friction_,
+            "finger_friction": model.finger_friction_,
+        }
+    return None
+
+
+def _relabel(message: str, label: str, names: Sequence[str]) -> str:
+    """``message`` with a leading ``"<name>:"`` of one of ``names`` made ``"<label>:"``.
+
+    A predictor's warnings begin with its paper name; the row of a variant (e.g.
+    ``KDEF-GAq-mean``) must not read as the plain predictor's.
+    """
+    for name in names:
+        if message.startswith(f"{name}:"):
+            return label + message[len(name) :]
+    return message
+
+
+def _terrain(dataset: PushDataset) -> str:
+    """The one terrain of ``dataset``'s pushes (their ``context.terrain``)."""
+    terrains = sorted({c.terrain for c in dataset.contexts})
+    if len(terrains) != 1:
+        raise ValueError(f"a test set must have one terrain, got {terrains}")
+    return terrains[0]
 
 
 def _evaluate(
-    exp: Experiment, preset: Preset, train, test, workers: int, scores: Path, log
-) -> tuple[list[dict], dict[str, np.ndarray]]:
-    """Every predictor of ``preset`` on ``exp`` (cached records), and their rollouts."""
+    exp: Experiment,
+    preset: Preset,
+    seed: int,
+    train: PushDataset,
+    test: PushDataset,
+    workers: int,
+    scores: Path,
+    log: Callable[[str], object],
+) -> tuple[list[ResultRow], dict[str, NDArray[np.float64]]]:
+    """Every predictor of ``preset`` on ``exp`` (cached rows), and their rollouts.
+
+    Returns:
+        The rows in the order of ``preset.models`` then the oracle, and each label's
+        predicted object poses ``(K, T+1, 7)`` of the ``K`` test pushes.
+    """
     from evaluation.oracle import oracle_rollouts
 
     scores.mkdir(parents=True, exist_ok=True)
     pose0 = np.stack([e.object_poses[0] for e in test])
     finger = test.stack("finger_poses")
     truth = test.stack("object_poses_true")
-    records, rollouts = [], {}
-    for name in (*preset.models, "oracle"):
-        path = scores / f"{exp.name}__{name}.json"
-        rollout_path = scores / f"{exp.name}__{name}.npy"
+    terrain = _terrain(test)
+    rows, rollouts = [], {}
+    for label in (*preset.models, "oracle"):
+        key, produced_by = _key(exp, preset, seed, label)
+        stem = f"{exp.name}__{label}__{key}"
+        path, rollout_path = scores / f"{stem}.json", scores / f"{stem}.npy"
         if path.exists() and rollout_path.exists():
-            records.append(json.loads(path.read_text()))
-            rollouts[name] = np.load(rollout_path, allow_pickle=False)
-            continue
+            row, stored_key = read_score(path)
+            if stored_key == key:  # else: a file renamed by hand; recompute
+                rows.append(row)
+                rollouts[label] = np.load(rollout_path, allow_pickle=False)
+                continue
         t0 = time.perf_counter()
-        extra: dict[str, Any] = {}
+        names: tuple[str, ...] = ()
+        tuned = None
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
-            if name == "oracle":
+            if label == "oracle":
                 pred = oracle_rollouts(test)
             else:
-                model = _model(name, preset, workers, len(train.objects)).fit(train)
+                model, name = _build(label, preset, workers, len(train.objects))
+                model.fit(train)
                 pred = model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
-                if name == "PyBullet":
-                    extra = _tuned_parameters(model)
-        extra["warnings"] = sorted({str(w.message) for w in caught})
-        result = normalised_error(truth, pred, obj=test.obj, finger_poses=finger)
-        record = _score_record(name, result, time.perf_counter() - t0, extra)
-        np.save(rollout_path, pred, allow_pickle=False)
-        path.write_text(json.dumps(record, indent=1))
-        log(f"  {exp.name} {name:13s} E_norm {result.norm:.3f} +/- {result.norm_se:.3f}")
-        records.append(record)
-        rollouts[name] = pred
-    return records, rollouts
-
-
-def _write_table(rows: list[dict], out: Path) -> None:
-    keys = ["experiment", "model", "norm", "norm_se", "avg_mm", "avg_se_mm"]
-    keys += ["penetration_fraction", "table_penetration_fraction", "finger_penetration_fraction"]
-    keys += ["n_pushes", "seconds"]
-    with open(out / "table.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(rows)
-    lines = [
-        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['experiment']} | {r['model']} | {r['norm']:.3f} ± {r['norm_se']:.3f} | "
-            f"{r['avg_mm']:.1f} ± {r['avg_se_mm']:.1f} | {100 * r['penetration_fraction']:.1f}% |"
+                tuned = _tuned_parameters(model)
+                names = (_settings(label, preset)[0], name)
+        texts = [_relabel(str(w.message), label, names) for w in caught]
+        result = normalised_error(truth, pred, obj=test.obj, finger_poses=finger, terrain=terrain)
+        row = ResultRow.from_error(
+            exp.name,
+            label,
+            result,
+            seconds=time.perf_counter() - t0,
+            warnings=texts,
+            tuned_parameters=tuned,
         )
-    (out / "table.md").write_text("\n".join(lines) + "\n")
+        np.save(rollout_path, pred, allow_pickle=False)
+        write_score(path, row, key=key, produced_by=produced_by)
+        log(f"  {exp.name} {label:13s} E_norm {result.norm:.3f} +/- {result.norm_se:.3f}")
+        rows.append(row)
+        rollouts[label] = pred
+    return rows, rollouts
 
 
-def _plot(exp: Experiment, records: list[dict], out: Path) -> None:
+def _plot(exp: Experiment, rows: Sequence[ResultRow], out: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6.4, 3.2), layout="constrained")
-    names = [r["model"] for r in records]
-    ax.bar(names, [r["norm"] for r in records], yerr=[r["norm_se"] for r in records], capsize=3)
+    names = [r.model for r in rows]
+    ax.bar(names, [r.norm for r in rows], yerr=[r.norm_se for r in rows], capsize=3)
     ax.set_ylabel("normalised error $E_{av}^{norm}$")
     ax.set_title(exp.title, fontsize=10)
     ax.tick_params(axis="x", labelrotation=30)
@@ -292,7 +410,9 @@ def _plot(exp: Experiment, records: list[dict], out: Path) -> None:
     plt.close(fig)
 
 
-def _pictures(exp: Experiment, test: PushDataset, rollouts: dict[str, np.ndarray], out: Path):
+def _pictures(
+    exp: Experiment, test: PushDataset, rollouts: Mapping[str, NDArray[np.float64]], out: Path
+) -> None:
     """The first test push at its last step: true object solid, a predictor's as a ghost."""
     import matplotlib
 
@@ -332,24 +452,33 @@ def _pictures(exp: Experiment, test: PushDataset, rollouts: dict[str, np.ndarray
 def run(
     preset: str | Preset = "quick",
     *,
-    experiments: tuple[str, ...] = ("P1", "P2", "P3"),
+    experiments: Sequence[str] = DEFAULT_EXPERIMENTS,
     out: str | Path = "results",
     seed: int = 0,
     workers: int = 2,
     pictures: bool = True,
-    log=print,
-) -> list[dict]:
+    log: Callable[[str], object] = print,
+) -> list[ResultRow]:
     """Run the experiments of a preset; returns the table rows (also written to ``out``).
 
     Args:
         preset: a :data:`PRESETS` name or a :class:`Preset`.
         experiments: names from :data:`EXPERIMENTS`.
-        out: results directory (``out/<preset name>/``).
+        out: results directory (``out/<preset name>/``, ``out/custom/`` for a
+            :class:`Preset`).
         seed: seed of the pushes (training ``seed``, separate test sets ``seed + 1``,
             the ``k``-th of several training objects ``seed + 2 + k``).
         workers: processes for collecting pushes and tuning the physics engine.
         pictures: render the predicted-vs-actual pictures.
         log: where progress lines go.
+
+    Returns:
+        One row per experiment and predictor (in the order of ``experiments``, then of
+        the preset's models, then the oracle).
+
+    Raises:
+        ValueError: for an unknown preset, experiment or ``model_params`` predictor, or an
+            unreadable score file (naming it).
     """
     if isinstance(preset, str):
         if preset not in PRESETS:
@@ -360,18 +489,19 @@ def run(
     unknown = [e for e in experiments if e not in EXPERIMENTS]
     if unknown:
         raise ValueError(f"unknown experiments {unknown}; valid: {list(EXPERIMENTS)}")
+    _check_preset(spec)
     root = Path(out) / label
     root.mkdir(parents=True, exist_ok=True)
-    rows = []
+    rows: list[ResultRow] = []
     for name in experiments:
         exp = EXPERIMENTS[name]
         log(f"{exp.title}: {spec.n_train} training, {spec.n_test} test pushes")
-        train, test = _datasets(exp, spec, root / "data", seed, workers)
-        records, rollouts = _evaluate(exp, spec, train, test, workers, root / "scores", log)
-        rows += [{"experiment": name, **r} for r in records]
-        _plot(exp, records, root)
+        train, test = _datasets(exp, spec, root / f"seed{seed}" / "data", seed, workers)
+        exp_rows, rollouts = _evaluate(exp, spec, seed, train, test, workers, root / "scores", log)
+        rows += exp_rows
+        _plot(exp, exp_rows, root)
         if pictures:
             _pictures(exp, test, rollouts, root)
-    _write_table(rows, root)
+    write_table(rows, root)
     log(f"results in {root}/ (table.md, table.csv, P*.png)")
     return rows

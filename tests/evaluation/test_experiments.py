@@ -1,8 +1,9 @@
-"""The experiment runner (evaluation.experiments) on its tiny preset."""
+"""The experiment runner (evaluation.experiments) on its tiny preset and small custom ones."""
 
 from __future__ import annotations
 
 import csv
+import inspect
 import json
 
 import numpy as np
@@ -11,6 +12,14 @@ import pytest
 import forward_models
 from evaluation import experiments
 from evaluation.__main__ import main
+from evaluation.results import ResultRow
+
+# one training push more than the test pushes is enough for Stationary and the oracle
+SMALL = experiments.Preset(3, 1, ("Stationary",))
+
+
+def quiet(_: str) -> None:
+    pass
 
 
 @pytest.fixture(scope="module")
@@ -23,35 +32,151 @@ def tiny_run(tmp_path_factory):
 
 def test_table_plots_and_pictures_are_written(tiny_run):
     root, rows, lines = tiny_run
-    assert {(r["experiment"], r["model"]) for r in rows} == {
+    assert all(isinstance(r, ResultRow) for r in rows)
+    assert [(r.experiment, r.model) for r in rows] == [
         (e, m) for e in ("P1", "P2") for m in ("Stationary", "KDEF-Gq", "oracle")
-    }
+    ]
     for r in rows:
-        assert np.isfinite(r["norm"]) and r["n_pushes"] == 2
+        assert np.isfinite(r.norm) and r.n_pushes == 2 and r.tuned_parameters is None
     # Stationary against its own start is 1 by construction (up to the settling)
-    assert all(abs(r["norm"] - 1.0) < 0.1 for r in rows if r["model"] == "Stationary")
+    assert all(abs(r.norm - 1.0) < 0.1 for r in rows if r.model == "Stationary")
     with open(root / "table.csv") as fh:
         table = list(csv.DictReader(fh))
     assert len(table) == len(rows)
-    assert float(table[0]["norm"]) == pytest.approx(rows[0]["norm"])
+    assert float(table[0]["norm"]) == rows[0].norm  # full precision
     assert (root / "table.md").read_text().count("\n") == len(rows) + 2
     for name in ("P1.png", "P2.png", "P1_pictures.png", "P2_pictures.png"):
         assert (root / name).stat().st_size > 1000
     assert any("results in" in line for line in lines)
+    assert (root / "seed0" / "data" / "P1_pool.h5").exists()
 
 
 def test_a_rerun_reuses_every_result(tiny_run, monkeypatch):
     root, rows, _ = tiny_run
     before = {p.name: p.read_text() for p in (root / "scores").glob("*.json")}
+    assert len(before) == len(rows)
 
     def refuse(*args, **kwargs):
         raise AssertionError("a finished result was computed again")
 
     monkeypatch.setattr(forward_models, "make", refuse)
-    again = experiments.run("tiny", experiments=("P1", "P2"), out=root.parent, log=lambda _: None)
-    assert [r["norm"] for r in again] == [r["norm"] for r in rows]
+    again = experiments.run("tiny", experiments=("P1", "P2"), out=root.parent, log=quiet)
+    assert again == rows
     assert before == {p.name: p.read_text() for p in (root / "scores").glob("*.json")}
-    assert json.loads(before["P1__KDEF-Gq.json"])["model"] == "KDEF-Gq"
+    (name,) = [n for n in before if n.startswith("P1__KDEF-Gq__")]
+    record = json.loads(before[name])
+    assert record["model"] == "KDEF-Gq" and name == f"P1__KDEF-Gq__{record['key']}.json"
+    assert record["produced_by"]["predictor"] == {"name": "KDEF-Gq", "params": {}}
+
+
+def test_a_different_custom_preset_or_seed_computes_its_own(tmp_path):
+    first = experiments.run(SMALL, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    bigger = experiments.Preset(3, 2, ("Stationary",))
+    second = experiments.run(bigger, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    assert [r.n_pushes for r in first] == [1, 1] and [r.n_pushes for r in second] == [2, 2]
+    scores = tmp_path / "custom" / "scores"
+    assert len(list(scores.glob("P1__Stationary__*.json"))) == 2
+    # the first preset's results are still there, under their own key
+    again = experiments.run(SMALL, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    assert again == first
+    # another seed: its own pushes in its own data folder, its own scores
+    other = experiments.run(
+        SMALL, experiments=("P1",), out=tmp_path, seed=1, pictures=False, log=quiet
+    )
+    for seed in (0, 1):
+        assert (tmp_path / "custom" / f"seed{seed}" / "data" / "P1_pool.h5").exists()
+    assert len(list(scores.glob("P1__Stationary__*.json"))) == 3
+    assert other[0].norm != first[0].norm
+
+
+def test_keys_cover_what_produces_a_result():
+    exp, other = experiments.EXPERIMENTS["P1"], experiments.EXPERIMENTS["P2"]
+    quick = experiments.PRESETS["quick"]
+    key = experiments._key(exp, quick, 0, "PyBullet")[0]
+    assert key == experiments._key(exp, quick, 0, "PyBullet")[0] and len(key) == 12
+    changed = [
+        experiments._key(other, quick, 0, "PyBullet")[0],
+        experiments._key(exp, quick, 1, "PyBullet")[0],
+        experiments._key(exp, experiments.PRESETS["paper"], 0, "PyBullet")[0],
+        experiments._key(exp, quick, 0, "KDEF-GAq")[0],
+        experiments._key(exp, quick, 0, "KDEF-GAq-mean")[0],
+        experiments._key(exp, quick, 0, "oracle")[0],
+    ]
+    assert len({key, *changed}) == 7
+    grid = {**quick.model_params["PyBullet"], "friction_grid": (0.25,)}
+    retuned = experiments.Preset(60, 10, quick.models, {**quick.model_params, "PyBullet": grid})
+    assert experiments._key(exp, retuned, 0, "PyBullet")[0] != key
+    # a predictor's key ignores the settings of the others
+    assert experiments._key(exp, retuned, 0, "KDEF-GAq")[0] == changed[3]
+
+
+def test_an_unreadable_score_file_is_named(tmp_path):
+    experiments.run(SMALL, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    (path,) = (tmp_path / "custom" / "scores").glob("P1__Stationary__*.json")
+    for text in ("{not json", json.dumps({"model": "Stationary"})):
+        path.write_text(text)
+        with pytest.raises(ValueError, match=r"P1__Stationary__.*delete it to recompute"):
+            experiments.run(SMALL, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    path.unlink()
+    rows = experiments.run(SMALL, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    assert rows[0].model == "Stationary" and path.exists()
+
+
+def test_warnings_name_the_row_and_the_metric_gets_the_terrain(tmp_path, monkeypatch):
+    monkeypatch.setitem(experiments.VARIANTS, "Stationary-b", ("Stationary", {}))
+    rollout = forward_models.Stationary._rollout
+
+    def still(self, *args, **kwargs):
+        self._count_still(3)  # the base class warns "<paper name>: 3 predicted step(s) ..."
+        return rollout(self, *args, **kwargs)
+
+    monkeypatch.setattr(forward_models.Stationary, "_rollout", still)
+    terrains = []
+    metric = experiments.normalised_error
+
+    def spy(*args, **kwargs):
+        terrains.append(kwargs["terrain"])
+        return metric(*args, **kwargs)
+
+    monkeypatch.setattr(experiments, "normalised_error", spy)
+    preset = experiments.Preset(3, 1, ("Stationary", "Stationary-b"))
+    rows = experiments.run(preset, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    assert [r.model for r in rows] == ["Stationary", "Stationary-b", "oracle"]
+    assert rows[0].warnings[0].startswith("Stationary: 3 predicted step(s)")
+    assert rows[1].warnings == ("Stationary-b" + rows[0].warnings[0][len("Stationary") :],)
+    assert terrains == ["flat"] * 3
+
+
+def test_relabel_replaces_only_a_leading_predictor_name():
+    names = ("KDEF-GAq", "KDEF-GAq")
+    text = "KDEF-GAq: 12 predicted step(s) of this rollout ..."
+    assert experiments._relabel(text, "KDEF-GAq-mean", names) == (
+        "KDEF-GAq-mean: 12 predicted step(s) of this rollout ..."
+    )
+    assert experiments._relabel("overflow in KDEF-GAq: x", "v", names) == "overflow in KDEF-GAq: x"
+    # an alias label: the model's own name is "LWPR-G"
+    assert experiments._relabel("LWPR-G: 2 of 9", "LWPR-Ge", ("LWPR-Ge", "LWPR-G")) == (
+        "LWPR-Ge: 2 of 9"
+    )
+
+
+def test_one_default_experiment_list_and_cli_help(monkeypatch, capsys):
+    assert experiments.DEFAULT_EXPERIMENTS == tuple(experiments.EXPERIMENTS)
+    default = inspect.signature(experiments.run).parameters["experiments"].default
+    assert default is experiments.DEFAULT_EXPERIMENTS
+    calls = []
+    monkeypatch.setattr(experiments, "run", lambda *a, **k: calls.append((a, k)))
+    assert main(["run"]) == 0
+    assert calls[0][0] == ("quick",)
+    assert calls[0][1]["experiments"] == experiments.DEFAULT_EXPERIMENTS
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())  # as wrapped at any width
+    for word in ("--preset", "tiny", "--seed", "seed<k>", "--workers", "processes"):
+        assert word in text
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "experiments P1 P2 P3 P3B" in " ".join(capsys.readouterr().out.split())
 
 
 def test_bad_names_are_refused(tmp_path):
@@ -61,14 +186,50 @@ def test_bad_names_are_refused(tmp_path):
         experiments.run("tiny", experiments=("P4",), out=tmp_path)
     with pytest.raises(SystemExit):
         main(["run", "--preset", "huge"])
+    typo = experiments.Preset(3, 1, ("Stationary",), model_params={"Pybullet": {}})
+    with pytest.raises(ValueError, match=r"model_params for unknown predictors \['Pybullet'\]"):
+        experiments.run(typo, out=tmp_path)
+    with pytest.raises(ValueError, match="'oracle'"):
+        experiments.run(experiments.Preset(3, 1, ("oracle",)), out=tmp_path)
 
 
-def test_variant_labels_build_their_predictor():
+def test_presets_give_each_predictor_its_settings():
+    quick = experiments.PRESETS["quick"]
+    # the values of the issue figures: changing them changes the figures
+    physics = {
+        "restitution_grid": (0.125, 0.25),
+        "friction_grid": (0.25, 0.5),
+        "finger_friction_grid": (0.25, 0.5),
+        "max_tuning_pushes": 10,
+    }
+    engine = experiments._model("PyBullet", quick, workers=3)
+    assert {k: engine.get_params()[k] for k in physics} == physics
+    assert engine.workers == 3  # the runner's processes: it takes a workers parameter
+    assert experiments._model("LWPR-G", quick, workers=3).epochs == 2
+    paper = experiments.PRESETS["paper"]
+    assert experiments._model("LWPR-G", paper, workers=1).epochs == 5
+    assert experiments._model("PyBullet", paper, workers=1).get_params()["friction_grid"] is None
+    modular = experiments._model("PyBullet", quick, workers=1, n_objects=2)
+    assert isinstance(modular, forward_models.ModularPredictor)
+    assert modular.base_params == {**physics, "workers": 1}
+    # no workers for a predictor without that parameter (make refuses unknown ones)
+    assert "workers" not in experiments._model("KDEF-GAq", quick, workers=3).get_params()
+
+
+def test_variant_labels_build_their_predictor(monkeypatch):
     preset = experiments.PRESETS["quick"]
     assert "KDEF-GAq-mean" in preset.models
     model = experiments._model("KDEF-GAq-mean", preset, workers=1)
     assert model.name == "KDEF-GAq" and model.point_estimate == "mean"
     assert experiments._model("KDEF-GAq", preset, workers=1).point_estimate == "mode"
+    # a variant's own parameters win over the preset's, its own workers over the runner's
+    monkeypatch.setitem(experiments.VARIANTS, "PyBullet-1", ("PyBullet", {"workers": 1}))
+    monkeypatch.setitem(
+        experiments.VARIANTS, "PyBullet-few", ("PyBullet", {"max_tuning_pushes": 2})
+    )
+    assert experiments._model("PyBullet-1", preset, workers=2).workers == 1
+    few = experiments._model("PyBullet-few", preset, workers=2)
+    assert few.max_tuning_pushes == 2 and few.friction_grid == (0.25, 0.5)
 
 
 def test_several_training_objects_pool_or_run_modular(tmp_path):
@@ -89,11 +250,13 @@ def test_several_training_objects_pool_or_run_modular(tmp_path):
 def test_p3b_runs_end_to_end_with_a_modular_engine(tmp_path):
     names = forward_models.TunedPyBullet().get_params()
     grid = {k: (0.5,) for k in names if k.endswith("_grid")}  # one combination
-    preset = experiments.Preset(4, 1, ("Stationary", "PyBullet"), physics_grid=grid)
+    preset = experiments.Preset(4, 1, ("Stationary", "PyBullet"), model_params={"PyBullet": grid})
     rows = experiments.run(
-        preset, experiments=("P3B",), out=tmp_path, workers=1, pictures=False, log=lambda _: None
+        preset, experiments=("P3B",), out=tmp_path, workers=1, pictures=False, log=quiet
     )
-    assert [r["model"] for r in rows] == ["Stationary", "PyBullet", "oracle"]
-    record = json.loads((tmp_path / "custom" / "scores" / "P3B__PyBullet.json").read_text())
-    assert set(record) >= {"box", "cylinder"}  # one tuned engine per training object
-    assert record["box"]["friction"] == 0.5 and np.isfinite(rows[1]["norm"])
+    assert [r.model for r in rows] == ["Stationary", "PyBullet", "oracle"]
+    tuned = rows[1].tuned_parameters
+    assert tuned is not None and set(tuned) == {"box", "cylinder"}  # one engine per object
+    assert tuned["box"]["friction"] == 0.5 and np.isfinite(rows[1].norm)
+    (path,) = (tmp_path / "custom" / "scores").glob("P3B__PyBullet__*.json")
+    assert json.loads(path.read_text())["tuned_parameters"] == tuned

@@ -1,0 +1,198 @@
+"""Result rows of the experiments and their files: one score JSON per row, the tables.
+
+- :class:`ResultRow`: one experiment's score of one predictor (a row of the table);
+- :func:`write_score` / :func:`read_score`: a row as ``scores/<...>.json``, with the key
+  of what produced it (see :mod:`evaluation.experiments`);
+- :func:`write_table`: ``table.csv`` (every number at full precision) and ``table.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+from evaluation.metrics import ErrorResult
+
+__all__ = ["TABLE_COLUMNS", "ResultRow", "read_score", "write_score", "write_table"]
+
+TABLE_COLUMNS = (
+    "experiment",
+    "model",
+    "norm",
+    "norm_se",
+    "avg_mm",
+    "avg_se_mm",
+    "penetration_fraction",
+    "table_penetration_fraction",
+    "finger_penetration_fraction",
+    "n_pushes",
+    "seconds",
+)
+"""The columns of ``table.csv``, in order (every :class:`ResultRow` field but the last two)."""
+
+
+@dataclass(frozen=True)
+class ResultRow:
+    """One predictor's score on one experiment.
+
+    Attributes:
+        experiment: :data:`evaluation.experiments.EXPERIMENTS` name, e.g. ``"P1"``.
+        model: the predictor's label in the table (a registered name, a variant label or
+            ``"oracle"``).
+        norm: normalised error E_av^norm, mean over the test pushes (dimensionless).
+        norm_se: its standard error over the pushes.
+        avg_mm: average error E_av, millimetres.
+        avg_se_mm: its standard error, millimetres.
+        penetration_fraction: fraction of the steps after first contact in which the
+            ground or the finger penetrates the predicted object by over 3 mm.
+        table_penetration_fraction: the same for the ground alone.
+        finger_penetration_fraction: the same for the finger alone.
+        n_pushes: number of test pushes scored.
+        seconds: wall-clock time of fitting and predicting (or simulating), seconds.
+        warnings: the distinct warning texts raised meanwhile, sorted.
+        tuned_parameters: a tuned engine's grid-searched surface parameters
+            (``restitution``, ``friction``, ``finger_friction``), or one such mapping per
+            training object if it ran modular; ``None`` for other predictors.
+    """
+
+    experiment: str
+    model: str
+    norm: float
+    norm_se: float
+    avg_mm: float
+    avg_se_mm: float
+    penetration_fraction: float
+    table_penetration_fraction: float
+    finger_penetration_fraction: float
+    n_pushes: int
+    seconds: float
+    warnings: tuple[str, ...] = ()
+    tuned_parameters: Mapping[str, Any] | None = None
+
+    @classmethod
+    def from_error(
+        cls,
+        experiment: str,
+        model: str,
+        result: ErrorResult,
+        *,
+        seconds: float,
+        warnings: Sequence[str] = (),
+        tuned_parameters: Mapping[str, Any] | None = None,
+    ) -> ResultRow:
+        """The row of a metric result (its errors in metres, the row's in millimetres)."""
+        return cls(
+            experiment=experiment,
+            model=model,
+            norm=float(result.norm),
+            norm_se=float(result.norm_se),
+            avg_mm=float(1e3 * result.avg),
+            avg_se_mm=float(1e3 * result.avg_se),
+            penetration_fraction=float(result.penetration_fraction),
+            table_penetration_fraction=float(result.table_penetration_fraction),
+            finger_penetration_fraction=float(result.finger_penetration_fraction),
+            n_pushes=int(result.n_pushes),
+            seconds=float(seconds),
+            warnings=tuple(sorted(set(warnings))),
+            tuned_parameters=tuned_parameters,
+        )
+
+    def to_json(self) -> dict[str, Any]:
+        """The row as a JSON-ready dict (field name -> value)."""
+        data = {f.name: getattr(self, f.name) for f in fields(self)}
+        data["warnings"] = list(self.warnings)
+        if self.tuned_parameters is not None:
+            data["tuned_parameters"] = json.loads(json.dumps(self.tuned_parameters))
+        return data
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> ResultRow:
+        """The row of :meth:`to_json`'s dict.
+
+        Raises:
+            ValueError: if a field is missing or has a value of the wrong kind.
+        """
+        missing = [f.name for f in fields(cls) if f.name not in data]
+        if missing:
+            raise ValueError(f"missing fields {missing}")
+        try:
+            tuned = data["tuned_parameters"]
+            if tuned is not None and not isinstance(tuned, Mapping):
+                raise TypeError("tuned_parameters is not a mapping")
+            warnings = data["warnings"]
+            if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
+                raise TypeError("warnings is not a list of texts")
+            return cls(
+                experiment=str(data["experiment"]),
+                model=str(data["model"]),
+                norm=float(data["norm"]),
+                norm_se=float(data["norm_se"]),
+                avg_mm=float(data["avg_mm"]),
+                avg_se_mm=float(data["avg_se_mm"]),
+                penetration_fraction=float(data["penetration_fraction"]),
+                table_penetration_fraction=float(data["table_penetration_fraction"]),
+                finger_penetration_fraction=float(data["finger_penetration_fraction"]),
+                n_pushes=int(data["n_pushes"]),
+                seconds=float(data["seconds"]),
+                warnings=tuple(warnings),
+                tuned_parameters=tuned,
+            )
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"invalid field value: {err}") from err
+
+
+def write_score(
+    path: str | Path, row: ResultRow, *, key: str, produced_by: Mapping[str, Any]
+) -> None:
+    """Write ``row`` to the JSON file ``path`` with the ``key`` of ``produced_by``.
+
+    Args:
+        path: the ``.json`` file (overwritten).
+        row: the result.
+        key: short hash of ``produced_by``, checked by whoever reads the file back.
+        produced_by: what produced the row (JSON-ready), kept for the reader.
+    """
+    data = {**row.to_json(), "key": key, "produced_by": produced_by}
+    Path(path).write_text(json.dumps(data, indent=1))
+
+
+def read_score(path: str | Path) -> tuple[ResultRow, str]:
+    """The row of a :func:`write_score` file and the key it was written with.
+
+    Raises:
+        ValueError: if the file is not valid JSON or lacks a field, naming the file.
+    """
+    try:
+        data = json.loads(Path(path).read_text())
+        if not isinstance(data, dict):
+            raise ValueError("not a JSON object")
+        if not isinstance(data.get("key"), str):
+            raise ValueError("missing field 'key'")
+        return ResultRow.from_json(data), data["key"]
+    except ValueError as err:  # json.JSONDecodeError is a ValueError
+        raise ValueError(
+            f"score file {str(path)!r} is unreadable ({err}); delete it to recompute it"
+        ) from err
+
+
+def write_table(rows: Sequence[ResultRow], out: str | Path) -> None:
+    """Write ``out/table.csv`` (the :data:`TABLE_COLUMNS`) and ``out/table.md``."""
+    out = Path(out)
+    with open(out / "table.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(TABLE_COLUMNS)
+        writer.writerows([getattr(r, c) for c in TABLE_COLUMNS] for r in rows)
+    lines = [
+        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r.experiment} | {r.model} | {r.norm:.3f} ± {r.norm_se:.3f} | "
+            f"{r.avg_mm:.1f} ± {r.avg_se_mm:.1f} | {100 * r.penetration_fraction:.1f}% |"
+        )
+    (out / "table.md").write_text("\n".join(lines) + "\n")
