@@ -19,7 +19,7 @@ def main(argv: list[str] | None = None) -> int:
         default="quick",
         choices=list(PRESETS),
         help="sizes, predictors and their settings: tiny (a smoke test), quick (minutes on "
-        "two cores), paper (the issue figures); default: quick",
+        "two cores), paper (400 training / 50 test pushes per experiment); default: quick",
     )
     cmd.add_argument(
         "--experiments",

@@ -264,10 +264,10 @@ class BaseForwardModel:
             raise ValueError(
                 f"predict_step takes poses (7,) or (B, 7), got broadcast shape {shape}"
             )
-        flat = [np.broadcast_to(v, shape).reshape(-1, 7) for v in (b, a, a1)]
-        obj = self._resolve_object(obj)
+        b, a, a1 = (np.broadcast_to(v, shape).reshape(-1, 7) for v in (b, a, a1))
+        spec = self._resolve_object(obj)
         self._n_still = 0
-        out = normalise_quaternions(self._step(*flat, obj, self._rng(random_state), False))
+        out = normalise_quaternions(self._step(b, a, a1, spec, self._rng(random_state), False))
         self._warn_still("predict_step")
         return out.reshape(shape)
 

@@ -104,7 +104,8 @@ def save_model(model: BaseForwardModel, path: str | Path) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, __meta__=np.array(json.dumps(meta)), **arrays)
+    entries: dict[str, Any] = {"__meta__": np.array(json.dumps(meta)), **arrays}
+    np.savez(tmp, **entries)
     tmp.replace(path)
 
 

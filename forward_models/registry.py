@@ -127,7 +127,7 @@ def make(name: str, **kwargs: Any) -> Any:
                 f"{entry.name} uses {key}={entry.fixed[key]!r}; got {key}={value!r}{hint}"
             )
     given = {**entry.fixed, **kwargs}
-    signature = inspect.signature(entry.cls.__init__)
+    signature = inspect.signature(entry.cls)
     missing = [
         p.name
         for p in signature.parameters.values()

@@ -51,11 +51,11 @@ def bench_kdef(
     sizes = {k: len(v) for k, v in model._kernel_sets().items()}
     print(f"  fit {figures['fit_s']:.1f} s (incl. G/A/E features); kernels per factor {sizes}")
 
-    eps = [e for e in base if e.first_contact is not None][:64]
-    while len(eps) < 64:
-        eps = eps + eps
-    eps = eps[:64]
-    t_mid = np.array([min(e.first_contact + 40, e.n_steps - 1) for e in eps])
+    touched = [(e, e.first_contact) for e in base if e.first_contact is not None][:64]
+    while len(touched) < 64:
+        touched = touched + touched
+    eps = [e for e, _ in touched[:64]]
+    t_mid = np.array([min(t0 + 40, e.n_steps - 1) for e, t0 in touched[:64]])
     b = np.stack([e.object_poses[t] for e, t in zip(eps, t_mid, strict=True)])
     a = np.stack([e.finger_poses[t] for e, t in zip(eps, t_mid, strict=True)])
     a1 = np.stack([e.finger_poses[t + 1] for e, t in zip(eps, t_mid, strict=True)])
@@ -144,7 +144,7 @@ def bench_kdef(
         idx = np.arange(n)
         if variant == "numba":
             sub = prob.rows(np.arange(len(prob.counts)) < n).kernel_args
-            fit = log_product(pop[:n], *sub, kind)
+            fit = log_product(pop[:n], *sub, kind)  # type: ignore[call-arg]  # numba dispatcher
             return numba_differential_evolution(pop[:n], fit, sub, kind, rng, **options)
         de = batch_differential_evolution if variant == "numpy" else scipy_differential_evolution
         return de(

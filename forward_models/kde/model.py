@@ -128,7 +128,15 @@ class _StepProblem(NamedTuple):
 
     def rows(self, keep: NDArray[np.bool_]) -> _StepProblem:
         """The problem of the queries ``keep``."""
-        return _StepProblem(*(a[keep] for a in self[:5]), self.hinv, self.std)
+        return _StepProblem(
+            self.frames[keep],
+            self.counts[keep],
+            self.yhat[keep],
+            self.logw[keep],
+            self.tau[keep],
+            self.hinv,
+            self.std,
+        )
 
     @property
     def kernel_args(self) -> tuple[NDArray, ...]:

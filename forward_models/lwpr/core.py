@@ -657,8 +657,9 @@ class LWPR:
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the model to ``path`` as an ``.npz`` archive (see :meth:`to_arrays`)."""
+        entries: dict[str, Any] = self.to_arrays()
         with open(path, "wb") as f:
-            np.savez(f, **self.to_arrays())
+            np.savez(f, **entries)
 
     @classmethod
     def load(cls, path: str | os.PathLike[str], *, backend: str = "auto") -> LWPR:

@@ -496,7 +496,7 @@ def _update_metric(
         dx2 = dx * dx
         dqdM = 2.0 * M * dx2
         dJ2dM = 4.0 * pen * D * M
-        col = (slice(None), None)
+        col: tuple[slice | None, ...] = (slice(None), None)
     else:
         upper = _triu_mask(n)
         mdx = np.einsum("aij,aj->ai", M, dx)
