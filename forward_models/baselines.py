@@ -32,9 +32,22 @@ class Stationary(BaseForwardModel):
         pass
 
     def _step(
-        self, object_pose, finger_pose, finger_next, obj: ObjectSpec, rng, sample
+        self,
+        object_pose: NDArray[np.float64],
+        finger_pose: NDArray[np.float64],
+        finger_next: NDArray[np.float64],
+        obj: ObjectSpec,
+        rng: np.random.Generator,
+        sample: bool,
     ) -> NDArray[np.float64]:
         return object_pose.copy()
 
-    def _rollout(self, pose0, finger, obj, n_samples, rng) -> NDArray[np.float64]:
+    def _rollout(
+        self,
+        pose0: NDArray[np.float64],
+        finger: NDArray[np.float64],
+        obj: ObjectSpec,
+        n_samples: int | None,
+        rng: np.random.Generator,
+    ) -> NDArray[np.float64]:
         return np.repeat(pose0[:, None], finger.shape[1], axis=1)

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-import pybullet
+from pybullet_utils.bullet_client import BulletClient
+
+from push_envs._quiet import pybullet
 
 __all__ = ["Camera"]
 
@@ -29,10 +31,10 @@ class Camera:
     width: int = 480
     height: int = 360
 
-    def render(self, client, target: npt.ArrayLike) -> np.ndarray:
+    def render(self, client: BulletClient, target: npt.ArrayLike) -> np.ndarray:
         """An ``(height, width, 3)`` uint8 RGB image looking at ``target`` ``(3,)``."""
         view = client.computeViewMatrixFromYawPitchRoll(
-            cameraTargetPosition=list(map(float, target)),
+            cameraTargetPosition=np.asarray(target, dtype=np.float64).tolist(),
             distance=self.distance,
             yaw=self.yaw,
             pitch=self.pitch,

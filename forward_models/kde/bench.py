@@ -13,18 +13,21 @@ numpy batch DE, one SciPy ``differential_evolution`` per query), and the peak me
 
 from __future__ import annotations
 
+import functools
 import resource
 import time
 import warnings
+from collections.abc import Callable
 
 import numpy as np
+from numpy.typing import NDArray
 
 from push_envs.data import PushDataset, collect
 
 TARGETS = {"batch1_ms": 10.0, "batch64_ms_per_rollout_step": 2.0, "peak_gb": 2.0}
 
 
-def _time(fn, repeat: int) -> float:
+def _time(fn: Callable[[], object], repeat: int) -> float:
     best = np.inf
     for _ in range(repeat):
         t0 = time.perf_counter()
@@ -139,7 +142,7 @@ def bench_kdef(
     options = {"generations": model.generations, "crossover": model.crossover}
     kind = kind_of(model.param_)
 
-    def run(variant: str, n: int):
+    def run(variant: str, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:
         rng = np.random.default_rng(0)
         idx = np.arange(n)
         if variant == "numba":
@@ -154,8 +157,8 @@ def bench_kdef(
     from forward_models.kde.density import log_product
 
     for variant in ("numba", "numpy", "scipy"):
-        seconds = _time(lambda v=variant: run(v, 64), 3)
-        seconds_one = _time(lambda v=variant: run(v, 1), 5)
+        seconds = _time(functools.partial(run, variant, 64), 3)
+        seconds_one = _time(functools.partial(run, variant, 1), 5)
         best = run(variant, 64)[1].max(axis=1).mean()
         figures[f"de_{variant}_ms_per_query_batch64"] = 1e3 * seconds / 64
         figures[f"de_{variant}_ms_batch1"] = 1e3 * seconds_one

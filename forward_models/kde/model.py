@@ -52,6 +52,7 @@ alternatives tried are in docs/design-notes.md, in the section named in brackets
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -104,6 +105,9 @@ OPTIMISERS = (
     "scipy",
 )  # the compiled batch DE and the two it was measured against
 _SAMPLE_POOL = 4  # proposals per population member when sampling
+
+Objective = Callable[[NDArray[np.int64], NDArray[np.float64]], NDArray[np.float64]]
+"""``objective(rows, candidates (m, P, D)) -> (m, P)`` log densities of a step problem."""
 
 
 class _Factor(NamedTuple):
@@ -354,7 +358,7 @@ class _KernelModel(BaseForwardModel):
         q = np.where(q[..., 3:4] < 0, -q, q)
         return np.concatenate([cand[..., :3], q], axis=-1)
 
-    def _objective(self, prob: _StepProblem):
+    def _objective(self, prob: _StepProblem) -> Objective:
         kind = kind_of(self.param_)
 
         def objective(idx: NDArray[np.int64], cand: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -405,7 +409,7 @@ class _KernelModel(BaseForwardModel):
         return map_to_object(np.ascontiguousarray(mean + noise), frame, kind_of(param))
 
     def _importance_pool(
-        self, prob: _StepProblem, objective, rng: np.random.Generator
+        self, prob: _StepProblem, objective: Objective, rng: np.random.Generator
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Draws ``(m, P, D)`` from the first active factor and their log weights ``(m, P)``.
 
@@ -448,7 +452,7 @@ class _KernelModel(BaseForwardModel):
             points=self._points(obj),
         )
         prob = self._problem(self._factors(si, n), n)
-        usable = (prob.counts > 0).any(axis=1)
+        usable = np.asarray((prob.counts > 0).any(axis=1))
         out = object_pose.copy()
         self._count_still((~usable).sum())
         if not usable.any():
@@ -466,7 +470,7 @@ class _KernelModel(BaseForwardModel):
                 motion = self._mean_motion(pool, logr)
         else:
             pop = self._draw(prob, self.population, rng)
-            options = {
+            options: dict[str, Any] = {
                 "generations": self.generations,
                 "crossover": self.crossover,
                 "atol": self.de_tol,

@@ -148,7 +148,7 @@ def scipy_differential_evolution(
         bounds = list(zip(lo - width, hi + width, strict=True))
         idx = np.array([i])
 
-        def negative(x: NDArray[np.float64], idx=idx) -> NDArray[np.float64]:
+        def negative(x: NDArray[np.float64], idx: NDArray[np.int64] = idx) -> NDArray[np.float64]:
             cand = x.T[None]  # SciPy passes (D, S)
             if project is not None:
                 cand = project(cand)

@@ -144,7 +144,7 @@ class PushDataset(Sequence[PushEpisode]):
     def __len__(self) -> int:
         return len(self.episodes)
 
-    def __getitem__(self, index):  # type: ignore[override]
+    def __getitem__(self, index):
         if isinstance(index, slice):
             return PushDataset(self.episodes[index])
         return self.episodes[index]
