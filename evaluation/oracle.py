@@ -1,24 +1,22 @@
 """How predictable a dataset is: its pushes re-simulated with the world's own true physics.
 
 A forward model is given the nominal object, the start pose as observed and the finger
-trajectory. The *oracle* here is given more than any model can be: it simulates each
-recorded push in the same simulator (a :class:`push_envs.scene.PushScene`, started as the
-tuned-physics predictor starts, :func:`forward_models.tuned_pybullet.rollout_push`) with
-the reality profile's true flaws, the offset centre of mass and the anisotropic friction.
-What it may be denied is what no model can know:
+trajectory. The *oracle* is given more than any model can be: each recorded push is
+simulated again in the environments' simulator
+(:func:`push_envs.simulation.simulate_rollout`, the rollout a physics-based predictor
+makes) with the reality profile's true flaws, the offset centre of mass and the
+anisotropic friction. What it may be denied is what no model can know:
 
 - ``friction="nominal"``: the object-table friction each push drew (the realistic profile
   draws it within +/-10% per push, unobserved) is replaced by its nominal value;
 - ``start="observed"``: the simulation starts from the observed (tracked, noisy) start
   pose, as a predictor must, instead of the true one.
 
-The oracle's normalised error with both denied is the error of the world's own physics
-from a predictor's information: no strict lower bound for every predictor (a predictor
-could hedge between the branches of a push whose outcome flips with the friction), but
-the scale below which a target cannot honestly be asked. Measured on P1 box, realistic,
-the 50 test pushes of the issue-5 set-up (seed 2024): 0.027 with the true start and
-friction (the simulator is chaotic: not 0), 0.116 with the nominal friction, 0.163 with
-the nominal friction from the observed start.
+With both denied its normalised error is that of the world's own physics from a
+predictor's information: no strict lower bound for every predictor (one could hedge
+between the branches of a push whose outcome flips with the friction), but the scale
+below which a target cannot honestly be asked (figures: docs/design-notes.md, "Oracle: the
+predictability floor").
 """
 
 from __future__ import annotations
@@ -28,8 +26,8 @@ from numpy.typing import NDArray
 
 from push_envs.data import PushDataset
 from push_envs.reality import get_reality
-from push_envs.scene import PhysicalObject, PushScene
-from push_envs.terrain import get_terrain
+from push_envs.scene import PhysicalObject
+from push_envs.simulation import shared_scene, simulate_rollout
 
 __all__ = ["oracle_rollouts"]
 
@@ -48,39 +46,30 @@ def oracle_rollouts(
         friction: ``"nominal"`` (the object's nominal object-table friction) or ``"true"``
             (each push's recorded draw).
     """
-    from forward_models.tuned_pybullet import rollout_push
-
     if start not in _STARTS:
         raise ValueError(f"unknown start {start!r}; valid: {list(_STARTS)}")
     if friction not in _FRICTIONS:
         raise ValueError(f"unknown friction {friction!r}; valid: {list(_FRICTIONS)}")
     if len(dataset) == 0:
         raise ValueError("oracle_rollouts needs at least one push")
-    scenes: dict[str, PushScene] = {}
     out = []
-    try:
-        for ep in dataset:
-            ctx = ep.context
-            scene = scenes.get(ctx.terrain)
-            if scene is None:
-                scene = scenes[ctx.terrain] = PushScene(get_terrain(ctx.terrain))
-            reality = get_reality(ctx.reality)
-            mu = ctx.obj.friction
-            if friction == "true":
-                if ep.object_table_friction is None:
-                    raise ValueError(
-                        "friction='true' needs each push's recorded object_table_friction; "
-                        "this dataset does not carry it"
-                    )
-                mu = ep.object_table_friction
-            physical = PhysicalObject(
-                com_offset=tuple(reality.com_offset(ctx.obj.half_extents)),
-                anisotropic_friction=reality.anisotropic_friction,
-                friction=float(mu),
-            )
-            pose0 = ep.object_poses[0] if start == "observed" else ep.object_poses_true[0]
-            out.append(rollout_push(scene, ctx.obj, pose0, ep.finger_poses, physical))
-    finally:
-        for scene in scenes.values():
-            scene.close()
+    for ep in dataset:
+        ctx = ep.context
+        reality = get_reality(ctx.reality)
+        mu = ctx.obj.friction
+        if friction == "true":
+            if ep.object_table_friction is None:
+                raise ValueError(
+                    "friction='true' needs each push's recorded object_table_friction; "
+                    "this dataset does not carry it"
+                )
+            mu = ep.object_table_friction
+        physical = PhysicalObject(
+            com_offset=tuple(reality.com_offset(ctx.obj.half_extents)),
+            anisotropic_friction=reality.anisotropic_friction,
+            friction=float(mu),
+        )
+        pose0 = ep.object_poses[0] if start == "observed" else ep.object_poses_true[0]
+        scene = shared_scene(ctx.terrain)  # the envs' 20 solver iterations
+        out.append(simulate_rollout(scene, ctx.obj, pose0, ep.finger_poses, physical))
     return np.stack(out)

@@ -7,6 +7,7 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m forward_models")
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="speed figures of the forward models")
@@ -29,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
 
         bench_kdef()
     if args.what in ("all", "pybullet"):
-        from forward_models.tuned_pybullet import bench_pybullet
+        from forward_models.bench import bench_pybullet
 
         bench_pybullet()
     return 0

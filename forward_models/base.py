@@ -162,7 +162,8 @@ class BaseForwardModel:
 
     def _resolve_object(self, obj: ObjectSpec | str | None) -> ObjectSpec:
         """``obj`` as an :class:`ObjectSpec`: ``None`` is the fitted object, a string a
-        fitted object of that name or else a library object (:func:`push_envs.objects.get`)."""
+        fitted object of that name or else a library object (:func:`push_envs.objects.get`).
+        """
         if obj is None:
             if len(self.objects_) != 1:
                 raise ValueError(

@@ -156,4 +156,3 @@ class ModularPredictor(BaseForwardModel):
             models.append(model_from_arrays(meta, sub, f"context model {i}"))
         self.predictors_ = {tuple(k): m for k, m in zip(info["keys"], models, strict=False)}
         self.transfer_model_ = models[-1] if info["has_transfer"] else None
-

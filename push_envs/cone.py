@@ -27,6 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from push_envs.geometry import clip_line, signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
+from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 
 __all__ = ["PUSH_SIDES", "ConePush", "sample_cone_push"]
@@ -108,7 +109,7 @@ def sample_cone_push(
     *,
     side: str = "front",
     terrain: Terrain | None = None,
-    tip_radius: float = 0.015,
+    tip_radius: float = FINGER_TIP_RADIUS,
     perturbation_deg: float = 10.0,
     length_range: tuple[float, float] = (0.20, 0.30),
     clearance: float = 0.02,

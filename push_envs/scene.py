@@ -22,27 +22,46 @@ the two bodies' coefficients, and restitution likewise. The ground has friction 
 restitution 1, the object carries the object-table friction ``mu_t`` and the restitution
 ``e``, and the finger carries ``mu_f / mu_t``: the object-table pair then has friction
 ``mu_t`` and the finger-object pair ``mu_f``, both with restitution ``e``.
+
+Mesh files: PyBullet builds a compound of convex hulls only from files, so each convex
+part is written once as an OBJ file named by its content (:func:`mesh_folder`). A
+process tree shares one folder, created by its first scene (or just before its first
+fork), found by spawned children through ``PUSH_ENVS_MESH_FOLDER``, and deleted at exit
+by the process that created it only: a worker that ends abruptly leaves nothing behind.
 """
 
 from __future__ import annotations
 
+import atexit
 import hashlib
 import os
 import shutil
 import tempfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
-import pybullet
-from pybullet_utils import bullet_client
 from scipy.spatial.transform import Rotation
 
+from push_envs._quiet import bullet_client, connect, pybullet
+from push_envs.geometry import ConvexPart
 from push_envs.objects import ObjectSpec
 from push_envs.terrain import Terrain
 
-__all__ = ["CONTROL_HZ", "PHYSICS_HZ", "FingerGeometry", "PushScene"]
+__all__ = [
+    "CONTROL_HZ",
+    "FINGER_TIP_RADIUS",
+    "MESH_FOLDER_ENV",
+    "PHYSICS_HZ",
+    "SETTLE_STEPS",
+    "FingerGeometry",
+    "PhysicalObject",
+    "PushScene",
+    "mesh_folder",
+    "shape_digest",
+]
 
 CONTROL_HZ = 15
 PHYSICS_HZ = 240
@@ -65,6 +84,10 @@ class FingerGeometry:
     max_force: float = 100.0
 
 
+FINGER_TIP_RADIUS: float = FingerGeometry.tip_radius
+"""Radius (m) of the finger's tip sphere: the one value every module uses."""
+
+
 @dataclass(frozen=True)
 class PhysicalObject:
     """How the scene realises an object: true centre of mass and surface parameters."""
@@ -76,6 +99,93 @@ class PhysicalObject:
     restitution: float | None = None
 
 
+# --------------------------------------------------------------------- mesh files
+MESH_FOLDER_ENV = "PUSH_ENVS_MESH_FOLDER"
+"""Environment variable through which spawned children find their tree's mesh folder."""
+
+_mesh_folder: Path | None = None
+
+
+def mesh_folder() -> Path:
+    """This process tree's folder of content-named mesh files, created on first use.
+
+    A forked child inherits the folder with the module's state, a spawned child (or any
+    subprocess) through :data:`MESH_FOLDER_ENV`. Only the process that created the
+    folder deletes it, at exit; if it is gone (its creator ended first), this process
+    creates one of its own.
+    """
+    global _mesh_folder
+    if _mesh_folder is not None and _mesh_folder.is_dir():
+        return _mesh_folder
+    inherited = os.environ.get(MESH_FOLDER_ENV)
+    if inherited and Path(inherited).is_dir():
+        _mesh_folder = Path(inherited)
+    else:
+        _mesh_folder = Path(tempfile.mkdtemp(prefix=f"push_envs_{os.getpid()}_"))
+        os.environ[MESH_FOLDER_ENV] = str(_mesh_folder)
+        atexit.register(_remove_mesh_folder, _mesh_folder, os.getpid())
+    return _mesh_folder
+
+
+def _remove_mesh_folder(path: Path, creator: int) -> None:
+    if os.getpid() != creator:  # an inherited handler (os.fork then a normal exit)
+        return
+    shutil.rmtree(path, ignore_errors=True)
+    if os.environ.get(MESH_FOLDER_ENV) == str(path):
+        del os.environ[MESH_FOLDER_ENV]
+
+
+def _folder_before_fork() -> None:
+    # A forked multiprocessing worker ends with os._exit (no atexit): it must never be the
+    # creator, so the parent creates the folder before it forks.
+    try:
+        mesh_folder()
+    except OSError:  # no writable temp folder: the child will fail loudly when it needs one
+        pass
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(before=_folder_before_fork)
+
+
+def _part_digest(part: ConvexPart) -> str:
+    """Content key of one convex part: its vertices and faces (values, shapes)."""
+    h = hashlib.sha1()
+    for array in (np.asarray(part.vertices, np.float64), np.asarray(part.faces, np.int64)):
+        h.update(repr(array.shape).encode())
+        h.update(np.ascontiguousarray(array).tobytes())
+    return h.hexdigest()[:20]
+
+
+def shape_digest(parts: Sequence[ConvexPart]) -> str:
+    """Content key of the collision and visual shape a scene builds from ``parts``."""
+    return hashlib.sha1("/".join(_part_digest(p) for p in parts).encode()).hexdigest()[:20]
+
+
+def _mesh_file(part: ConvexPart) -> str:
+    """Path of ``part``'s OBJ file in :func:`mesh_folder`, written first if missing."""
+    digest = _part_digest(part)
+    try:
+        return _write_mesh_file(mesh_folder(), digest, part)
+    except FileNotFoundError:  # the folder's creator ended and removed it: make ours
+        return _write_mesh_file(mesh_folder(), digest, part)
+
+
+def _write_mesh_file(folder: Path, digest: str, part: ConvexPart) -> str:
+    path = folder / f"{digest}.obj"
+    if not path.exists():
+        lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in part.vertices]
+        lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in part.faces]
+        # written under a private name, then renamed: no reader sees half a file, and
+        # processes writing the same part at once write the same bytes
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{digest}.", suffix=".tmp")
+        with os.fdopen(fd, "w") as fh:
+            fh.write("\n".join(lines) + "\n")
+        os.replace(tmp, path)
+    return str(path)
+
+
+# --------------------------------------------------------------------- the scene
 class PushScene:
     """Ground, finger and one object in a private PyBullet client.
 
@@ -95,15 +205,11 @@ class PushScene:
         self.terrain = terrain or Terrain("flat")
         self.finger_geometry = finger or FingerGeometry()
         self.solver_iterations = solver_iterations
-        self._client: bullet_client.BulletClient | None = bullet_client.BulletClient(
-            connection_mode=pybullet.DIRECT
-        )
+        mesh_folder()  # the first scene of a process tree creates it
+        self._client: bullet_client.BulletClient | None = connect()
         self._cid = self._client._client
-        # mesh files live in a directory of this process's own: a TemporaryDirectory
-        # object inherited by a forked worker would delete it when the worker drops it
-        self._tmp_dir = tempfile.mkdtemp(prefix="push_envs_")
-        self._owner_pid = os.getpid()
-        self._shape_cache: dict[int, tuple[int, int]] = {}
+        # shape ids of the current world, keyed by content (shape_digest)
+        self._shape_cache: dict[str, tuple[int, int]] = {}
         self.obj: ObjectSpec | None = None
         self.object_id = -1
         self.finger_id = -1
@@ -113,20 +219,24 @@ class PushScene:
     # ----------------------------------------------------------------- lifecycle
     @property
     def client(self) -> bullet_client.BulletClient:
+        """The scene's own PyBullet client (``RuntimeError`` once the scene is closed)."""
         if self._client is None:
             raise RuntimeError("the scene is closed")
         return self._client
 
+    @property
+    def closed(self) -> bool:
+        """Whether :meth:`close` has been called."""
+        return self._client is None
+
     def close(self) -> None:
-        """Disconnect the client; safe to call more than once."""
+        """Disconnect the client; safe to call more than once (mesh files stay shared)."""
         if self._client is not None:
             try:
                 self._client.disconnect()
             except pybullet.error:
                 pass
             self._client = None
-            if os.getpid() == self._owner_pid:
-                shutil.rmtree(self._tmp_dir, ignore_errors=True)
 
     def _build_world(self) -> None:
         c = self.client
@@ -172,20 +282,12 @@ class PushScene:
         )
 
     # ----------------------------------------------------------------- bodies
-    def _convex_shapes(self, key: str, parts, rgba: list[float]) -> tuple[int, int]:
+    def _convex_shapes(
+        self, label: str, parts: Sequence[ConvexPart], rgba: list[float]
+    ) -> tuple[int, int]:
         """Collision (a compound of convex hulls) and visual shape ids of convex ``parts``."""
         c = self.client
-        files = []
-        for part in parts:
-            # PyBullet builds a compound of convex meshes only from files
-            # named by content: a file name can never be reused for another shape
-            digest = hashlib.sha1(part.vertices.tobytes() + part.faces.tobytes()).hexdigest()[:16]
-            path = Path(self._tmp_dir) / f"{key}_{digest}.obj"
-            if not path.exists():
-                lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in part.vertices]
-                lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in part.faces]
-                path.write_text("\n".join(lines) + "\n")
-            files.append(str(path))
+        files = [_mesh_file(part) for part in parts]
         n = len(files)
         col = c.createCollisionShapeArray(
             [pybullet.GEOM_MESH] * n, fileNames=files, meshScales=[[1, 1, 1]] * n
@@ -200,15 +302,15 @@ class PushScene:
             rgbaColor=rgba,
         )
         if col < 0:
-            raise ValueError(f"PyBullet could not build the collision shape of {key!r}")
+            raise ValueError(f"PyBullet could not build the collision shape of {label!r}")
         return col, vis
 
     def _object_shapes(self, obj: ObjectSpec) -> tuple[int, int]:
         """Collision and visual shape ids of ``obj`` (each convex part a hull)."""
-        key = id(obj)
+        key = shape_digest(obj.parts)
         if key not in self._shape_cache:
             self._shape_cache[key] = self._convex_shapes(
-                f"object{key}", obj.parts, [0.85, 0.45, 0.2, 1.0]
+                f"object {obj.name}", obj.parts, [0.85, 0.45, 0.2, 1.0]
             )
         return self._shape_cache[key]
 

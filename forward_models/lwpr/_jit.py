@@ -62,7 +62,7 @@ _FAST = {"reassoc", "contract", "nsz", "arcp"}
 
 @njit(cache=True, inline="always", fastmath=_FAST)
 def _activation(srow, xn, n, diag):
-    """q = (x - c)^T D (x - c) from a scan row ``[c, diag(D)]`` or ``[c, M.ravel()]``."""
+    """Q = (x - c)^T D (x - c) from a scan row ``[c, diag(D)]`` or ``[c, M.ravel()]``."""
     q = 0.0
     if diag:
         for i in range(n):

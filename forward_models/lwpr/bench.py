@@ -41,7 +41,7 @@ def make_task(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Training and test data of the synthetic task.
 
-    Returns
+    Returns:
     -------
     X : (n, n_in); Y : (n, n_out); X_test : (2000, n_in); Y_test : (2000, n_out)
         ``Y_test`` is noiseless.
@@ -110,7 +110,7 @@ def run_bench(n_updates: int = 10_000, backend: str = "auto") -> list[BenchResul
     backend : {"auto", "numba", "numpy"}
         Passed to :class:`~forward_models.lwpr.LWPR`.
 
-    Returns
+    Returns:
     -------
     list of BenchResult
     """

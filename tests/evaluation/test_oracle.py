@@ -80,7 +80,7 @@ def test_bad_input_names_the_problem(ideal_pushes):
 
 @pytest.mark.slow
 def test_p1_box_realistic_predictability_floor():
-    """The issue-5 P1 set-up: the world's own physics from a predictor's information."""
+    """P1 box, realistic, 400/50: the world's own physics from a predictor's information."""
     cache = Path(tempfile.gettempdir()) / "push_forward_models" / "box_realistic_2024.h5"
     cache.parent.mkdir(parents=True, exist_ok=True)
     data = collect(

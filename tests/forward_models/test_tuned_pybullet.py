@@ -9,6 +9,11 @@ there. Restitution needs toppling pushes: the slow full-grid oracle test.
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -16,14 +21,14 @@ from scipy.spatial.transform import Rotation
 import forward_models
 from evaluation.metrics import normalised_error
 from forward_models import tuned_pybullet as tp
-from forward_models.poses import normalise_quaternions
+from forward_models.poses import inverse, normalise_quaternions, transform_points
 from forward_models.tuned_pybullet import TunedPyBullet
 from push_envs import objects
 from push_envs import simulation as sim
 from push_envs.data import PushContext, PushDataset, PushEpisode, collect
 from push_envs.geometry import ConvexPart
 from push_envs.objects import ObjectSpec
-from push_envs.scene import FINGER_TIP_RADIUS, PhysicalObject, PushScene
+from push_envs.scene import FINGER_TIP_RADIUS, MESH_FOLDER_ENV, PhysicalObject, PushScene
 from push_envs.simulation import (
     approach_step,
     check_buildable,
@@ -97,7 +102,8 @@ def test_started_as_the_env_starts_it_is_bitwise_the_recorded_truth(box_pushes):
 def test_rollout_from_recorded_inputs_is_close_to_the_truth(box_pushes):
     # Not bitwise: the recorded finger positions trail the env's motor targets by ~15 um
     # and re-creating the object at its settled pose drops its micro-velocities; sliding
-    # and rotating contacts amplify that to at most a few millimetres (docs/notes/simulation.md).
+    # and rotating contacts amplify that to at most a few millimetres (docs/design-notes.md,
+    # "Simulation: determinism and the floor from recorded inputs").
     model = _truth_only().fit(box_pushes)
     pose0, finger = _inputs(box_pushes)
     true = box_pushes.stack("object_poses_true")
@@ -156,7 +162,8 @@ def test_simulation_starts_just_before_the_finger_arrives(box_pushes):
     far[:, 1] = np.linspace(0.0, 0.1, 30)
     assert approach_step(BOX, BOX.rest_pose(), far) == 29
     np.testing.assert_array_equal(
-        simulate_rollout(scene, BOX, BOX.rest_pose(), far), np.broadcast_to(BOX.rest_pose(), (30, 7))
+        simulate_rollout(scene, BOX, BOX.rest_pose(), far),
+        np.broadcast_to(BOX.rest_pose(), (30, 7)),
     )
 
 
@@ -241,6 +248,57 @@ def test_workers_do_not_change_the_grid(box_pushes):
     np.testing.assert_array_equal(serial.grid_errors_, parallel.grid_errors_)
     assert serial.grid_errors_.shape == (1, 2, 2)
     assert np.all(np.isfinite(serial.grid_errors_))
+
+
+_GRID_SCRIPT = """
+import glob, json, multiprocessing as mp, os, sys, tempfile
+from forward_models.tuned_pybullet import TunedPyBullet
+from push_envs.data import collect
+pushes = collect("PushBox-v0", 2, seed=7, progress=False)  # box_pushes[:2]
+if sys.argv[1] == "spawn":  # the branch the tuning takes where there is no fork
+    mp.get_all_start_methods = lambda: ["spawn"]
+model = TunedPyBullet(**json.loads(sys.argv[2])).fit(pushes)
+folders = glob.glob(os.path.join(tempfile.gettempdir(), "push_envs_*"))
+print(json.dumps({"folders": len(folders), "errors": model.grid_errors_.ravel().tolist()}))
+"""
+
+
+@pytest.mark.parametrize("method", ["fork", "spawn"])
+def test_grid_search_workers_leave_no_mesh_folder(method, box_pushes, tmp_path):
+    """2 worker processes, a 1 x 2 x 1 grid, 2 pushes, in a process tree of its own."""
+    grid = {**SMALL_GRID, "restitution_grid": [0.25], "finger_friction_grid": [0.5]}
+    grid.update(max_tuning_pushes=2, workers=2)
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    env.pop(MESH_FOLDER_ENV, None)
+    done = subprocess.run(
+        [sys.executable, "-c", _GRID_SCRIPT, method, json.dumps(grid)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout.strip().splitlines()[-1])
+    assert report["folders"] == 1  # the parent's, shared by its workers
+    assert sorted(p.name for p in tmp_path.glob("push_envs_*")) == []  # gone with the parent
+    serial = TunedPyBullet(**{**grid, "workers": 1}).fit(box_pushes.subset([0, 1]))
+    np.testing.assert_array_equal(report["errors"], serial.grid_errors_.ravel())
+
+
+def test_world_pose_arithmetic_is_forward_models_bitwise():
+    # push_envs may not import forward_models.poses: its copy must give the same bits
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        pose = np.r_[rng.normal(scale=0.1, size=3), Rotation.random(random_state=rng).as_quat()]
+        pose[3:] *= rng.choice([-1.0, 1.0])
+        points = rng.normal(scale=0.1, size=(9, 3))
+        np.testing.assert_array_equal(sim._inverse(pose), inverse(pose))
+        np.testing.assert_array_equal(
+            sim._points_to_parent(pose, points), transform_points(pose, points)
+        )
+        poses = rng.normal(size=(5, 7))
+        np.testing.assert_array_equal(sim._unit_quaternions(poses), normalise_quaternions(poses))
 
 
 @pytest.mark.slow
