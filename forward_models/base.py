@@ -46,7 +46,9 @@ class ForwardModel(Protocol):
     object poses (see :meth:`BaseForwardModel.predict_rollout`).
     """
 
-    def fit(self, dataset: PushDataset) -> ForwardModel: ...
+    def fit(self, dataset: PushDataset) -> ForwardModel:
+        """Learn from the pushes of ``dataset``; returns the fitted model."""
+        ...
 
     def predict_rollout(
         self,
@@ -56,7 +58,9 @@ class ForwardModel(Protocol):
         obj: ObjectSpec | str | None = None,
         n_samples: int | None = None,
         random_state: int | np.random.Generator | None = None,
-    ) -> NDArray[np.float64]: ...
+    ) -> NDArray[np.float64]:
+        """Object poses ``(..., T+1, 7)`` following ``object_pose0`` under ``finger_poses``."""
+        ...
 
 
 class NotFittedError(ValueError, AttributeError):
@@ -154,6 +158,7 @@ class BaseForwardModel:
 
     @property
     def is_fitted(self) -> bool:
+        """Whether ``fit`` has completed."""
         return hasattr(self, "objects_")
 
     def _check_fitted(self) -> None:
@@ -161,8 +166,10 @@ class BaseForwardModel:
             raise NotFittedError(f"this {self.name} is not fitted yet: call fit(dataset) first")
 
     def _resolve_object(self, obj: ObjectSpec | str | None) -> ObjectSpec:
-        """``obj`` as an :class:`ObjectSpec`: ``None`` is the fitted object, a string a
-        fitted object of that name or else a library object (:func:`push_envs.objects.get`).
+        """``obj`` as an :class:`ObjectSpec`.
+
+        ``None`` is the fitted object, a string a fitted object of that name or else a
+        library object (:func:`push_envs.objects.get`).
         """
         if obj is None:
             if len(self.objects_) != 1:

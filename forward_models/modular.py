@@ -50,6 +50,7 @@ class ModularPredictor(BaseForwardModel):
 
     @property
     def name(self) -> str:
+        """``"Modular[<base>]"``, after the per-context predictor."""
         return f"Modular[{self.base}]"
 
     def _new_base(self) -> BaseForwardModel:
@@ -69,6 +70,7 @@ class ModularPredictor(BaseForwardModel):
 
     @property
     def contexts_(self) -> list[tuple[str, str]]:
+        """The fitted contexts, ``(object name, terrain)`` pairs."""
         return list(self.predictors_)
 
     def predictor_for(self, obj: ObjectSpec, terrain: str | None = None) -> BaseForwardModel:
@@ -127,6 +129,7 @@ class ModularPredictor(BaseForwardModel):
 
     @property
     def is_density(self) -> bool:  # type: ignore[override]
+        """Whether the base predictor is a density model."""
         return self._new_base().is_density
 
     # ----------------------------------------------------------------- storage

@@ -7,6 +7,7 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run the ``collect`` or ``bench`` command on ``argv``; returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m push_envs", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
 

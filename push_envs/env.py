@@ -144,6 +144,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
     # ----------------------------------------------------------------- helpers
     @property
     def scene(self) -> PushScene:
+        """The PyBullet scene of this env, created on first use."""
         if self._scene is None:
             self._scene = PushScene(self.terrain, self.finger_geometry)
         return self._scene
@@ -178,6 +179,10 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode; returns the observation ``(14,)`` and the info dict.
+
+        ``options={"push": push}`` runs that :class:`ConePush`; by default one is drawn.
+        """
         super().reset(seed=seed)
         options = options or {}
         unknown = set(options) - {"push"}
@@ -224,6 +229,10 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
         return self.push
 
     def step(self, action: npt.ArrayLike) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Move the finger target by ``action`` ``(3,)`` (m) and simulate one step.
+
+        Returns ``(observation (14,), 0.0, terminated, False, info)``.
+        """
         if self.push is None:
             raise RuntimeError("call reset() before step()")
         a = np.asarray(action, dtype=np.float64)
@@ -257,6 +266,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
         return np.concatenate([finger_pose, observed]), 0.0, terminated, False, info
 
     def render(self) -> np.ndarray | None:
+        """An ``(height, width, 3)`` uint8 RGB image (``None`` without a ``render_mode``)."""
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode='rgb_array'")
             return None
@@ -269,6 +279,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
         self.scene.set_ghosts(poses)
 
     def close(self) -> None:
+        """Disconnect the PyBullet scene (a later use creates a new one)."""
         if self._scene is not None:
             self._scene.close()
             self._scene = None

@@ -66,6 +66,7 @@ class ConvexPart:
         )
 
     def to_trimesh(self) -> trimesh.Trimesh:
+        """This part as a triangle mesh (a copy of its vertices and outward faces)."""
         return trimesh.Trimesh(self.vertices.copy(), self.faces.copy(), process=False)
 
     def transformed(self, matrix: npt.ArrayLike) -> ConvexPart:

@@ -140,7 +140,8 @@ class ObjectSpec:
         Args:
             path: the mesh file.
             name: object name; defaults to the file stem.
-            mass, density: exactly one of them (kg, kg/m^3).
+            mass: the mass in kg (exactly one of ``mass`` and ``density``).
+            density: the uniform density in kg/m^3.
             scale: multiplies the vertex coordinates (e.g. 0.001 for millimetres).
             parts: optional mesh files of the convex parts, in the same frame.
             convexity_tolerance: relative volume gap under which the mesh counts as convex.
@@ -189,6 +190,7 @@ class ObjectSpec:
 
     @property
     def default_orientation(self) -> str:
+        """The name of the first rest orientation."""
         return next(iter(self.rest_orientations))
 
     def orientation(self, orientation: str | npt.ArrayLike | None = None) -> np.ndarray:
@@ -276,6 +278,7 @@ class ObjectSpec:
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> ObjectSpec:
+        """The object saved by :meth:`to_arrays`."""
         try:
             raw = np.asarray(arrays["meta"])[()]
             meta = json.loads(raw.decode() if isinstance(raw, bytes) else str(raw))

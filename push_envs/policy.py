@@ -27,6 +27,7 @@ class ConePushPolicy:
         self.env = env
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """The push's next finger displacement ``(3,)`` (m); zeros after its last step."""
         base = push_env_of(self.env)
         push = getattr(base, "push", None)
         if push is None:

@@ -47,6 +47,7 @@ class RealityProfile:
 
     @property
     def is_noisy(self) -> bool:
+        """Whether observed poses carry tracking noise."""
         return self.position_noise > 0 or self.rotation_noise > 0
 
     def com_offset(self, half_extents: np.ndarray) -> np.ndarray:

@@ -57,6 +57,7 @@ class Terrain:
 
     @property
     def is_flat(self) -> bool:
+        """Whether this is the flat table ``z = 0``."""
         return self.name == "flat"
 
     def height(self, xy: npt.ArrayLike) -> np.ndarray:

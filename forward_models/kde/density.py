@@ -190,6 +190,7 @@ class KernelSet:
 
     @classmethod
     def from_arrays(cls, param: Parameterisation, arrays: dict, prefix: str) -> KernelSet:
+        """The kernel set saved by :meth:`arrays` under ``prefix``."""
         return cls(
             param,
             arrays[f"{prefix}x"],
@@ -315,10 +316,9 @@ def _encode_conjugated(t, q, frame, kind, out):
 
 @numba.njit(cache=True)
 def log_product_one(cand, i, frames, counts, yhat, logw, hinv, tau, kind, pose, enc, bound):
-    """:func:`log_product` of one candidate ``cand`` ``(D,)`` of query ``i`` (scratch
-    arrays ``pose`` ``(7,)`` and ``enc`` ``(P, D)``).
+    """:func:`log_product` of one candidate ``cand`` ``(D,)`` of query ``i``.
 
-    Every factor's log density is at most 0 (normalised weights, ``d >= 0``, ``tau >= 0``), so the sum
+    ``pose`` ``(7,)`` and ``enc`` ``(P, D)`` are scratch arrays. Every factor's log density is at most 0 (normalised weights, ``d >= 0``, ``tau >= 0``), so the sum
     over the factors seen so far bounds the total from above: once it falls below
     ``bound`` the evaluation stops and returns that partial sum (still ``< bound``, so a
     comparison against ``bound`` is decided exactly as with the full sum). Pass ``-inf``

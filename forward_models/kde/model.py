@@ -515,7 +515,9 @@ class _KernelModel(BaseForwardModel):
         """Log of the (unnormalised) product density of object motions, eq. 9 / eq. 15.
 
         Args:
-            object_pose, finger_pose, finger_next: ``(n, 7)`` states.
+            object_pose: ``(n, 7)`` object poses ``B_t`` (frame O).
+            finger_pose: ``(n, 7)`` finger poses ``A_t``.
+            finger_next: ``(n, 7)`` next finger poses ``A_t+1``.
             motion: ``(n, S, 7)`` candidate motions ``T^{B_t,B_t+1}`` per state.
             obj: the object (default: the fitted one).
 

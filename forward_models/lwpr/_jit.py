@@ -422,10 +422,7 @@ def update_model(
 ):  # fmt: skip
     """One LWPR update of every output's RFs, in place.
 
-    The remaining arguments are the :class:`.core.LWPR` hyperparameters of the same
-    names (``diag``: ``diag_only``; ``kernel``: 0 Gaussian, 1 bisquare), ``off`` the
-    field offsets of :data:`FIELDS`, ``n`` the input dimension and ``rcap`` the stored PLS
-    columns.
+    The hyperparameter arguments are those of :class:`.core.LWPR` of the same names.
 
     Args:
         table: ``(n_out, k_cap, width)`` RF table.
@@ -435,6 +432,20 @@ def update_model(
         count: ``(n_out,)`` RFs per output.
         xn: ``(n,)`` normalised input.
         yn: ``(n_out,)`` normalised target.
+        off: ``(len(FIELDS),)`` int start column in a table row of each field of
+            :data:`FIELDS`.
+        n: input dimension ``n_in``.
+        rcap: number of stored PLS columns (``r_cap``).
+        diag: ``diag_only``: the metric is diagonal, ``scan`` holds ``diag(D)``.
+        update_D: learn the distance metric.
+        meta: meta-learn the metric's learning rates.
+        meta_rate: meta learning rate.
+        penalty: weight ``gamma`` of the smoothness penalty on ``D``.
+        init_lambda: initial forgetting factor of a new PLS direction.
+        final_lambda: final forgetting factor of the schedule.
+        tau_lambda: rate of the forgetting-factor schedule.
+        add_threshold: leave-one-out error ratio below which a PLS direction is added.
+        kernel: activation profile, 0 Gaussian, 1 bisquare.
         y_pred: ``(n_out,)`` output, the prediction (normalised units).
         w_top: ``(n_out, 2)`` output, the two largest activations per output, taken
             before the update.

@@ -180,6 +180,7 @@ class LWPRModel(BaseForwardModel):
 
     @property
     def name(self) -> str:
+        """The paper's name of this variant, ``"LWPR-<info>"`` (e.g. ``"LWPR-G"``)."""
         return f"LWPR-{self.info}"
 
     @property

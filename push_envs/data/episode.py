@@ -47,6 +47,7 @@ class PushContext:
         }
 
     def same_as(self, other: PushContext) -> bool:
+        """Whether ``other`` has the same object and the same env settings."""
         return self.obj is other.obj and self.settings() == other.settings()
 
 
@@ -110,6 +111,7 @@ class PushEpisode:
 
     @property
     def obj(self) -> ObjectSpec:
+        """The pushed object (of the episode's context)."""
         return self.context.obj
 
     @property
@@ -168,6 +170,7 @@ class PushDataset(Sequence[PushEpisode]):
 
     @property
     def objects(self) -> tuple[ObjectSpec, ...]:
+        """The distinct objects, in order of first appearance."""
         out: list[ObjectSpec] = []
         for c in self.contexts:
             if not any(c.obj is o for o in out):
