@@ -121,6 +121,14 @@ def _broadcast_flat(*arrays: NDArray[np.float64]) -> tuple[tuple[int, ...], list
     return shape[:-1], flat
 
 
+def _pose_pair(
+    a: ArrayLike, b: ArrayLike
+) -> tuple[tuple[int, ...], NDArray[np.float64], NDArray[np.float64]]:
+    """Validated poses ``a`` and ``b`` broadcast together: batch shape and ``(N, 7)`` views."""
+    batch, (fa, fb) = _broadcast_flat(_as_poses(a, "a"), _as_poses(b, "b"))
+    return batch, fa, fb
+
+
 def _canonical_flat(quats: NDArray[np.float64]) -> NDArray[np.float64]:
     """Canonical sign for quaternions of shape ``(..., 4)`` (scalar last)."""
     # Components in the order (qw, qx, qy, qz): the first nonzero one is made positive.
@@ -259,9 +267,7 @@ def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Poses of the broadcast shape ``(..., 7)`` with canonical quaternions.
     """
-    a = _as_poses(a, "a")
-    b = _as_poses(b, "b")
-    batch, (fa, fb) = _broadcast_flat(a, b)
+    batch, fa, fb = _pose_pair(a, b)
     if fa.shape[0] == 0:
         return np.empty((*batch, POSE_DIM))
     qa = _unit(fa[:, 3:])
@@ -333,9 +339,7 @@ def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Poses of the broadcast shape ``(..., 7)`` with canonical quaternions.
     """
-    a = _as_poses(a, "a")
-    b = _as_poses(b, "b")
-    batch, (fa, fb) = _broadcast_flat(a, b)
+    batch, fa, fb = _pose_pair(a, b)
     if fa.shape[0] == 0:
         return np.empty((*batch, POSE_DIM))
     qa_inv = _unit(fa[:, 3:]) * np.array([-1.0, -1.0, -1.0, 1.0])

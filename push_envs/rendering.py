@@ -11,9 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from pybullet_utils.bullet_client import BulletClient
 
-from push_envs._quiet import pybullet
+from push_envs._quiet import bullet_client, pybullet
 
 __all__ = ["Camera"]
 
@@ -31,7 +30,7 @@ class Camera:
     width: int = 480
     height: int = 360
 
-    def render(self, client: BulletClient, target: npt.ArrayLike) -> np.ndarray:
+    def render(self, client: bullet_client.BulletClient, target: npt.ArrayLike) -> np.ndarray:
         """An ``(height, width, 3)`` uint8 RGB image looking at ``target`` ``(3,)``."""
         view = client.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=np.asarray(target, dtype=np.float64).tolist(),
