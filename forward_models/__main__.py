@@ -22,9 +22,9 @@ def main(argv: list[str] | None = None) -> int:
 
         bench_features(n_pushes=args.pushes)
     if args.what in ("all", "lwpr"):
-        from forward_models.lwpr.bench import run_bench
+        from forward_models.lwpr.bench import bench_lwpr
 
-        run_bench()
+        bench_lwpr()
     if args.what in ("all", "kdef"):
         from forward_models.kde.bench import bench_kdef
 

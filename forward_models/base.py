@@ -18,22 +18,25 @@ from __future__ import annotations
 
 import inspect
 import warnings
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from forward_models.metrics import DEFAULT_CONTACT_DISTANCE
-from forward_models.poses import normalise_quaternions, relative, validate_poses
 from push_envs.data import PushDataset
 from push_envs.geometry import closest_points
 from push_envs.objects import ObjectSpec
 from push_envs.objects import get as get_object
-from push_envs.scene import FingerGeometry
+from push_envs.poses import normalise_quaternions, relative, validate_poses
+from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 from push_envs.validation import check_scalar
 
 __all__ = ["BaseForwardModel", "ForwardModel", "NotFittedError", "clone"]
+
+
+_Model = TypeVar("_Model", bound="BaseForwardModel")
 
 
 @runtime_checkable
@@ -67,7 +70,7 @@ class NotFittedError(ValueError, AttributeError):
     """The predictor was used before ``fit``."""
 
 
-def clone(model: BaseForwardModel) -> BaseForwardModel:
+def clone(model: _Model) -> _Model:
     """A new, unfitted model with the same hyperparameters."""
     return type(model)(**model.get_params())
 
@@ -77,7 +80,7 @@ def first_contact_mask(
     object_poses: NDArray[np.float64],
     finger_poses: NDArray[np.float64],
     *,
-    tip_radius: float = FingerGeometry.tip_radius,
+    tip_radius: float = FINGER_TIP_RADIUS,
     contact_distance: float = DEFAULT_CONTACT_DISTANCE,
 ) -> NDArray[np.bool_]:
     """Whether the finger sphere touches the object, for poses ``(..., 7)``."""
@@ -108,7 +111,7 @@ class BaseForwardModel:
         """The hyperparameters, as passed to ``__init__``."""
         return {name: getattr(self, name) for name in self._param_names()}
 
-    def set_params(self, **params: Any) -> BaseForwardModel:
+    def set_params(self: _Model, **params: Any) -> _Model:
         """Change hyperparameters (unknown names raise ``ValueError``); returns ``self``."""
         valid = self._param_names()
         for name, value in params.items():
@@ -127,7 +130,7 @@ class BaseForwardModel:
         return type(self).__name__
 
     # ----------------------------------------------------------------- fitting
-    def fit(self, dataset: PushDataset) -> BaseForwardModel:
+    def fit(self: _Model, dataset: PushDataset) -> _Model:
         """Learn from the pushes of ``dataset``; returns ``self``."""
         if not isinstance(dataset, PushDataset):
             raise ValueError(

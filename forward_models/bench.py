@@ -8,6 +8,7 @@ import time
 import numpy as np
 
 from forward_models.features import training_transitions
+from forward_models.tuned_pybullet import TunedPyBullet
 from push_envs.data import PushDataset, collect
 from push_envs.scene import SETTLE_STEPS
 
@@ -36,6 +37,21 @@ def bench_features(n_pushes: int = 700, recorded: int = 50) -> dict[str, float]:
     return figures
 
 
+def engine_at_nominal_physics(dataset: PushDataset) -> TunedPyBullet:
+    """The tuned engine fitted with the dataset object's own surface parameters (no search).
+
+    The speed benchmarks time its rollouts: a grid of one combination skips the tuning.
+    """
+    obj = dataset.obj
+    return TunedPyBullet(
+        restitution_grid=[obj.restitution],
+        friction_grid=[obj.friction],
+        finger_friction_grid=[obj.finger_friction],
+        max_tuning_pushes=1,
+        workers=1,
+    ).fit(dataset)
+
+
 def bench_pybullet(
     n_pushes: int = 50, repeats: int = 5, workers: int | None = None
 ) -> dict[str, float]:
@@ -55,17 +71,9 @@ def bench_pybullet(
     """
     import resource  # Unix only, like the fork start method the tuning prefers
 
-    from forward_models.tuned_pybullet import TunedPyBullet
-
     pushes = collect("PushBox-v0", n_pushes, seed=0, progress=False, workers=os.cpu_count() or 1)
     truth = pushes.obj
-    model = TunedPyBullet(
-        restitution_grid=[truth.restitution],
-        friction_grid=[truth.friction],
-        finger_friction_grid=[truth.finger_friction],
-        max_tuning_pushes=1,
-        workers=1,
-    ).fit(pushes)
+    model = engine_at_nominal_physics(pushes)
     ep = pushes[0]
     model.predict_rollout(ep.object_poses[0], ep.finger_poses)  # warm: scene and shapes
     wall, cpu = [], []

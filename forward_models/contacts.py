@@ -52,10 +52,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from forward_models.poses import body_motion, compose, inverse, relative
 from push_envs.geometry import closest_points, contains
 from push_envs.objects import ObjectSpec
-from push_envs.scene import FingerGeometry
+from push_envs.poses import body_motion, compose, inverse, relative
+from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain, get_terrain
 from push_envs.validation import check_scalar
 
@@ -91,7 +91,7 @@ class ContactConfig:
     n_env_points: int = 8
     agent_distance: float = 0.02
     env_distance: float = 0.01
-    tip_radius: float = FingerGeometry.tip_radius
+    tip_radius: float = FINGER_TIP_RADIUS
     carry_penetration: bool = True
 
     def __post_init__(self) -> None:

@@ -57,10 +57,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from forward_models.poses import inverse, to_matrix, transform_points, validate_poses
 from push_envs.geometry import closest_points, signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
-from push_envs.scene import FingerGeometry
+from push_envs.poses import inverse, to_matrix, transform_points, validate_poses
+from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain, get_terrain
 from push_envs.validation import check_scalar
 
@@ -216,7 +216,7 @@ def first_contact_steps(
     true_poses: ArrayLike,
     finger_poses: ArrayLike,
     *,
-    tip_radius: float = FingerGeometry.tip_radius,
+    tip_radius: float = FINGER_TIP_RADIUS,
     contact_distance: float = DEFAULT_CONTACT_DISTANCE,
 ) -> NDArray[np.int64]:
     """First step of each push at which the finger tip touches the object at its true pose.
@@ -333,7 +333,7 @@ def normalised_error(
     seed: int = 0,
     min_range: float = 1e-3,
     contact_distance: float | None = None,
-    tip_radius: float = FingerGeometry.tip_radius,
+    tip_radius: float = FINGER_TIP_RADIUS,
     penetration_threshold: float = 0.003,
 ) -> ErrorResult:
     """E_av and E_av^norm (Kopicki et al., eqs. 21-23) of predicted pushes, and plausibility.

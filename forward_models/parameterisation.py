@@ -1,7 +1,7 @@
 """Parameterisations of rigid transforms and the kernel distances of Kopicki et al. §8.2.
 
 The KDE/KDEF learners encode every rigid transform ``T`` (a pose ``(..., 7)``, see
-:mod:`forward_models.poses`) as a parameter vector and compare vectors with a distance
+:mod:`push_envs.poses`) as a parameter vector and compare vectors with a distance
 ``d(x, x̂, h)`` inside the kernel ``K = exp(-d / 2)`` (eq. 16). The paper studies three
 variants, named by the letter that ends a model name (``KDEF-GAEq``):
 
@@ -32,7 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from forward_models.poses import POSE_DIM, canonical_quaternion
+from push_envs.poses import POSE_DIM, canonical_quaternion
 
 __all__ = [
     "EULER",
@@ -280,7 +280,7 @@ class QuatParameterisation(Parameterisation):
 
     ``encode`` normalises the quaternion and makes its sign canonical (``qw >= 0``, ties
     broken on the first nonzero of ``qx, qy, qz``; see
-    :func:`forward_models.poses.canonical_quaternion`), so ``q`` and ``-q`` encode
+    :func:`push_envs.poses.canonical_quaternion`), so ``q`` and ``-q`` encode
     identically and the Gaussian distance (eq. 17) on the vector is meaningful for
     rotations up to 180°. ``decode`` renormalises the quaternion (kernel means or optimiser
     candidates need not be unit) and returns it canonical.

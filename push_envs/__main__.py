@@ -50,9 +50,9 @@ def main(argv: list[str] | None = None) -> int:
             f"{sum(c is not None for c in contacts)} touched the object"
         )
         return 0
-    from push_envs.bench import run_bench
+    from push_envs.bench import bench_envs
 
-    run_bench(args.env_id, args.pushes, args.collect, args.workers)
+    bench_envs(args.env_id, args.pushes, args.collect, args.workers)
     return 0
 
 

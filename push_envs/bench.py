@@ -62,7 +62,7 @@ def _raw_rate(env_id: str, seeds: list[int]) -> float:
     return n / elapsed
 
 
-def run_bench(
+def bench_envs(
     env_id: str = "push_envs/PushBox-v0",
     pushes: int = 40,
     collect_pushes: int = 1000,

@@ -61,6 +61,7 @@ class ConePush:
 
     @property
     def n_moving(self) -> int:
+        """Control steps in which the finger moves (all but the still ones at both ends)."""
         return self.n_steps - 2 * self.n_still
 
     @cached_property
@@ -90,6 +91,7 @@ class ConePush:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> ConePush:
+        """The push that :meth:`to_dict` described."""
         return cls(
             side=str(d["side"]),
             start=np.asarray(d["start"], dtype=np.float64),
@@ -125,12 +127,14 @@ def sample_cone_push(
         rng: the only source of randomness (``env.np_random`` in the environments).
         side: ``"front"``, ``"back"`` or ``"any"`` (each with probability 1/2).
         terrain: the ground under the object (for the lowest reachable height).
-        tip_radius: finger tip radius; the tip centre stays this much plus
+        tip_radius: finger tip radius (metres); the tip centre stays this much plus
             ``min_height_margin`` above the ground.
         perturbation_deg: half-angle of the cone of push directions.
         length_range: uniform range of the travelled distance (metres).
         clearance: gap between the finger tip and the object at the start (metres).
-        n_steps, n_still: trajectory length and still steps at each end.
+        min_height_margin: extra height (metres) of the tip surface above the ground.
+        n_steps: control steps of the trajectory (150: 10 s at 15 Hz).
+        n_still: still steps at each end of it.
     """
     if side not in PUSH_SIDES:
         raise ValueError(f"unknown push_side {side!r}; valid: {list(PUSH_SIDES)}")

@@ -19,11 +19,11 @@ import os
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.spatial.transform import Rotation
 
 from push_envs._quiet import pybullet
 from push_envs.geometry import closest_points
 from push_envs.objects import ObjectSpec
+from push_envs.poses import inverse, normalise_quaternions, transform_points
 from push_envs.scene import (
     FINGER_TIP_RADIUS,
     SETTLE_STEPS,
@@ -57,39 +57,6 @@ REST_SPEED = (1e-4, 1e-3)
 """Linear (m/s) and angular (rad/s) speeds below which the object is taken to rest."""
 
 
-# --------------------------------------------------------------------- pose arithmetic
-# The same operations, in the same order, as forward_models.poses (which this layer may
-# not import): the simulated poses stay bitwise what they were.
-def _points_to_parent(
-    pose: NDArray[np.float64], points: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """Points ``(N, 3)`` in the frame of ``pose`` ``(7,)`` mapped to its parent frame."""
-    matrix = Rotation.from_quat(pose[3:].reshape(-1, 4)).as_matrix().reshape(3, 3)
-    return np.einsum("...ij,...nj->...ni", matrix, points) + pose[..., None, :3]
-
-
-def _inverse(pose: NDArray[np.float64]) -> NDArray[np.float64]:
-    """The inverse ``(7,)`` of ``pose`` ``(7,)``, its quaternion's sign canonical."""
-    flat = pose.reshape(-1, 7)
-    r_inv = Rotation.from_quat(flat[:, 3:]).inv()
-    quat = r_inv.as_quat()
-    ordered = quat[..., [3, 0, 1, 2]]
-    lead = np.take_along_axis(ordered, np.argmax(ordered != 0.0, axis=-1)[..., None], axis=-1)
-    quat = np.where(lead < 0.0, -quat, quat) + 0.0
-    position = -r_inv.apply(np.array(flat[:, :3], dtype=np.float64))
-    return np.concatenate([position, quat], axis=-1).reshape(7)
-
-
-def _unit_quaternions(poses: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A copy of ``poses`` ``(..., 7)`` with unit quaternions."""
-    out = np.array(poses, dtype=np.float64)
-    norms = np.linalg.norm(out[..., 3:], axis=-1, keepdims=True)
-    if not np.all(np.isfinite(norms) & (norms > 0.0)):
-        raise ValueError("the simulation produced a zero or non-finite quaternion")
-    out[..., 3:] /= norms
-    return out
-
-
 # --------------------------------------------------------------------- the simulation
 def start_pose(obj: ObjectSpec, pose: ArrayLike, terrain: Terrain) -> NDArray[np.float64]:
     """``pose`` ``(7,)`` lifted straight up out of the ground if it penetrates it.
@@ -99,7 +66,7 @@ def start_pose(obj: ObjectSpec, pose: ArrayLike, terrain: Terrain) -> NDArray[np
     Below :data:`LIFT_TOLERANCE` the pose is returned unchanged (bitwise).
     """
     out = np.array(pose, dtype=np.float64)
-    vertices = _points_to_parent(out, np.asarray(obj.vertices, dtype=np.float64))
+    vertices = transform_points(out, obj.vertices)
     depth = float(np.max(terrain.height(vertices[:, :2]) - vertices[:, 2]))
     if depth > LIFT_TOLERANCE:
         out[2] += depth
@@ -128,7 +95,7 @@ def approach_step(
         close, ``0`` if it starts that close.
     """
     finger = np.asarray(finger_positions, dtype=np.float64)[:, :3]
-    local = _points_to_parent(_inverse(np.asarray(object_pose, dtype=np.float64)), finger)
+    local = transform_points(inverse(np.asarray(object_pose, dtype=np.float64)), finger)
     _, distance, _ = closest_points(obj.parts, local)
     near = distance - tip_radius <= clearance
     if not near.any():
@@ -224,7 +191,7 @@ def simulate_rollout(
     if start == len(out) - 1:  # the finger never comes close: the object stays put
         out[:] = pose0
         return out
-    out = _unit_quaternions(
+    out = normalise_quaternions(
         simulate_push(scene, obj, pose0, finger_poses, physical, start=start, skip_rest=True)
     )
     out[: start + 1] = pose0

@@ -111,15 +111,9 @@ def bench_kdef(
     model.predict_rollout(ep.object_poses[0], ep.finger_poses, random_state=0)
     figures["rollout_150_s"] = time.perf_counter() - t0
     print(f"  one 150-step rollout (batch 1): {figures['rollout_150_s']:.2f} s")
-    from forward_models.tuned_pybullet import TunedPyBullet
+    from forward_models.bench import engine_at_nominal_physics
 
-    physics = TunedPyBullet(
-        restitution_grid=[obj.restitution],
-        friction_grid=[obj.friction],
-        finger_friction_grid=[obj.finger_friction],
-        max_tuning_pushes=1,
-        workers=1,
-    ).fit(base)
+    physics = engine_at_nominal_physics(base)
     physics.predict_rollout(ep.object_poses[0], ep.finger_poses)  # scene and shapes
     seconds = _time(lambda: physics.predict_rollout(ep.object_poses[0], ep.finger_poses), 3)
     figures["pybullet_rollout_150_s"] = seconds

@@ -79,12 +79,12 @@ from forward_models.parameterisation import (
     Parameterisation,
     get_parameterisation,
 )
-from forward_models.poses import compose, mean_pose
 from forward_models.registry import make, register
 from forward_models.selection import Selection, select_hyperparameter
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
+from push_envs.poses import compose, mean_pose
 from push_envs.validation import check_choice, check_scalar
 
 __all__ = [

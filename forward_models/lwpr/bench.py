@@ -1,6 +1,6 @@
 """Speed benchmark of the LWPR core: updates/s and predictions/s.
 
-Run ``python -c "from forward_models.lwpr.bench import run_bench; run_bench()"``.
+Run ``python -m forward_models bench lwpr``.
 
 The synthetic task: inputs lie near a 4-dimensional manifold embedded in ``n_in``
 dimensions (``x = tanh(A z) + 0.01 noise``, ``z ~ U[-1, 1]^4``), as the poses and
@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 
 from .core import LWPR
 
-__all__ = ["BenchResult", "make_task", "run_bench"]
+__all__ = ["BenchResult", "bench_lwpr", "make_task"]
 
 
 class BenchResult(NamedTuple):
@@ -100,7 +100,7 @@ def bench_one(
     )
 
 
-def run_bench(n_updates: int = 10_000, backend: str = "auto") -> list[BenchResult]:
+def bench_lwpr(n_updates: int = 10_000, backend: str = "auto") -> list[BenchResult]:
     """Print updates/s and predictions/s for (n_in, n_out) = (18, 6) and (48, 6).
 
     Parameters

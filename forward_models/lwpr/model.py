@@ -64,12 +64,12 @@ from forward_models.contacts import (
 from forward_models.features import training_transitions
 from forward_models.lwpr.core import LWPR
 from forward_models.parameterisation import EULER
-from forward_models.poses import compose
 from forward_models.registry import register
 from forward_models.selection import Selection, select_hyperparameter
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
+from push_envs.poses import compose
 from push_envs.validation import check_choice, check_scalar
 
 __all__ = ["INIT_D_CANDIDATES", "LWPRModel", "input_dim", "lwpr_inputs", "select_init_D"]

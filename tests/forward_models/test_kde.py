@@ -26,9 +26,9 @@ from forward_models.kde.optimise import (
     scipy_differential_evolution,
 )
 from forward_models.parameterisation import EULER, QUAT, VMF, get_parameterisation
-from forward_models.poses import compose, inverse
 from push_envs import objects
 from push_envs.data import PushContext, PushDataset, PushEpisode
+from push_envs.poses import compose, inverse
 
 ROTATIONS = ("euler", "quat", "vmf")
 
@@ -215,7 +215,7 @@ def test_tiny_model_density_equals_brute_force_sum(name, weighting, theta, box_p
     a[:, 1] += shift
     a1[:, 1] += shift
     rng = np.random.default_rng(2)
-    from forward_models.poses import body_motion
+    from push_envs.poses import body_motion
 
     true = body_motion(b, ep.object_poses[t + 1])
     motion = np.stack([true, compose(true, _random_poses(rng, len(t), 0.002, 0.01))], axis=1)

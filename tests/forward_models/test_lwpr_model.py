@@ -88,7 +88,7 @@ def test_inputs_are_the_euler_vectors_of_eq_5(box_pushes):
     si = step_information(*args, info="GAE")
     x = lwpr_inputs(si, "GAE")
     from forward_models.parameterisation import EULER
-    from forward_models.poses import body_motion, relative
+    from push_envs.poses import body_motion, relative
 
     a, a1, b = ep.finger_poses[t], ep.finger_poses[t + 1], ep.object_poses[t]
     np.testing.assert_allclose(x[:6], EULER.encode(body_motion(a, a1)), atol=1e-12)

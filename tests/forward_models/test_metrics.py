@@ -15,8 +15,8 @@ from scipy.spatial.transform import Rotation
 
 import push_envs
 from forward_models.metrics import ErrorResult, first_contact_steps, normalised_error
-from forward_models.poses import transform_points
 from push_envs import objects
+from push_envs.poses import transform_points
 from push_envs.scene import FingerGeometry
 from push_envs.terrain import Terrain
 

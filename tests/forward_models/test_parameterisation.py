@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from forward_models import parameterisation as Q
-from forward_models.poses import canonical_quaternion, identity_pose
+from push_envs.poses import canonical_quaternion, identity_pose
 
 ALL = [Q.EULER, Q.QUAT, Q.VMF]
 IDS = [p.name for p in ALL]

@@ -21,13 +21,13 @@ from scipy.spatial.transform import Rotation
 import forward_models
 from evaluation.metrics import normalised_error
 from forward_models import tuned_pybullet as tp
-from forward_models.poses import inverse, normalise_quaternions, transform_points
 from forward_models.tuned_pybullet import TunedPyBullet
 from push_envs import objects
 from push_envs import simulation as sim
 from push_envs.data import PushContext, PushDataset, PushEpisode, collect
 from push_envs.geometry import ConvexPart
 from push_envs.objects import ObjectSpec
+from push_envs.poses import normalise_quaternions
 from push_envs.scene import FINGER_TIP_RADIUS, MESH_FOLDER_ENV, PhysicalObject, PushScene
 from push_envs.simulation import (
     approach_step,
@@ -284,21 +284,6 @@ def test_grid_search_workers_leave_no_mesh_folder(method, box_pushes, tmp_path):
     assert sorted(p.name for p in tmp_path.glob("push_envs_*")) == []  # gone with the parent
     serial = TunedPyBullet(**{**grid, "workers": 1}).fit(box_pushes.subset([0, 1]))
     np.testing.assert_array_equal(report["errors"], serial.grid_errors_.ravel())
-
-
-def test_world_pose_arithmetic_is_forward_models_bitwise():
-    # push_envs may not import forward_models.poses: its copy must give the same bits
-    rng = np.random.default_rng(3)
-    for _ in range(20):
-        pose = np.r_[rng.normal(scale=0.1, size=3), Rotation.random(random_state=rng).as_quat()]
-        pose[3:] *= rng.choice([-1.0, 1.0])
-        points = rng.normal(scale=0.1, size=(9, 3))
-        np.testing.assert_array_equal(sim._inverse(pose), inverse(pose))
-        np.testing.assert_array_equal(
-            sim._points_to_parent(pose, points), transform_points(pose, points)
-        )
-        poses = rng.normal(size=(5, 7))
-        np.testing.assert_array_equal(sim._unit_quaternions(poses), normalise_quaternions(poses))
 
 
 @pytest.mark.slow

@@ -1,4 +1,4 @@
-"""Tests of forward_models.poses: hand cases, invariants, a slow twin and bad input."""
+"""Tests of push_envs.poses: hand cases, invariants, a slow twin and bad input."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from forward_models import poses as P
+from push_envs import poses as P
 
 S = np.sqrt(0.5)
 RZ90 = np.array([0.0, 0.0, S, S])  # +90 degrees about z, scalar last
