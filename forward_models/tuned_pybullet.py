@@ -18,9 +18,8 @@ section named in brackets):
 - **Grid search** ["Simulation: grid search"]. :meth:`TunedPyBullet.fit` simulates a
   seeded subset of at most ``max_tuning_pushes`` training pushes under every combination
   (over ``workers`` processes) and keeps the least E_av^norm against the observed poses
-  (:func:`evaluation.metrics.normalised_error`, imported lazily from the layer above
-  because the tuning minimises exactly the reported metric); ties go to the first
-  combination in grid order.
+  (:func:`forward_models.metrics.normalised_error`, the reported metric); ties go to the
+  first combination in grid order.
 - **Approach skip** ["Simulation: approach skip and rest skip"]. Nothing is simulated
   before the finger comes within 1 cm of the object, nor while the object rests with the
   finger out of reach: those rows repeat its pose.
@@ -51,6 +50,7 @@ from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
 from forward_models.io import register_model_class
+from forward_models.metrics import normalised_error
 from forward_models.registry import register
 from push_envs.data import PushDataset
 from push_envs.objects import FRICTION_GRID, RESTITUTION_GRID, ObjectSpec
@@ -123,8 +123,6 @@ def _tuning_error(
     physical: PhysicalObject,
 ) -> float:
     """E_av^norm of the simulated tuning pushes against their observed poses (NaN: none)."""
-    from evaluation.metrics import normalised_error
-
     norms = []
     for pose0, finger, observed in pushes.groups:
         predicted = np.stack(

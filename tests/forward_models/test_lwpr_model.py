@@ -112,7 +112,10 @@ def test_learns_a_straight_slide_better_than_stationary():
     assert np.all(np.abs(travel[1:]) < 0.01)
 
 
-@pytest.mark.parametrize("name", ["LWPR-G", "LWPR-GA", "LWPR-GAE"])
+@pytest.mark.parametrize(
+    "name",
+    [n for n in forward_models.available() if forward_models.registry.spec(n).cls is LWPRModel],
+)
 def test_transfer_to_another_object_runs(name, box_pushes):
     model = forward_models.make(name, epochs=1, n_env_points=4).fit(box_pushes)
     ep = box_pushes[1]

@@ -25,7 +25,7 @@ from push_envs.terrain import Terrain
 N = 300
 TIP_RADIUS = 0.015  # the finger tip, typed from the specification
 MIN_TIP_Z = TIP_RADIUS + 0.005  # tip centre height above the ground: radius plus a margin
-NAMES = ("polyflap", "box", "cylinder", "lflap", "double_cylinder")
+NAMES = objects.names()  # the library (test_objects checks it is the paper's five)
 SIDES = ("front", "back")
 # a triangular prism along x: its silhouette seen along x is a triangle, not a rectangle
 WEDGE = ObjectSpec.from_parts(

@@ -578,7 +578,7 @@ def test_close_twice(env_id: str) -> None:
 @pytest.mark.parametrize(
     ("kwargs", "valid"),
     [
-        ({"object_name": "sphere"}, ["polyflap", "box", "cylinder", "lflap", "double_cylinder"]),
+        ({"object_name": "sphere"}, list(objects.names())),
         ({"push_side": "left"}, ["front", "back", "any"]),
         ({"reality": "perfect"}, ["ideal", "realistic"]),
         ({"terrain": "bumpy"}, ["flat", "uneven"]),

@@ -28,7 +28,8 @@ from push_envs.objects import ObjectSpec
 # the paper's Table 2 grid, typed from the paper (not imported from the code)
 RESTITUTION_GRID = {0.125, 0.1875, 0.25, 0.375, 0.5}
 FRICTION_GRID = {0.25, 0.3125, 0.5, 0.75, 1.0}
-NAMES = ("polyflap", "box", "cylinder", "lflap", "double_cylinder")
+PAPER_OBJECTS = {"polyflap", "box", "cylinder", "lflap", "double_cylinder"}  # typed from the paper
+NAMES = objects.names()  # every test below runs over the library itself
 
 
 def regular_polygon_area(radius: float, n: int = 32) -> float:
@@ -93,7 +94,7 @@ def grid_mass_properties(obj: ObjectSpec, spacing: float) -> tuple[float, np.nda
 
 # ---------------------------------------------------------------------- the library
 def test_library_names_and_get_returns_shared_object() -> None:
-    assert set(objects.names()) == set(NAMES)
+    assert set(objects.names()) == PAPER_OBJECTS
     for name in NAMES:
         assert objects.get(name) is objects.get(name)
         assert objects.get(name).name == name
