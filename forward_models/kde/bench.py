@@ -22,6 +22,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from forward_models.base import BaseForwardModel
 from push_envs.data import PushDataset, collect
 
 TARGETS = {"batch1_ms": 10.0, "batch64_ms_per_rollout_step": 2.0, "peak_gb": 2.0}
@@ -64,10 +65,14 @@ def bench_kdef(
     a1 = np.stack([e.finger_poses[t + 1] for e, t in zip(eps, t_mid, strict=True)])
     obj = base.obj
     warnings.simplefilter("ignore", RuntimeWarning)
-    model.predict_step(b[:2], a[:2], a1[:2], random_state=0)  # compile / warm up
 
-    one = _time(lambda: model.predict_step(b[:1], a[:1], a1[:1], random_state=0), 10)
-    many = _time(lambda: model.predict_step(b, a, a1, random_state=0), 3)
+    def step_times(m: BaseForwardModel) -> tuple[float, float]:
+        """Seconds of one ``predict_step`` at batch 1 and at batch 64 (after a warm-up)."""
+        m.predict_step(b[:2], a[:2], a1[:2], random_state=0)  # compile / warm up
+        one = _time(lambda: m.predict_step(b[:1], a[:1], a1[:1], random_state=0), 10)
+        return one, _time(lambda: m.predict_step(b, a, a1, random_state=0), 3)
+
+    one, many = step_times(model)
     figures["batch1_ms"] = 1e3 * one
     figures["batch64_ms_per_rollout_step"] = 1e3 * many / 64
     print(
@@ -78,10 +83,7 @@ def bench_kdef(
 
     # inside the data the contact experts complement the global one and mostly stay out;
     # with every expert in the product (a novel action, or contact_weighting="product")
-    every = forward_models.make(name, contact_weighting="product").fit(big)
-    every.predict_step(b[:2], a[:2], a1[:2], random_state=0)
-    one_all = _time(lambda: every.predict_step(b[:1], a[:1], a1[:1], random_state=0), 10)
-    many_all = _time(lambda: every.predict_step(b, a, a1, random_state=0), 3)
+    one_all, many_all = step_times(forward_models.make(name, contact_weighting="product").fit(big))
     figures["product_batch1_ms"] = 1e3 * one_all
     figures["product_batch64_ms_per_rollout_step"] = 1e3 * many_all / 64
     print(
