@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from push_envs.geometry import closest_points, signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
+from push_envs.objects import get as get_object
 from push_envs.poses import inverse, to_matrix, transform_points, validate_poses
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain, get_terrain
@@ -141,8 +142,13 @@ class ErrorResult:
 
 # --------------------------------------------------------------------------- validation
 def _check_obj(obj: object) -> ObjectSpec:
+    if isinstance(obj, str):
+        return get_object(obj)  # a library name; unknown ones raise, listing the valid
     if not isinstance(obj, ObjectSpec):
-        raise ValueError(f"obj must be a push_envs.objects.ObjectSpec, got {type(obj).__name__}")
+        raise ValueError(
+            "obj must be a push_envs.objects.ObjectSpec or a library object name, "
+            f"got {type(obj).__name__}"
+        )
     return obj
 
 
@@ -212,7 +218,7 @@ def _finger_distance(
 
 
 def first_contact_steps(
-    obj: ObjectSpec,
+    obj: ObjectSpec | str,
     true_poses: ArrayLike,
     finger_poses: ArrayLike,
     *,
@@ -227,7 +233,7 @@ def first_contact_steps(
     the object counts as contact.
 
     Args:
-        obj: the pushed object.
+        obj: the pushed object, or its library name.
         true_poses: ``(K, T+1, 7)`` or ``(T+1, 7)`` true object poses in frame O.
         finger_poses: finger poses of the same shape.
         tip_radius: radius of the finger tip sphere (metres).
@@ -326,7 +332,7 @@ def normalised_error(
     true_poses: ArrayLike,
     predicted_poses: ArrayLike,
     *,
-    obj: ObjectSpec,
+    obj: ObjectSpec | str,
     finger_poses: ArrayLike,
     terrain: str | Terrain | None = None,
     n_points: int = 500,
@@ -344,7 +350,7 @@ def normalised_error(
     Args:
         true_poses: ``(K, T+1, 7)`` true object poses in frame O (or ``(T+1, 7)``).
         predicted_poses: predicted object poses, same shape.
-        obj: the pushed object (its points, hull and parts are used).
+        obj: the pushed object (its points, hull and parts are used), or its library name.
         finger_poses: finger poses (frame A, the tip-sphere centre), same shape.
         terrain: ``"flat"`` (default), ``"uneven"`` or a :class:`Terrain`, for ground
             penetration.

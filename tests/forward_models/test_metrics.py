@@ -387,10 +387,20 @@ def test_non_finite_and_non_unit_inputs_name_the_argument(push):
         score(bad, predicted, finger)
 
 
+def test_object_by_library_name(push):
+    true, predicted, finger = push
+    predicted = predicted.copy()
+    predicted[:, 0] += 1e-3
+    by_name = normalised_error(true, predicted, obj="box", finger_poses=finger, n_points=N_POINTS)
+    assert by_name.norm == score(true, predicted, finger).norm
+
+
 def test_wrong_object_and_parameters(push):
     true, predicted, finger = push
-    with pytest.raises(ValueError, match="obj"):
-        normalised_error(true, predicted, obj="box", finger_poses=finger)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="obj must be"):
+        normalised_error(true, predicted, obj=3, finger_poses=finger)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="unknown object 'teapot'"):
+        normalised_error(true, predicted, obj="teapot", finger_poses=finger)
     with pytest.raises(ValueError, match="obj"):
         first_contact_steps(None, true, finger)  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="n_points"):
