@@ -5,6 +5,10 @@ body it is about (eq. 1), so what is learned does not depend on where the push h
 
 G (global), the quasi-static f_qs of eq. 3
     inputs  ``T^{A_t,A_t+1}``, ``T^{A_t,B_t}``, ``T^{B_t,O}``;  output ``T^{B_t,B_t+1}``.
+    In the object's heading frame (``global_frame="heading"``, the default on flat
+    ground) the finger frame takes the heading axes of ``B_t`` and ``T^{B_t,O}`` becomes
+    ``T^{H_t,B_t}``: ``H_t`` is ``B_t`` dropped onto the table and turned to its heading,
+    so what is left of the object's own pose is its height and tilt.
 
 A (agent-object contact)
     local frames at the closest points of finger and object at time ``t``, computed from
@@ -31,6 +35,12 @@ the section named in brackets):
   heading (the twist about the vertical, continuous while the object tips), ``B^Sk`` with
   the object's orientation, so ``T^{E,B}`` holds the point's height and tilt but not its
   heading ["Contact frames: swing-twist heading"];
+- x_G in the heading frame (beyond the paper, ``global_frame``): on flat ground a push
+  does not depend on where the object stands or which way it faces, so the same push
+  relative to the object gives the same input wherever it happens; the literal eq. 3
+  input (``"world"``) keeps the absolute position and heading, and is the default on
+  uneven ground, where they say what the ground under the object is ["Global input in
+  the heading frame"];
 - the environment points ``B^Sk`` are chosen from the geometry (the paper fixed them by
   hand), by :func:`env_points`, so the same rule places them on a novel object;
 - applicability (the dynamic product of Fig. 7): the agent expert is on while the finger
@@ -57,18 +67,21 @@ from push_envs.objects import ObjectSpec
 from push_envs.poses import body_motion, compose, inverse, relative
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain, get_terrain
-from push_envs.validation import check_scalar
+from push_envs.validation import check_choice, check_scalar
 
 __all__ = [
+    "GLOBAL_FRAMES",
     "INFO_SETS",
     "ContactConfig",
     "StepInformation",
     "agent_local_frames",
     "env_points",
+    "heading_global_inputs",
     "step_information",
 ]
 
 INFO_SETS = ("G", "GA", "GAE")
+GLOBAL_FRAMES = ("auto", "heading", "world")
 
 
 @dataclass(frozen=True)
@@ -86,6 +99,10 @@ class ContactConfig:
             lags the finger) as a finger at the surface whose motion this step goes that
             much further into it (see the module docstring); ``False`` keeps the raw
             transforms.
+        global_frame: the frame of the global input x_G: ``"heading"`` (the object's
+            heading frame: invariant to where the object stands and which way it faces),
+            ``"world"`` (eq. 3 literally, frame O), or ``"auto"`` (heading on flat
+            ground, world on uneven ground).
     """
 
     n_env_points: int = 8
@@ -93,8 +110,10 @@ class ContactConfig:
     env_distance: float = 0.01
     tip_radius: float = FINGER_TIP_RADIUS
     carry_penetration: bool = True
+    global_frame: str = "auto"
 
     def __post_init__(self) -> None:
+        check_choice(self.global_frame, "global_frame", GLOBAL_FRAMES)
         check_scalar(self.n_env_points, "n_env_points", int, min_val=1)
         for name in ("agent_distance", "env_distance", "tip_radius"):
             check_scalar(
@@ -246,7 +265,13 @@ def step_information(
     b, a, a1 = (np.broadcast_to(v, (*shape, 7)) for v in (b, a, a1))
     origin = np.array([0, 0, 0, 0, 0, 0, 1.0])
 
-    global_x = np.stack([body_motion(a, a1), relative(a, b), relative(b, origin)], axis=-2)
+    frame = config.global_frame
+    if frame == "auto":
+        frame = "heading" if terrain.is_flat else "world"
+    if frame == "heading":
+        global_x = heading_global_inputs(b, a, a1)
+    else:
+        global_x = np.stack([body_motion(a, a1), relative(a, b), relative(b, origin)], axis=-2)
 
     empty_agent = np.zeros((*shape, 0, 7))
     agent_frame = np.broadcast_to(origin, (*shape, 7)).copy()
@@ -288,6 +313,52 @@ def step_information(
     return StepInformation(
         global_x, agent_x, env_x, agent_frame, env_frames, agent_on, env_on, finger_distance
     )
+
+
+def heading_global_inputs(
+    object_pose: NDArray[np.float64],
+    finger_pose: NDArray[np.float64],
+    finger_next: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """x_G ``(..., 3, 7)`` in the object's heading frame, for poses ``(..., 7)``.
+
+    ``H_t`` is the object frame ``B_t`` moved onto the table plane (z = 0) and turned to
+    its heading (the twist of its rotation about the vertical), and ``A'`` is the finger
+    frame with ``H_t``'s axes (the finger is a sphere: its own axes carry nothing). The
+    three transforms are ``T^{A'_t,A'_t+1}`` (the finger's motion in the heading axes),
+    ``T^{A'_t,B_t}`` (where the object is from the finger, in the heading axes, and its
+    tilt) and ``T^{H_t,B_t}`` (height ``(0, 0, z)`` and tilt): a planar translation or a
+    turn about the vertical of the whole scene leaves all three unchanged.
+    """
+    twist = _twist(object_pose[..., 3:])
+    finger = np.concatenate([finger_pose[..., :3], twist], axis=-1)
+    finger_moved = np.concatenate([finger_next[..., :3], twist], axis=-1)
+    on_table = np.concatenate(
+        [object_pose[..., :2], np.zeros((*object_pose.shape[:-1], 1)), twist], axis=-1
+    )
+    return np.stack(
+        [
+            body_motion(finger, finger_moved),
+            relative(finger, object_pose),
+            relative(on_table, object_pose),
+        ],
+        axis=-2,
+    )
+
+
+def _twist(quats: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(..., 4)`` of the twist about the vertical of rotations ``(..., 4)``.
+
+    The swing-twist decomposition ``q = swing * twist``: ``normalise(0, 0, q_z, q_w)``;
+    at a swing of exactly 180 degrees, where it is undefined, the identity.
+    """
+    q = np.asarray(quats, dtype=np.float64)
+    out = np.zeros(q.shape)
+    norm = np.hypot(q[..., 2], q[..., 3])
+    ok = norm > 1e-9
+    out[..., 2] = np.where(ok, q[..., 2] / np.where(ok, norm, 1.0), 0.0)
+    out[..., 3] = np.where(ok, q[..., 3] / np.where(ok, norm, 1.0), 1.0)
+    return out
 
 
 def _carry_penetration(agent_x: np.ndarray) -> np.ndarray:

@@ -20,7 +20,7 @@ from forward_models.base import BaseForwardModel, clone
 from forward_models.metrics import normalised_error
 from push_envs.data import PushDataset
 
-__all__ = ["Selection", "holdout_error", "select_hyperparameter"]
+__all__ = ["Selection", "holdout_error", "select_hyperparameter", "select_within", "split_holdout"]
 
 
 class Selection(NamedTuple):
@@ -44,7 +44,9 @@ def holdout_error(
 
     Args:
         model: a fitted predictor.
-        holdout: pushes of one object on one terrain, not used to fit ``model``.
+        holdout: pushes on one terrain, not used to fit ``model``; of several objects,
+            each object's pushes are rolled out for that object and the score is the
+            mean over all pushes (as the metric averages over pushes).
         random_state: seed of the rollouts (density models).
 
     Returns:
@@ -59,15 +61,20 @@ def holdout_error(
     terrains = {c.terrain for c in holdout.contexts}
     if len(terrains) > 1:
         raise ValueError(f"the hold-out pushes mix terrains {sorted(terrains)}")
-    obj = holdout.obj
-    pose0 = np.stack([ep.object_poses[0] for ep in holdout])
-    finger = holdout.stack("finger_poses")
-    observed = holdout.stack("object_poses")
-    predicted = model.predict_rollout(pose0, finger, obj=obj, random_state=random_state)
-    result = normalised_error(
-        observed, predicted, obj=obj, finger_poses=finger, terrain=terrains.pop()
-    )
-    return float(result.norm)
+    terrain = terrains.pop()
+    per_push = []
+    for obj in holdout.objects:
+        group = holdout.subset([i for i, ep in enumerate(holdout) if ep.obj is obj])
+        pose0 = np.stack([ep.object_poses[0] for ep in group])
+        finger = group.stack("finger_poses")
+        predicted = model.predict_rollout(pose0, finger, obj=obj, random_state=random_state)
+        result = normalised_error(
+            group.stack("object_poses"), predicted, obj=obj, finger_poses=finger, terrain=terrain
+        )
+        per_push.append(result.per_push_norm)
+    values = np.concatenate(per_push)
+    values = values[np.isfinite(values)]
+    return float(values.mean()) if len(values) else float("nan")
 
 
 def select_hyperparameter(
@@ -117,3 +124,49 @@ def select_hyperparameter(
         raise ValueError(f"no candidate {param} gave a finite hold-out error: {scores}")
     best = min(finite, key=lambda v: scores[v])  # min keeps the first of equal scores
     return Selection(best, scores, fitted[best])
+
+
+def split_holdout(
+    dataset: PushDataset, fraction: float, random_state: int | None = 0
+) -> tuple[PushDataset, PushDataset]:
+    """A seeded random split of ``dataset`` into training and hold-out pushes.
+
+    Args:
+        dataset: the pushes.
+        fraction: share held out, in (0, 1).
+        random_state: seed of the split.
+
+    Returns:
+        ``(train, holdout)``, with ``round(fraction * len(dataset))`` pushes held out.
+
+    Raises:
+        ValueError: the split would leave either side empty.
+    """
+    n_hold = round(fraction * len(dataset))
+    if n_hold < 1 or n_hold >= len(dataset):
+        raise ValueError(
+            f"selection needs pushes to hold out: {len(dataset)} pushes with "
+            f"select_fraction={fraction} leave {n_hold}"
+        )
+    order = np.random.default_rng(random_state).permutation(len(dataset))
+    return dataset.subset(order[n_hold:]), dataset.subset(order[:n_hold])
+
+
+def select_within(
+    model: BaseForwardModel,
+    param: str,
+    candidates: Sequence[Any],
+    dataset: PushDataset,
+    *,
+    fraction: float,
+    random_state: int | None = 0,
+) -> Any:
+    """The best candidate of ``param`` on a hold-out split of ``dataset`` itself.
+
+    What ``fit`` does for a hyperparameter set to ``"select"``: a seeded ``fraction`` of
+    the training pushes is held out (:func:`split_holdout`), each candidate is fitted on
+    the rest and scored on it (:func:`select_hyperparameter`); the caller then fits on
+    all the pushes with the value returned.
+    """
+    train, hold = split_holdout(dataset, fraction, random_state)
+    return select_hyperparameter(model, param, candidates, train, hold).best

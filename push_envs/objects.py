@@ -392,19 +392,30 @@ def _box_points(lo: tuple[float, float, float], hi: tuple[float, float, float]) 
 
 
 def _polyflap() -> ObjectSpec:
-    # Two 70 x 70 x 4 mm plates at 90 degrees, a tent on its free edges, ridge along y.
-    # Each plate is the convex quad between its outer and inner faces, mitred at x = 0,
-    # with its free edge cut level so that it stands on a 5.7 mm wide strip. Its frictions
-    # are low on purpose: with 0.5 at both the finger and the feet, a push on the 45-degree
-    # plate can wedge it against the table, and the simulator then lets the finger sink in.
+    # The paper's polyflap: two 70 x 70 mm plates, 4 mm thick, at 90 degrees; an L in the
+    # x-z plane, 70 mm deep along y. Each plate's outer face is a full 70 x 70 mm square
+    # and the two meet in a 45-degree mitre, so the plates are congruent convex prisms and
+    # the L's outer dimensions are 70 x 70 x 70 mm (square-ended plates would make one of
+    # them 74 mm). As the L-flap: the upright plate at the low-x end, the base plate on the
+    # table along +x, so a "front" push (+x) meets the upright plate's outer face.
+    # "tent" turns it 135 degrees about y, ridge up: both plates at 45 degrees, standing
+    # on the inner edges of their square free ends (the former upright on the +x side).
+    # The box's frictions: pushes of the L collect cleanly with them (and P3 transfers
+    # shape alone). In the tent a finger friction of 0.5 wedges the 45-degree plate
+    # against the table and the finger sinks in (3.5 mm ideal, 6 mm realistic, worst of 100
+    # pushes); push the tent with finger_friction=0.25 (dataclasses.replace): under 0.15 mm.
     side, thick = 0.070, 0.004
-    c = side / np.sqrt(2.0)
-    inner = c - thick * np.sqrt(2.0)
-    left = [(-c, 0.0), (0.0, c), (0.0, inner), (-inner, 0.0)]
-    right = [(-x, z) for x, z in left]
-    parts = [_prism(left, side), _prism(right, side)]
+    upright = _prism([(0.0, 0.0), (thick, thick), (thick, side), (0.0, side)], side)
+    base = _prism([(0.0, 0.0), (side, 0.0), (side, thick), (thick, thick)], side)
+    tent = tuple(Rotation.from_euler("y", 135, degrees=True).as_quat())
     return ObjectSpec.from_parts(
-        "polyflap", parts, density=700.0, friction=0.3125, finger_friction=0.25, restitution=0.25
+        "polyflap",
+        [upright, base],
+        density=700.0,
+        friction=0.3125,
+        finger_friction=0.5,
+        restitution=0.25,
+        rest_orientations={"L": _IDENTITY, "tent": tent},
     )
 
 

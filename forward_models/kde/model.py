@@ -80,7 +80,7 @@ from forward_models.parameterisation import (
     get_parameterisation,
 )
 from forward_models.registry import make, register
-from forward_models.selection import Selection, select_hyperparameter
+from forward_models.selection import Selection, select_hyperparameter, select_within
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
@@ -88,6 +88,7 @@ from push_envs.poses import compose, mean_pose
 from push_envs.validation import check_choice, check_scalar
 
 __all__ = [
+    "BANDWIDTH_CANDIDATES",
     "CONTACT_WEIGHTINGS",
     "KDE",
     "KDEF",
@@ -99,11 +100,10 @@ __all__ = [
 _IDENTITY = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
 CONTACT_WEIGHTINGS = ("complement", "product")
 POINT_ESTIMATES = ("mode", "mean")
-OPTIMISERS = (
-    "numba",
-    "numpy",
-    "scipy",
-)  # the compiled batch DE and the two it was measured against
+BANDWIDTH_CANDIDATES = (0.25, 0.5, 1.0)
+"""Bandwidth scales ``bandwidth_scale="select"`` chooses from (the paper tried three)."""
+# the compiled batch DE and the two it was measured against
+OPTIMISERS = ("numba", "numpy", "scipy")
 _SAMPLE_POOL = 4  # proposals per population member when sampling
 
 Objective = Callable[[NDArray[np.int64], NDArray[np.float64]], NDArray[np.float64]]
@@ -160,7 +160,7 @@ class _KernelModel(BaseForwardModel):
         *,
         info: str = "GA",
         rotation: str = "quat",
-        bandwidth_scale: float = 1.0,
+        bandwidth_scale: float | str = 1.0,
         n_kernels: int = 24,
         population: int = 12,
         generations: int = 15,
@@ -172,6 +172,8 @@ class _KernelModel(BaseForwardModel):
         contact_weighting: str = "complement",
         point_estimate: str = "mode",
         smoothing: int | str | None = "auto",
+        global_frame: str = "world",
+        select_fraction: float = 0.2,
         kernel_weight_floor: float = 1e-8,
         de_tol: float = 0.05,
         optimiser: str = "numba",
@@ -191,6 +193,8 @@ class _KernelModel(BaseForwardModel):
         self.contact_weighting = contact_weighting
         self.point_estimate = point_estimate
         self.smoothing = smoothing
+        self.global_frame = global_frame
+        self.select_fraction = select_fraction
         self.kernel_weight_floor = kernel_weight_floor
         self.de_tol = de_tol
         self.optimiser = optimiser
@@ -208,11 +212,23 @@ class _KernelModel(BaseForwardModel):
     def _validate(self) -> None:
         check_choice(self.info, "info", INFO_SETS)
         get_parameterisation(self.rotation)
+        if self.bandwidth_scale != "select":
+            try:
+                check_scalar(
+                    self.bandwidth_scale,
+                    "bandwidth_scale",
+                    float,
+                    min_val=0.0,
+                    include_boundaries="neither",
+                )
+            except ValueError as exc:
+                raise ValueError(f"{exc} (or 'select')") from None
         check_scalar(
-            self.bandwidth_scale,
-            "bandwidth_scale",
+            self.select_fraction,
+            "select_fraction",
             float,
             min_val=0.0,
+            max_val=1.0,
             include_boundaries="neither",
         )
         check_scalar(self.n_kernels, "n_kernels", int, min_val=1)
@@ -242,6 +258,7 @@ class _KernelModel(BaseForwardModel):
             n_env_points=self.n_env_points,
             agent_distance=self.agent_distance,
             env_distance=self.env_distance,
+            global_frame=self.global_frame,
         )
 
     @property
@@ -251,6 +268,20 @@ class _KernelModel(BaseForwardModel):
     # ------------------------------------------------------------------ fitting
     def _fit(self, dataset: PushDataset) -> None:
         self._validate()
+        self.bandwidth_scale_ = (
+            float(
+                select_within(
+                    self,
+                    "bandwidth_scale",
+                    BANDWIDTH_CANDIDATES,
+                    dataset,
+                    fraction=self.select_fraction,
+                    random_state=self.random_state,
+                )
+            )
+            if self.bandwidth_scale == "select"
+            else float(self.bandwidth_scale)
+        )
         self.smoothing_window_ = resolve_window(self.smoothing, dataset)
         tr = training_transitions(
             dataset, info=self.info, config=self._config(), smoothing=self.smoothing_window_
@@ -265,7 +296,10 @@ class _KernelModel(BaseForwardModel):
         raise NotImplementedError
 
     def _get_state(self) -> dict[str, NDArray]:
-        out: dict[str, NDArray] = {"smoothing_window": np.array(self.smoothing_window_ or 0)}
+        out: dict[str, NDArray] = {
+            "smoothing_window": np.array(self.smoothing_window_ or 0),
+            "bandwidth_scale": np.array(self.bandwidth_scale_),
+        }
         for key, ks in self._kernel_sets().items():
             out.update(ks.arrays(f"{key}_"))
         return out
@@ -273,6 +307,7 @@ class _KernelModel(BaseForwardModel):
     def _set_state(self, arrays: dict[str, NDArray]) -> None:
         arrays = dict(arrays)
         self.smoothing_window_ = int(arrays.pop("smoothing_window", 0)) or None
+        self.bandwidth_scale_ = float(arrays.pop("bandwidth_scale"))
         keys = {k.split("_")[0] for k in arrays}
         self._restore({k: KernelSet.from_arrays(self.param_, arrays, f"{k}_") for k in keys})
         self._points_cache = {}
@@ -315,7 +350,7 @@ class _KernelModel(BaseForwardModel):
                     top.log_weight[rows],
                     top.count[rows],
                     support_weights(
-                        top.best_distance[rows] * self.bandwidth_scale**2,
+                        top.best_distance[rows] * self.bandwidth_scale_**2,
                         encoded.shape[1],
                         self.support_radius,
                     ),
@@ -589,7 +624,13 @@ class KDEF(_KernelModel):
     Args:
         info: ``"G"``, ``"GA"`` or ``"GAE"`` (which experts exist).
         rotation: ``"euler"``, ``"quat"`` or ``"vmf"`` (the paper's e/q/v).
-        bandwidth_scale: ``θ``, multiplies Silverman's bandwidths (standard deviations).
+        bandwidth_scale: ``θ``, multiplies Silverman's bandwidths (standard deviations);
+            or ``"select"``: the best of :data:`BANDWIDTH_CANDIDATES` on a seeded random
+            ``select_fraction`` of the training pushes held out (the paper's selection
+            over three values), then fitted on all of them; ``bandwidth_scale_`` is the
+            value used.
+        select_fraction: share of the training pushes held out when
+            ``bandwidth_scale="select"``.
         n_kernels: ``r``, kernels per factor and query.
         population: ``β``, differential evolution population per query.
         generations: most generations of differential evolution (it stops earlier when
@@ -598,6 +639,10 @@ class KDEF(_KernelModel):
         n_env_points: ``N`` environment points on the object (GAE).
         agent_distance: the agent expert applies closer than this (metres).
         env_distance: an environment expert applies closer than this to the ground (m).
+        global_frame: frame of the global input x_G: ``"heading"`` (the object's heading
+            frame, invariant to where it stands and which way it faces), ``"world"``
+            (eq. 3 literally) or ``"auto"`` (heading on flat ground, world on uneven);
+            see :mod:`forward_models.contacts`.
         smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
             ``"auto"`` (smooth only data with tracking noise) or ``None``; see
             :mod:`forward_models.smoothing`. The fitted ``smoothing_window_`` says which.
@@ -624,7 +669,7 @@ class KDEF(_KernelModel):
         return self.info in ("GA", "GAE")
 
     def _build(self, tr: Any) -> None:
-        param, theta = self.param_, self.bandwidth_scale
+        param, theta = self.param_, self.bandwidth_scale_
         self.global_ = KernelSet.fit(param, tr.info.global_x, tr.global_y[:, None], theta)
         self.agent_ = None
         self.env_ = None
@@ -682,7 +727,7 @@ class KDE(_KernelModel):
         y = np.concatenate([tr.global_y[:, None], tr.agent_y[:, None], tr.env_y], axis=1)
         if "A" not in self.info:
             y = y[:, :1]
-        self.joint_ = KernelSet.fit(self.param_, x, y, self.bandwidth_scale)
+        self.joint_ = KernelSet.fit(self.param_, x, y, self.bandwidth_scale_)
 
     def _kernel_sets(self) -> dict[str, KernelSet]:
         return {"joint": self.joint_}

@@ -65,7 +65,7 @@ from forward_models.features import training_transitions
 from forward_models.lwpr.core import LWPR
 from forward_models.parameterisation import EULER
 from forward_models.registry import register
-from forward_models.selection import Selection, select_hyperparameter
+from forward_models.selection import Selection, select_hyperparameter, select_within
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
@@ -134,6 +134,10 @@ class LWPRModel(BaseForwardModel):
             models extrapolate without bound, and a fed-back rollout that leaves the
             data (a box toppling too slowly, then sinking through the table) otherwise
             runs away (why 2: docs/design-notes.md, "LWPR confidence limit").
+        global_frame: frame of the global input x_G: ``"heading"`` (the object's heading
+            frame, invariant to where it stands and which way it faces), ``"world"``
+            (eq. 3 literally) or ``"auto"`` (heading on flat ground, world on uneven);
+            see :mod:`forward_models.contacts`.
         smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
             ``"auto"`` (smooth only data with tracking noise) or ``None`` (the default:
             a least-squares regressor averages zero-mean label noise out by itself,
@@ -164,6 +168,7 @@ class LWPRModel(BaseForwardModel):
         select_fraction: float = 0.2,
         confidence_limit: float | None = 2.0,
         smoothing: int | str | None = None,
+        global_frame: str = "world",
         random_state: int | None = 0,
         lwpr_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -175,6 +180,7 @@ class LWPRModel(BaseForwardModel):
         self.select_fraction = select_fraction
         self.confidence_limit = confidence_limit
         self.smoothing = smoothing
+        self.global_frame = global_frame
         self.random_state = random_state
         self.lwpr_kwargs = lwpr_kwargs
 
@@ -224,6 +230,7 @@ class LWPRModel(BaseForwardModel):
             allow_none=True,
         )
         check_scalar(self.random_state, "random_state", int, allow_none=True)
+        _ = self._config  # checks n_env_points and global_frame
         extra = self.lwpr_kwargs or {}
         if not isinstance(extra, dict):
             raise ValueError(f"lwpr_kwargs must be a dict, got {type(extra).__name__}")
@@ -246,7 +253,11 @@ class LWPRModel(BaseForwardModel):
         # LWPR's agent input is the gap T^{A^L,B^L} alone, without the finger's local
         # motion, so a carried penetration would only be clamped away (docs/design-notes.md,
         # "LWPR agent input: penetration not carried")
-        return ContactConfig(n_env_points=self.n_env_points, carry_penetration=False)
+        return ContactConfig(
+            n_env_points=self.n_env_points,
+            carry_penetration=False,
+            global_frame=self.global_frame,
+        )
 
     # ----------------------------------------------------------------- fitting
     def _fit(self, dataset: PushDataset) -> None:
@@ -291,16 +302,16 @@ class LWPRModel(BaseForwardModel):
         self._points_for: tuple[ObjectSpec, NDArray[np.float64]] | None = None
 
     def _select(self, dataset: PushDataset) -> float:
-        n_hold = round(self.select_fraction * len(dataset))
-        if n_hold < 1 or n_hold >= len(dataset):
-            raise ValueError(
-                f"init_D='select' needs pushes to hold out: {len(dataset)} pushes with "
-                f"select_fraction={self.select_fraction} leave {n_hold}"
+        return float(
+            select_within(
+                self,
+                "init_D",
+                INIT_D_CANDIDATES,
+                dataset,
+                fraction=self.select_fraction,
+                random_state=self.random_state,
             )
-        order = np.random.default_rng(self.random_state).permutation(len(dataset))
-        train, hold = dataset.subset(order[n_hold:]), dataset.subset(order[:n_hold])
-        params = {k: v for k, v in self.get_params().items() if k != "init_D"}
-        return float(select_init_D(train, hold, candidates=INIT_D_CANDIDATES, **params).best)
+        )
 
     # ----------------------------------------------------------------- prediction
     def _features(

@@ -122,12 +122,67 @@ def test_local_information_ignores_where_and_which_way_the_scene_is():
     a = _pose([-0.05, 0.02, 0.05])
     a1 = compose(_pose([0.002, 0.001, 0]), a)
     move = _pose([0.3, -0.2, 0.0], 37)
-    si = step_information(box, b, a, a1, info="GAE")
-    moved = step_information(box, compose(move, b), compose(move, a), compose(move, a1), info="GAE")
+    world = ContactConfig(global_frame="world")
+    si = step_information(box, b, a, a1, info="GAE", config=world)
+    moved = step_information(
+        box, compose(move, b), compose(move, a), compose(move, a1), info="GAE", config=world
+    )
     np.testing.assert_allclose(moved.agent_x, si.agent_x, atol=1e-12)
     np.testing.assert_allclose(moved.env_x, si.env_x, atol=1e-12)
     np.testing.assert_allclose(moved.global_x[..., :2, :], si.global_x[..., :2, :], atol=1e-12)
     assert not np.allclose(moved.global_x[2], si.global_x[2])
+
+
+@pytest.mark.parametrize("tilt_deg", [0.0, 25.0])
+def test_heading_frame_input_is_invariant_to_planar_moves(tilt_deg):
+    """The same push relative to the object, anywhere on the table, facing any way."""
+    box = objects.get("box")
+    tilt = Rotation.from_euler("zy", [10, tilt_deg], degrees=True)
+    b = np.r_[0.01, -0.02, 0.06, tilt.as_quat()]
+    a = _pose([-0.05, 0.02, 0.05])  # recorded fingers are world-aligned, never turned
+    a1 = _pose([-0.048, 0.021, 0.05])
+    si = step_information(box, b, a, a1, info="GAE")  # flat table: "auto" is the heading frame
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        move = _pose([*rng.uniform(-0.5, 0.5, 2), 0.0], rng.uniform(-180, 180))
+        a_moved, a1_moved = compose(move, a), compose(move, a1)
+        a_moved[3:] = a1_moved[3:] = [0, 0, 0, 1.0]  # the moved finger is world-aligned too
+        moved = step_information(box, compose(move, b), a_moved, a1_moved, info="GAE")
+        np.testing.assert_allclose(moved.global_x, si.global_x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(moved.agent_x, si.agent_x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(moved.env_x, si.env_x, rtol=0, atol=1e-12)
+        # the literal eq. 3 input sees the move
+        lit = step_information(box, compose(move, b), a_moved, a1_moved, info="G",
+                               config=ContactConfig(global_frame="world"))  # fmt: skip
+        assert not np.allclose(lit.global_x, si.global_x, atol=1e-6)
+
+
+def test_heading_frame_keeps_height_and_tilt_only():
+    box = objects.get("box")
+    tilt = Rotation.from_euler("zx", [70, 20], degrees=True)  # heading 70, then tilted
+    b = np.r_[0.3, 0.4, 0.055, tilt.as_quat()]
+    a, a1 = _pose([0.2, 0.4, 0.05]), _pose([0.203, 0.4, 0.05])
+    x = step_information(box, b, a, a1, info="G").global_x
+    h_to_b = x[2]
+    np.testing.assert_allclose(h_to_b[:3], [0.0, 0.0, 0.055], atol=1e-12)
+    swing = Rotation.from_quat(h_to_b[3:])
+    assert abs(h_to_b[5]) < 1e-12  # q_z = 0: no twist about the vertical is left
+    assert np.isclose(swing.magnitude(), np.radians(20))
+    # the finger's 3 mm along +x of the world is a motion along -70 degrees in the heading axes
+    np.testing.assert_allclose(
+        x[0, :3], Rotation.from_euler("z", -70, degrees=True).apply([0.003, 0, 0]), atol=1e-12
+    )
+
+
+def test_auto_frame_is_the_literal_input_on_uneven_ground():
+    box = objects.get("box")
+    b, a, a1 = _pose([0.1, 0.0, 0.06], 30), _pose([0.0, 0, 0.05]), _pose([0.002, 0, 0.05])
+    auto = step_information(box, b, a, a1, info="G", terrain="uneven")
+    world = step_information(box, b, a, a1, info="G", terrain="uneven",
+                             config=ContactConfig(global_frame="world"))  # fmt: skip
+    np.testing.assert_array_equal(auto.global_x, world.global_x)
+    with pytest.raises(ValueError, match="global_frame must be one of"):
+        ContactConfig(global_frame="object")
 
 
 def test_env_points_and_applicability():

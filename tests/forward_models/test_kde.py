@@ -204,14 +204,15 @@ def test_tiny_model_density_equals_brute_force_sum(name, weighting, theta, box_p
         support_radius=0.6,
         contact_weighting=weighting,
         bandwidth_scale=theta,
+        global_frame="heading",
     ).fit(tiny)
     model.set_params(kernel_weight_floor=0.0)  # keep every kernel: the exact sum
     ep = tiny[0]
     t = np.arange(ep.first_contact + 2, ep.n_steps, 25)
     b, a, a1 = ep.object_poses[t], ep.finger_poses[t].copy(), ep.finger_poses[t + 1].copy()
-    # KDEF: the finger 2 cm aside, where the global expert is only partly trusted (KDE's
+    # KDEF: the finger 5 mm aside, where the global expert is only partly trusted (KDE's
     # one joint factor, of 91 dimensions, would trust nothing there)
-    shift = 0.02 if name.startswith("KDEF") else 0.0
+    shift = 0.005 if name.startswith("KDEF") else 0.0
     a[:, 1] += shift
     a1[:, 1] += shift
     rng = np.random.default_rng(2)
@@ -390,10 +391,12 @@ def _moved_scene(episode, yaw_deg=90.0, shift=(0.5, 0.3)):
 def test_contact_experts_carry_a_push_the_global_factor_never_saw():
     """The miniature of P2: the same push elsewhere on the table and turned 90 degrees.
 
-    The global factor's inputs (the finger's motion in world axes, the object's place on
-    the table) are far from its data: its support weight is 0, so KDEF-G keeps the box
-    still (and warns), while the agent expert, whose frame moves with the box, carries it
-    along the push as in training.
+    With the literal eq. 3 input (``global_frame="world"``) the global factor's inputs
+    (the finger's motion in world axes, the object's place on the table) are far from its
+    data: its support weight is 0, so KDEF-G keeps the box still (and warns), while the
+    agent expert, whose frame moves with the box, carries it along the push as in
+    training. In the heading frame (the default on flat ground) the moved push is the
+    training push, and KDEF-G carries it too.
     """
     data = _straight_pushes()
     ep = _straight_pushes(3)[2]
@@ -402,13 +405,19 @@ def test_contact_experts_carry_a_push_the_global_factor_never_saw():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         still = (
-            forward_models.make("KDEF-Gq")
+            forward_models.make("KDEF-Gq", global_frame="world")
             .fit(data)
             .predict_rollout(obj_poses[0], finger, random_state=0)
         )
     assert any("no training kernel" in str(w.message) for w in caught)
     np.testing.assert_allclose(still, np.broadcast_to(obj_poses[0], still.shape), atol=1e-12)
-    model = forward_models.make("KDEF-GAq").fit(data)
+    heading = (
+        forward_models.make("KDEF-Gq", global_frame="heading")
+        .fit(data)
+        .predict_rollout(obj_poses[0], finger)
+    )
+    np.testing.assert_allclose(heading[:, :3], expected[:, :3], atol=3e-3)
+    model = forward_models.make("KDEF-GAq", global_frame="world").fit(data)
     out = model.predict_rollout(obj_poses[0], finger, random_state=0)
     np.testing.assert_allclose(out[:, :3], expected[:, :3], atol=3e-3)
     travel = np.linalg.norm(expected[-1, :3] - expected[0, :3])
@@ -499,9 +508,10 @@ def test_models_without_contact_information_transfer_on_global_information(box_p
 
 
 def test_far_query_keeps_still_and_warns_once_with_count(box_pushes):
-    # global information only: ten metres away nothing is near (contact experts would
-    # still apply there, see test_contact_experts_carry_a_push_the_global_factor_never_saw)
-    model = forward_models.make("KDEF-Gq").fit(box_pushes)
+    # global information only, literal eq. 3 input: ten metres away nothing is near
+    # (contact experts would still apply there, see
+    # test_contact_experts_carry_a_push_the_global_factor_never_saw)
+    model = forward_models.make("KDEF-Gq", global_frame="world").fit(box_pushes)
     pose0, finger = _query(box_pushes, 1)
     far0 = pose0[0].copy()
     far_finger = finger[0].copy()
@@ -662,3 +672,23 @@ def test_p2_lflap_action_transfer_ordering(tmp_path_factory):
     assert scores["KDEF-GAEq"].penetration_fraction <= 0.05, scores["KDEF-GAEq"]
     # without the environment experts the flap goes into the table (paper Fig. 15)
     assert scores["KDEF-GAq"].table_penetration_fraction > 0.05, scores["KDEF-GAq"]
+
+
+@pytest.mark.parametrize("name", ["KDEF-GAq", "KDE-Gq"])
+def test_the_same_push_anywhere_on_the_table_is_predicted_the_same(name, box_pushes):
+    """Heading-frame input: a moved push is predicted moved.
+
+    A push turned and shifted on the table is predicted turned and shifted, the motion in
+    the object's frame unchanged.
+    """
+    model = forward_models.make(name, global_frame="heading").fit(box_pushes[:5])
+    ep = box_pushes[5]
+    move = np.r_[0.4, -0.3, 0.0, Rotation.from_euler("z", 123, degrees=True).as_quat()]
+    finger = compose(move, ep.finger_poses)
+    finger[:, 3:] = ep.finger_poses[:, 3:]  # fingers are recorded world-aligned
+    here = model.predict_rollout(ep.object_poses[0], ep.finger_poses)
+    there = model.predict_rollout(compose(move, ep.object_poses[0]), finger)
+    np.testing.assert_allclose(there[:, :3], compose(move, here)[:, :3], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(
+        np.abs(np.sum(there[:, 3:] * compose(move, here)[:, 3:], axis=1)), 1.0, atol=1e-9
+    )

@@ -14,7 +14,7 @@ import pytest
 
 import forward_models
 from evaluation.metrics import normalised_error
-from forward_models.contacts import step_information
+from forward_models.contacts import ContactConfig, heading_global_inputs, step_information
 from forward_models.features import training_transitions
 from forward_models.lwpr import model as lwpr_model
 from forward_models.lwpr.model import LWPRModel, input_dim, lwpr_inputs, select_init_D
@@ -85,12 +85,18 @@ def test_inputs_are_the_euler_vectors_of_eq_5(box_pushes):
     ep = box_pushes[0]
     t = ep.first_contact + 3
     args = (ep.obj, ep.object_poses[t], ep.finger_poses[t], ep.finger_poses[t + 1])
-    si = step_information(*args, info="GAE")
+    world = ContactConfig(global_frame="world")
+    si = step_information(*args, info="GAE", config=world)
     x = lwpr_inputs(si, "GAE")
     from forward_models.parameterisation import EULER
     from push_envs.poses import body_motion, relative
 
     a, a1, b = ep.finger_poses[t], ep.finger_poses[t + 1], ep.object_poses[t]
+    heading = lwpr_inputs(step_information(*args, info="GAE"), "GAE")  # the default frame
+    np.testing.assert_allclose(
+        heading[:18], EULER.encode(heading_global_inputs(b, a, a1)).reshape(-1), atol=1e-12
+    )
+    np.testing.assert_allclose(heading[18:], x[18:], atol=1e-12)
     np.testing.assert_allclose(x[:6], EULER.encode(body_motion(a, a1)), atol=1e-12)
     np.testing.assert_allclose(x[6:12], EULER.encode(relative(a, b)), atol=1e-12)
     np.testing.assert_allclose(x[12:18], EULER.encode(relative(b, [0, 0, 0, 0, 0, 0, 1.0])))

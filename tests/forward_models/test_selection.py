@@ -58,3 +58,57 @@ def test_bad_selections_name_the_problem(box_pushes):
         select_hyperparameter(proto, "bandwidth_scale", [], box_pushes[:2], box_pushes[2:])
     with pytest.raises(ValueError, match="hold-out dataset is empty"):
         select_hyperparameter(proto, "bandwidth_scale", [1.0], box_pushes[:2], box_pushes[:0])
+
+
+def test_select_inside_fit_holds_out_training_pushes_only(box_pushes, monkeypatch):
+    """``bandwidth_scale="select"`` sees the training pushes only.
+
+    Candidates are fitted on part of the training pushes and scored on the rest.
+    """
+    from forward_models import selection
+
+    seen: list[tuple[int, set[int]]] = []
+    original = selection.holdout_error
+
+    def spy(model, holdout, **kwargs):
+        seen.append((model.n_train_pushes_, {ep.seed for ep in holdout}))
+        return original(model, holdout, **kwargs)
+
+    monkeypatch.setattr(selection, "holdout_error", spy)
+    train = box_pushes[:5]
+    model = forward_models.make("KDEF-Gq", bandwidth_scale="select", select_fraction=0.4).fit(train)
+    train_seeds = {ep.seed for ep in train}
+    assert len(seen) == 3  # one score per candidate
+    for n_fitted, held in seen:
+        assert held <= train_seeds and len(held) == 2 and n_fitted == 3
+    assert model.bandwidth_scale_ in (0.25, 0.5, 1.0)
+    assert model.get_params()["bandwidth_scale"] == "select"
+    assert model.n_train_pushes_ == 5  # refitted on every training push
+    again = forward_models.make("KDEF-Gq", bandwidth_scale=model.bandwidth_scale_).fit(train)
+    ep = box_pushes[5]
+    np.testing.assert_array_equal(
+        model.predict_rollout(ep.object_poses[0], ep.finger_poses),
+        again.predict_rollout(ep.object_poses[0], ep.finger_poses),
+    )
+
+
+def test_holdout_of_several_objects_scores_each_on_its_own(box_pushes, cylinder_pushes):
+    from push_envs.data import PushDataset
+
+    both = PushDataset.concatenate([box_pushes[:3], cylinder_pushes[:2]])
+    model = forward_models.make("KDEF-GAq").fit(both)
+    hold = PushDataset.concatenate([box_pushes[3:5], cylinder_pushes[2:]])
+    per_object = []
+    for part in (box_pushes[3:5], cylinder_pushes[2:]):
+        pose0 = np.stack([ep.object_poses[0] for ep in part])
+        finger = part.stack("finger_poses")
+        pred = model.predict_rollout(pose0, finger, obj=part.obj, random_state=0)
+        per_object.append(
+            normalised_error(
+                part.stack("object_poses"), pred, obj=part.obj, finger_poses=finger
+            ).per_push_norm
+        )
+    values = np.concatenate(per_object)
+    assert holdout_error(model, hold) == pytest.approx(
+        values[np.isfinite(values)].mean(), abs=1e-15
+    )

@@ -371,6 +371,31 @@ def test_finger_never_passes_into_the_object(env_id: str, side: str) -> None:
     assert touched  # the pushes did reach the object
 
 
+@pytest.mark.parametrize("orientation", ["L", "tent"])
+def test_polyflap_rests_where_it_is_put(orientation: str) -> None:
+    """After reset it lies as placed (lowest vertices on the table) and stays for 10 s.
+
+    The tent stands on two 70 mm edges; Bullet lets it creep ~0.05 mm/s (as it did the
+    earlier tent polyflap on its level-cut feet), which the bound allows.
+    """
+    obj = objects.get("polyflap")
+    env = gym.make("push_envs/PushPolyflap-v0", orientation=orientation)
+    _, info = env.reset(seed=0, options={"push": far_push()})
+    nominal = obj.rest_pose(orientation)
+    start = info["object_pose_true"]
+    world = Rotation.from_quat(start[3:]).apply(obj.vertices) + start[:3]
+    assert abs(world[:, 2].min()) < 5e-4  # on the table (Bullet's collision margin apart)
+    turned = Rotation.from_quat(start[3:]) * Rotation.from_quat(nominal[3:]).inv()
+    assert turned.magnitude() < math.radians(0.1)
+    for _ in range(150):
+        *_, info = env.step(np.zeros(3))
+    env.close()
+    end = info["object_pose_true"]
+    assert np.linalg.norm(end[:3] - start[:3]) < 1e-3
+    moved = Rotation.from_quat(end[3:]) * Rotation.from_quat(start[3:]).inv()
+    assert moved.magnitude() < math.radians(0.5)
+
+
 def test_exact_distance_reference_on_the_box() -> None:
     """The distance twin itself, on hand cases: a face, an edge and a corner of the box."""
     obj = objects.get("box")

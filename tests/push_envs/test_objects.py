@@ -22,7 +22,8 @@ from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from push_envs import objects
-from push_envs.geometry import contains, signed_distance_lower_bound
+from push_envs.cone import sample_cone_push
+from push_envs.geometry import clip_line, contains, signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
 
 # the paper's Table 2 grid, typed from the paper (not imported from the code)
@@ -70,7 +71,7 @@ def grid_mass_properties(obj: ObjectSpec, spacing: float) -> tuple[float, np.nda
     """Slow twin: one seeded uniform point per cell of a regular grid (stratified sampling).
 
     Membership by ``contains`` only. The jitter avoids the aliasing of a plain midpoint
-    grid against thin slanted plates (the polyflap's 45-degree faces).
+    grid against thin slanted faces (the polyflap's 45-degree mitre).
     """
     rng = np.random.default_rng(0)
     lo, hi = obj.vertices.min(0), obj.vertices.max(0)
@@ -213,12 +214,13 @@ def _faces(part) -> list[tuple[float, np.ndarray]]:
     return out
 
 
-def test_polyflap_is_two_plates_in_a_tent() -> None:
-    """Two 70 x 70 mm plates, 4 mm thick, at 90 degrees; a tent standing on its free edges.
+def test_polyflap_is_an_l_of_two_mitred_plates() -> None:
+    """Two 70 x 70 mm plates, 4 mm thick, at 90 degrees; 70 x 70 x 70 mm outside.
 
-    How the plate ends are trimmed (mitre at the ridge, square or level cut at the feet)
-    is a modelling detail: each end trims at most the 45-degree triangle t^2 / 2 of the
-    plate's section, which bounds the volume.
+    Hand reference: the plates meet in a 45-degree mitre, so each plate's section is its
+    70 x 4 mm rectangle less the mitre's triangle t^2 / 2 (centroid t / 3 along the plate
+    from the corner, 2 t / 3 across it); the L is symmetric about the mitre plane, so its
+    centroid is as far from the table as from the upright plate's outer face.
     """
     obj = objects.get("polyflap")
     side, t = 0.070, 0.004
@@ -227,24 +229,116 @@ def test_polyflap_is_two_plates_in_a_tent() -> None:
     for part in obj.parts:
         area, normal = max(_faces(part), key=lambda f: f[0])
         assert area == pytest.approx(side * side, rel=1e-9)  # a 70 x 70 outer face
-        thickness = np.ptp(part.vertices @ normal)
-        assert thickness == pytest.approx(t, abs=1e-9)  # 4 mm thick
+        assert np.ptp(part.vertices @ normal) == pytest.approx(t, abs=1e-9)  # 4 mm thick
         outer.append(normal)
     assert outer[0] @ outer[1] == pytest.approx(0.0, abs=1e-9)  # at 90 degrees
-    full = 2 * side * t * side
-    assert full - 2 * 2 * (t * t / 2) * side - 1e-12 <= obj.volume <= full + 1e-12
-    # the tent: outer faces up, ridge on top along y, feet on both free edges
-    assert all(n[2] > 0.5 for n in outer)
+    section = side * t - t * t / 2
+    assert obj.volume == pytest.approx(2 * section * side, rel=1e-9)
+    np.testing.assert_allclose(2 * obj.half_extents, [side, side, side], atol=1e-12)
+    along = (side * t * side / 2 - t * t / 2 * t / 3) / section
+    across = (side * t * t / 2 - t * t / 2 * 2 * t / 3) / section
+    com = (along + across) / 2  # one plate along x, the other along z
+    np.testing.assert_allclose(obj.vertices.min(0), [-com, -side / 2, -com], atol=1e-12)
+
+
+def _world_faces(obj: ObjectSpec, pose: np.ndarray) -> list[tuple[float, np.ndarray, float]]:
+    """(area, world outward normal, world offset n.x) of every face of every part."""
+    rot = Rotation.from_quat(pose[3:])
+    out = []
+    for part in obj.parts:
+        for area, normal in _faces(part):
+            on_face = part.vertices[np.argmax(part.vertices @ normal)]
+            n = rot.apply(normal)
+            out.append((area, n, float(n @ (rot.apply(on_face) + pose[:3]))))
+    return out
+
+
+def _first_hit(obj: ObjectSpec, pose: np.ndarray, push) -> tuple[int, np.ndarray] | None:
+    """(part index, world point) where a push's line through its target first meets ``obj``."""
+    rot = Rotation.from_quat(pose[3:])
+    origin, direction = rot.inv().apply(push.target - pose[:3]), rot.inv().apply(push.direction)
+    spans = [clip_line(p, origin[None], direction[None]) for p in obj.parts]
+    hits = {i: float(t_in[0]) for i, (t_in, t_out) in enumerate(spans) if t_in[0] <= t_out[0]}
+    if not hits:
+        return None  # a perturbed line past the object's side
+    i = min(hits, key=hits.__getitem__)
+    return i, rot.apply(origin + hits[i] * direction) + pose[:3]
+
+
+def _upright_plate(obj: ObjectSpec) -> int:
+    """Index of the polyflap's upright plate: its 70 x 70 outer face faces -x."""
+    (index,) = (
+        i
+        for i, part in enumerate(obj.parts)
+        for area, n in _faces(part)
+        if area == pytest.approx(0.070**2) and n @ [-1.0, 0.0, 0.0] > 1 - 1e-12
+    )
+    return index
+
+
+def test_polyflap_rests_as_an_l_pushed_on_its_upright_plate() -> None:
+    """By default the base plate lies on the table and front pushes meet the upright's outer face."""
+    obj = objects.get("polyflap")
+    side = 0.070
+    assert obj.default_orientation == "L"
     pose = obj.rest_pose()
-    world = obj.vertices + pose[:3]
+    faces = _world_faces(obj, pose)
+    big = [(n, d) for area, n, d in faces if area == pytest.approx(side * side, rel=1e-9)]
+    assert len(big) == 2  # the two outer faces (the inner ones are 66 mm long)
+    down = [d for n, d in big if n @ [0.0, 0.0, -1.0] > 1 - 1e-12]
+    back = [d for n, d in big if n @ [-1.0, 0.0, 0.0] > 1 - 1e-12]
+    assert down == [pytest.approx(0.0, abs=1e-12)]  # the base plate's bottom on the table
+    assert len(back) == 1  # the upright's outer face: vertical, facing -x
+    world = Rotation.from_quat(pose[3:]).apply(obj.vertices) + pose[:3]
+    assert world[:, 2].max() == pytest.approx(side, abs=1e-12)  # 70 mm tall
+    # front pushes meet the object first on that face, not on the base plate; only a line
+    # grazing the L's side (|y| = 35 mm) may meet it first on a 4 mm end face
+    rng = np.random.default_rng(0)
+    on_face = 0
+    for _ in range(200):
+        hit = _first_hit(obj, pose, sample_cone_push(obj, pose, rng, side="front"))
+        if hit is None:
+            continue
+        part, entry = hit
+        if abs(entry[0] + back[0]) < 1e-9:
+            on_face += 1
+            assert part == _upright_plate(obj) and 0.0 < entry[2] <= side
+        else:
+            assert abs(abs(entry[1]) - side / 2) < 1e-9
+    assert on_face > 0.9 * 200
+
+
+def test_polyflap_tent_orientation_stands_on_both_free_ends() -> None:
+    """``"tent"``: the L turned 135 degrees about its ridge, both outer faces at 45 degrees.
+
+    The plates' square free ends stand on their inner edges: the ridge is at
+    (70 + 4) / sqrt(2) mm, the feet (70 - 4) / sqrt(2) mm either side of it.
+    """
+    obj = objects.get("polyflap")
+    side, t = 0.070, 0.004
+    assert set(obj.rest_orientations) == {"L", "tent"}
+    pose = obj.rest_pose("tent")
+    big = [n for area, n, _ in _world_faces(obj, pose) if area == pytest.approx(side * side)]
+    assert len(big) == 2
+    for n in big:
+        assert math.degrees(math.acos(n[2])) == pytest.approx(45.0, abs=1e-9)  # up, at 45
+        assert abs(n[1]) < 1e-12  # the ridge runs along y
+    assert big[0][0] * big[1][0] < 0  # one on each side
+    world = Rotation.from_quat(pose[3:]).apply(obj.vertices) + pose[:3]
     top = world[:, 2].max()
-    assert top >= side / math.sqrt(2) - 1e-9  # a 70 mm face at 45 degrees rises this much
-    assert np.all(np.abs(world[world[:, 2] > top - 1e-9][:, 0]) < 1e-9)  # ridge at x = 0
-    np.testing.assert_allclose(np.ptp(world[:, 1]), side, atol=1e-9)  # ridge 70 mm long
-    feet = world[world[:, 2] < 1e-9]
-    reach = np.abs(world[:, 0]).max()
-    assert np.all(np.abs(feet[:, 0]) > reach - t * math.sqrt(2) - 1e-9)  # at the free edges
-    assert {np.sign(x) for x in feet[:, 0]} == {-1.0, 1.0}  # on both of them
+    assert top == pytest.approx((side + t) / math.sqrt(2), abs=1e-12)
+    assert np.all(np.abs(world[world[:, 2] > top - 1e-9][:, 0]) < 1e-12)  # ridge at x = 0
+    feet = world[world[:, 2] < 1e-12]
+    np.testing.assert_allclose(np.abs(feet[:, 0]), (side - t) / math.sqrt(2), atol=1e-12)
+    assert {np.sign(x) for x in feet[:, 0]} == {-1.0, 1.0}
+    np.testing.assert_allclose(np.ptp(feet[:, 1]), side, atol=1e-12)  # each foot 70 mm long
+    # front pushes (the object's +x, here toward -x) meet the former upright plate
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        push = sample_cone_push(obj, pose, rng, side="front")
+        assert push.direction[0] < 0 and push.start[0] > 0
+        hit = _first_hit(obj, pose, push)
+        assert hit is None or hit[0] == _upright_plate(obj)
 
 
 @pytest.mark.parametrize("name", ["polyflap", "lflap", "double_cylinder"])
