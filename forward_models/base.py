@@ -23,6 +23,7 @@ from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from forward_models.consistency import separate_finger
 from forward_models.metrics import DEFAULT_CONTACT_DISTANCE
 from push_envs.data import PushDataset
 from push_envs.geometry import closest_points
@@ -349,6 +350,8 @@ class BaseForwardModel:
                     rng,
                     n_samples is not None,
                 )
+                if getattr(self, "separate_finger", False):  # the hyperparameter, where it exists
+                    nxt[touched] = separate_finger(obj, nxt[touched], fing[touched, t + 1])
             poses[:, t + 1] = nxt
         if n_samples is None:
             return poses

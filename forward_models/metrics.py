@@ -48,6 +48,15 @@ contact margin PyBullet keeps and the finger's sub-millimetre tracking error):
 each clipped at 0. Closest points are only computed where the cheap signed-distance lower
 bound of :func:`push_envs.geometry.signed_distance_lower_bound` says they can matter, which
 keeps the exact result.
+
+The 3 mm threshold flags gross penetration only. A predicted object that lags the finger
+by a millimetre or two is just as impossible (a rigid finger never enters a rigid box), so
+the finger is also said to be *inside* the predicted object wherever its penetration
+exceeds ``inside_tolerance`` (0.5 mm by default: PyBullet's contact margin keeps the
+finger sphere 0.1-0.2 mm outside the true object, so true pushes score 0 even with no
+tolerance; 0.5 mm leaves room for a predicted pose's rounding and the finger's
+sub-millimetre tracking error), reported as ``finger_inside_fraction`` over the same
+counted steps, with the worst finger penetration alone as ``max_finger_penetration``.
 """
 
 from __future__ import annotations
@@ -67,6 +76,7 @@ from push_envs.validation import check_scalar
 
 __all__ = [
     "DEFAULT_CONTACT_DISTANCE",
+    "DEFAULT_INSIDE_TOLERANCE",
     "ErrorResult",
     "first_contact_steps",
     "normalised_error",
@@ -74,6 +84,12 @@ __all__ = [
 
 DEFAULT_CONTACT_DISTANCE = 1e-3
 """Gap (metres) between the tip sphere and the object surface that still counts as contact."""
+
+DEFAULT_INSIDE_TOLERANCE = 0.5e-3
+"""Finger-sphere overlap (metres) with the object above which the finger is *inside* it.
+
+PyBullet keeps the finger sphere 0.1-0.2 mm outside the true object (its contact margin),
+so true pushes scored against themselves never exceed it."""
 
 _CHUNK_ELEMENTS = 1 << 16  # (steps x points) per chunk of the error kernel: 512 kB temporaries
 
@@ -104,6 +120,12 @@ class ErrorResult:
         finger_penetration_fraction: the same fraction for the finger alone.
         min_range: the ``R_t`` threshold used (metres).
         penetration_threshold: the penetration threshold used (metres).
+        finger_inside_fraction: fraction of counted steps in which the finger tip sphere
+            overlaps the predicted object by more than ``inside_tolerance`` (the finger is
+            inside a predicted object that no real push lets it enter).
+        max_finger_penetration: worst finger penetration alone over counted steps
+            (metres; ``max_penetration`` is the worst of ground and finger).
+        inside_tolerance: the overlap (metres) above which the finger counts as inside.
     """
 
     norm: float
@@ -123,6 +145,9 @@ class ErrorResult:
     finger_penetration_fraction: float
     min_range: float = 1e-3
     penetration_threshold: float = 0.003
+    finger_inside_fraction: float = float("nan")
+    max_finger_penetration: float = float("nan")
+    inside_tolerance: float = DEFAULT_INSIDE_TOLERANCE
 
     def __str__(self) -> str:
         scored = self.n_pushes - self.n_pushes_without_contact
@@ -136,7 +161,9 @@ class ErrorResult:
             f"R_t < {1e3 * self.min_range:g} mm left out); "
             f"penetration > {1e3 * self.penetration_threshold:g} mm in "
             f"{100 * self.penetration_fraction:.1f}% of steps "
-            f"(max {1e3 * self.max_penetration:.1f} mm)"
+            f"(max {1e3 * self.max_penetration:.1f} mm); "
+            f"finger inside (> {1e3 * self.inside_tolerance:g} mm) in "
+            f"{100 * self.finger_inside_fraction:.1f}% of steps"
         )
 
 
@@ -341,6 +368,7 @@ def normalised_error(
     contact_distance: float | None = None,
     tip_radius: float = FINGER_TIP_RADIUS,
     penetration_threshold: float = 0.003,
+    inside_tolerance: float = DEFAULT_INSIDE_TOLERANCE,
 ) -> ErrorResult:
     """E_av and E_av^norm (Kopicki et al., eqs. 21-23) of predicted pushes, and plausibility.
 
@@ -360,6 +388,8 @@ def normalised_error(
         contact_distance: gap still counted as contact, metres (default 1 mm).
         tip_radius: finger tip sphere radius (metres).
         penetration_threshold: penetration (metres) above which a step is implausible.
+        inside_tolerance: finger overlap (metres) above which the finger counts as inside
+            the predicted object (``finger_inside_fraction``).
 
     Returns:
         An :class:`ErrorResult`.
@@ -381,6 +411,7 @@ def normalised_error(
         "contact_distance",
     )
     penetration_threshold = _check_nonnegative(penetration_threshold, "penetration_threshold")
+    inside_tolerance = _check_nonnegative(inside_tolerance, "inside_tolerance")
     ground = get_terrain("flat" if terrain is None else terrain)
 
     k, t1 = true.shape[:2]
@@ -430,6 +461,8 @@ def normalised_error(
     )
     table_bad = table_pen > penetration_threshold
     finger_bad = finger_pen > penetration_threshold
+    # finger_pen is exact wherever it is positive (the distance is exact up to tip_radius)
+    finger_inside = finger_pen > inside_tolerance
     m = len(error)
 
     per_push_avg.setflags(write=False)
@@ -452,4 +485,7 @@ def normalised_error(
         finger_penetration_fraction=float(finger_bad.mean()),
         min_range=min_range,
         penetration_threshold=penetration_threshold,
+        finger_inside_fraction=float(finger_inside.mean()),
+        max_finger_penetration=float(finger_pen.max()),
+        inside_tolerance=inside_tolerance,
     )

@@ -160,7 +160,7 @@ class _KernelModel(BaseForwardModel):
         *,
         info: str = "GA",
         rotation: str = "quat",
-        bandwidth_scale: float | str = 1.0,
+        bandwidth_scale: float | str = "select",
         n_kernels: int = 24,
         population: int = 12,
         generations: int = 15,
@@ -172,7 +172,8 @@ class _KernelModel(BaseForwardModel):
         contact_weighting: str = "complement",
         point_estimate: str = "mode",
         smoothing: int | str | None = "auto",
-        global_frame: str = "world",
+        global_frame: str = "auto",
+        separate_finger: bool = True,
         select_fraction: float = 0.2,
         kernel_weight_floor: float = 1e-8,
         de_tol: float = 0.05,
@@ -194,6 +195,7 @@ class _KernelModel(BaseForwardModel):
         self.point_estimate = point_estimate
         self.smoothing = smoothing
         self.global_frame = global_frame
+        self.separate_finger = separate_finger
         self.select_fraction = select_fraction
         self.kernel_weight_floor = kernel_weight_floor
         self.de_tol = de_tol
@@ -250,6 +252,7 @@ class _KernelModel(BaseForwardModel):
         )
         check_scalar(self.de_tol, "de_tol", float, min_val=0.0)
         check_choice(self.optimiser, "optimiser", OPTIMISERS)
+        check_choice(self.separate_finger, "separate_finger", (True, False))
         check_scalar(self.random_state, "random_state", int, allow_none=True)
         self._config()
 
@@ -628,7 +631,7 @@ class KDEF(_KernelModel):
             or ``"select"``: the best of :data:`BANDWIDTH_CANDIDATES` on a seeded random
             ``select_fraction`` of the training pushes held out (the paper's selection
             over three values), then fitted on all of them; ``bandwidth_scale_`` is the
-            value used.
+            value used (the default).
         select_fraction: share of the training pushes held out when
             ``bandwidth_scale="select"``.
         n_kernels: ``r``, kernels per factor and query.
@@ -643,6 +646,9 @@ class KDEF(_KernelModel):
             frame, invariant to where it stands and which way it faces), ``"world"``
             (eq. 3 literally) or ``"auto"`` (heading on flat ground, world on uneven);
             see :mod:`forward_models.contacts`.
+        separate_finger: after each predicted rollout step, move the object out of the
+            finger tip sphere along the contact normal where they overlap
+            (:func:`forward_models.consistency.separate_finger`, beyond the paper).
         smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
             ``"auto"`` (smooth only data with tracking noise) or ``None``; see
             :mod:`forward_models.smoothing`. The fitted ``smoothing_window_`` says which.

@@ -138,6 +138,9 @@ class LWPRModel(BaseForwardModel):
             frame, invariant to where it stands and which way it faces), ``"world"``
             (eq. 3 literally) or ``"auto"`` (heading on flat ground, world on uneven);
             see :mod:`forward_models.contacts`.
+        separate_finger: after each predicted rollout step, move the object out of the
+            finger tip sphere along the contact normal where they overlap
+            (:func:`forward_models.consistency.separate_finger`, beyond the paper).
         smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
             ``"auto"`` (smooth only data with tracking noise) or ``None`` (the default:
             a least-squares regressor averages zero-mean label noise out by itself,
@@ -169,6 +172,7 @@ class LWPRModel(BaseForwardModel):
         confidence_limit: float | None = 2.0,
         smoothing: int | str | None = None,
         global_frame: str = "world",
+        separate_finger: bool = False,
         random_state: int | None = 0,
         lwpr_kwargs: dict[str, Any] | None = None,
     ) -> None:
@@ -181,6 +185,7 @@ class LWPRModel(BaseForwardModel):
         self.confidence_limit = confidence_limit
         self.smoothing = smoothing
         self.global_frame = global_frame
+        self.separate_finger = separate_finger
         self.random_state = random_state
         self.lwpr_kwargs = lwpr_kwargs
 
@@ -231,6 +236,7 @@ class LWPRModel(BaseForwardModel):
         )
         check_scalar(self.random_state, "random_state", int, allow_none=True)
         _ = self._config  # checks n_env_points and global_frame
+        check_choice(self.separate_finger, "separate_finger", (True, False))
         extra = self.lwpr_kwargs or {}
         if not isinstance(extra, dict):
             raise ValueError(f"lwpr_kwargs must be a dict, got {type(extra).__name__}")

@@ -293,6 +293,57 @@ def test_finger_inside_the_predicted_object_is_implausible():
     assert result.max_penetration == pytest.approx(TIP + 0.020 - (TIP + GAP), abs=1e-9)
 
 
+def test_finger_inside_a_lagging_prediction_is_counted():
+    n_steps, t0 = 12, 2
+    true = translating(n_steps, t0, 2e-3)
+    finger = finger_behind(true, t0)  # 0.5 mm behind the -x face from t0 on
+    predicted = true.copy()
+    # the predicted box lags the true one (and the finger moving into it) by 5 mm at
+    # three steps and by 2 mm at two more, of the 10 counted steps
+    predicted[[4, 5, 6], 0] -= 0.005
+    predicted[[9, 10], 0] -= 0.002
+    result = score(true, predicted, finger)
+    assert result.n_steps_counted == 10
+    # overlaps 5 - 0.5 = 4.5 mm (inside and > 3 mm) and 2 - 0.5 = 1.5 mm (inside only)
+    assert result.finger_inside_fraction == pytest.approx(5 / 10)
+    assert result.finger_penetration_fraction == pytest.approx(3 / 10)
+    assert result.max_finger_penetration == pytest.approx(0.005 - GAP, abs=1e-9)
+    assert result.inside_tolerance == 0.5e-3
+    assert "finger inside (> 0.5 mm) in 50.0% of steps" in str(result)
+    # steps before first contact do not count, however deep the finger is there
+    early = predicted.copy()
+    early[: t0 + 1, 0] -= 0.005
+    assert score(true, early, finger).finger_inside_fraction == result.finger_inside_fraction
+
+
+def test_finger_inside_is_zero_on_identical_trajectories():
+    true = sliding_and_turning(30, 4)
+    result = score(true, true.copy(), finger_behind(true, 4))
+    assert result.finger_inside_fraction == 0.0
+    assert result.max_finger_penetration == 0.0  # the finger stays 0.5 mm outside
+
+
+def test_finger_inside_tolerance_boundary():
+    n_steps, t0 = 10, 2
+    true = translating(n_steps, t0, 2e-3)
+    # the finger sunk 0.4 mm into the box from step 5 on, 0.6 mm from step 8 on
+    finger = finger_behind(true, t0)
+    finger[5:, 0] += GAP + 0.4e-3
+    finger[8:, 0] += 0.2e-3
+    result = score(true, true, finger)
+    assert result.max_finger_penetration == pytest.approx(0.6e-3, abs=1e-9)
+    assert result.finger_inside_fraction == pytest.approx(3 / 8)  # 0.6 mm > 0.5 mm only
+    assert result.finger_penetration_fraction == 0.0  # both far below 3 mm
+    loose = score(true, true, finger, inside_tolerance=0.7e-3)
+    assert loose.finger_inside_fraction == 0.0 and loose.inside_tolerance == 0.7e-3
+    strict = score(true, true, finger, inside_tolerance=0.3e-3)
+    assert strict.finger_inside_fraction == pytest.approx(6 / 8)
+    touching = score(true, true, finger, inside_tolerance=0.0)  # any overlap at all
+    assert touching.finger_inside_fraction == pytest.approx(6 / 8)
+    with pytest.raises(ValueError, match="inside_tolerance"):
+        score(true, true, finger, inside_tolerance=-1e-3)
+
+
 def test_ground_penetration_follows_the_terrain():
     n_steps, t0 = 8, 1
     true = translating(n_steps, t0, 2e-3, axis=1)
@@ -329,6 +380,14 @@ def test_a_simulated_push_scored_against_itself_is_plausible():
     # more than about a millimetre: far below the 3 mm threshold
     assert result.penetration_fraction < 0.05
     assert result.max_penetration < 0.003
+    # PyBullet keeps the finger sphere just outside the true box (its contact margin), so
+    # the truth never has the finger inside it, even with no tolerance at all
+    assert result.finger_inside_fraction == 0.0
+    assert result.max_finger_penetration < result.inside_tolerance
+    exact = normalised_error(
+        true, true, obj=env.unwrapped.obj, finger_poses=finger, inside_tolerance=0.0
+    )
+    assert exact.finger_inside_fraction == 0.0
     # the geometric first contact agrees with PyBullet's contact flag within a step
     t0 = int(first_contact_steps(env.unwrapped.obj, true, finger))
     assert abs(t0 - int(np.argmax(contact))) <= 1

@@ -24,7 +24,7 @@ def test_holdout_error_scores_observed_poses_on_the_holdout_terrain(box_pushes):
 
 def test_select_keeps_the_lowest_score_and_fits_with_it(box_pushes):
     train, hold = box_pushes[:4], box_pushes[4:]
-    proto = forward_models.make("KDEF-Gq", n_kernels=5)
+    proto = forward_models.make("KDEF-Gq", n_kernels=5, bandwidth_scale=1.0)
     result = select_hyperparameter(proto, "bandwidth_scale", [2.0, 0.5, 1.0], train, hold)
     assert list(result.scores) == [2.0, 0.5, 1.0]
     for value, score in result.scores.items():
