@@ -8,9 +8,16 @@ evaluation code.
 
 from forward_models.metrics import (
     DEFAULT_CONTACT_DISTANCE,
+    DEFAULT_INSIDE_TOLERANCE,
     ErrorResult,
     first_contact_steps,
     normalised_error,
 )
 
-__all__ = ["DEFAULT_CONTACT_DISTANCE", "ErrorResult", "first_contact_steps", "normalised_error"]
+__all__ = [
+    "DEFAULT_CONTACT_DISTANCE",
+    "DEFAULT_INSIDE_TOLERANCE",
+    "ErrorResult",
+    "first_contact_steps",
+    "normalised_error",
+]

@@ -29,6 +29,7 @@ TABLE_COLUMNS = (
     "penetration_fraction",
     "table_penetration_fraction",
     "finger_penetration_fraction",
+    "finger_inside_fraction",
     "n_pushes",
     "seconds",
 )
@@ -51,6 +52,8 @@ class ResultRow:
             ground or the finger penetrates the predicted object by over 3 mm.
         table_penetration_fraction: the same for the ground alone.
         finger_penetration_fraction: the same for the finger alone.
+        finger_inside_fraction: fraction of those steps in which the finger is inside the
+            predicted object at all (over the metric's 0.5 mm tolerance).
         n_pushes: number of test pushes scored.
         seconds: wall-clock time of fitting and predicting (or simulating), seconds.
         warnings: the distinct warning texts raised meanwhile, sorted.
@@ -68,6 +71,7 @@ class ResultRow:
     penetration_fraction: float
     table_penetration_fraction: float
     finger_penetration_fraction: float
+    finger_inside_fraction: float
     n_pushes: int
     seconds: float
     warnings: tuple[str, ...] = ()
@@ -95,6 +99,7 @@ class ResultRow:
             penetration_fraction=float(result.penetration_fraction),
             table_penetration_fraction=float(result.table_penetration_fraction),
             finger_penetration_fraction=float(result.finger_penetration_fraction),
+            finger_inside_fraction=float(result.finger_inside_fraction),
             n_pushes=int(result.n_pushes),
             seconds=float(seconds),
             warnings=tuple(sorted(set(warnings))),
@@ -136,6 +141,7 @@ class ResultRow:
                 penetration_fraction=float(data["penetration_fraction"]),
                 table_penetration_fraction=float(data["table_penetration_fraction"]),
                 finger_penetration_fraction=float(data["finger_penetration_fraction"]),
+                finger_inside_fraction=float(data["finger_inside_fraction"]),
                 n_pushes=int(data["n_pushes"]),
                 seconds=float(data["seconds"]),
                 warnings=tuple(warnings),
@@ -187,12 +193,13 @@ def write_table(rows: Sequence[ResultRow], out: str | Path) -> None:
         writer.writerow(TABLE_COLUMNS)
         writer.writerows([getattr(r, c) for c in TABLE_COLUMNS] for r in rows)
     lines = [
-        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm |",
-        "| --- | --- | --- | --- | --- |",
+        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm | finger inside |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
         lines.append(
             f"| {r.experiment} | {r.model} | {r.norm:.3f} ± {r.norm_se:.3f} | "
-            f"{r.avg_mm:.1f} ± {r.avg_se_mm:.1f} | {100 * r.penetration_fraction:.1f}% |"
+            f"{r.avg_mm:.1f} ± {r.avg_se_mm:.1f} | {100 * r.penetration_fraction:.1f}% | "
+            f"{100 * r.finger_inside_fraction:.1f}% |"
         )
     (out / "table.md").write_text("\n".join(lines) + "\n")

@@ -23,6 +23,7 @@ ROW = ResultRow(
     penetration_fraction=0.3290836653386454,
     table_penetration_fraction=0.0900398406374502,
     finger_penetration_fraction=0.25816733067729086,
+    finger_inside_fraction=0.4,
     n_pushes=10,
     seconds=0.511273325000019,
     warnings=("KDEF-GAq-mean: 3 predicted step(s) ...",),
@@ -46,6 +47,7 @@ def test_a_row_is_frozen_and_converts_metres_to_millimetres():
         penetration_fraction=0.25,
         table_penetration_fraction=0.0,
         finger_penetration_fraction=0.25,
+        finger_inside_fraction=0.5,
         n_pushes=np.int64(4),
     )
     row = ResultRow.from_error("P2", "LWPR-G", result, seconds=1.5, warnings=["b", "a", "b"])  # type: ignore[arg-type]
@@ -92,8 +94,8 @@ def test_the_tables_keep_their_format(tmp_path):
     with open(tmp_path / "table.csv", newline="") as fh:
         assert fh.read() == expected.getvalue()
     assert (tmp_path / "table.md").read_text().splitlines() == [
-        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm |",
-        "| --- | --- | --- | --- | --- |",
-        "| P1 | KDEF-GAq-mean | 0.290 ± 0.065 | 28.8 ± 8.6 | 32.9% |",
-        "| P1 | PyBullet | 0.290 ± 0.065 | 28.8 ± 8.6 | 32.9% |",
+        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm | finger inside |",
+        "| --- | --- | --- | --- | --- | --- |",
+        "| P1 | KDEF-GAq-mean | 0.290 ± 0.065 | 28.8 ± 8.6 | 32.9% | 40.0% |",
+        "| P1 | PyBullet | 0.290 ± 0.065 | 28.8 ± 8.6 | 32.9% | 40.0% |",
     ]
