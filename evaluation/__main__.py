@@ -1,4 +1,8 @@
-"""Command line: ``python -m evaluation run [--preset quick] [--experiments P1 P2 P3 P3B]``."""
+"""Command line: ``python -m evaluation run`` and ``python -m evaluation seeds``.
+
+``run [--preset quick] [--experiments P1 P2 P3 P3B]``: the experiments;
+``seeds [--object box] [--reality realistic] [--seeds 0 1 2]``: P1 over collection seeds.
+"""
 
 from __future__ import annotations
 
@@ -8,6 +12,7 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``) and run; returns the exit status."""
+    from evaluation import seeds
     from evaluation.experiments import DEFAULT_EXPERIMENTS, EXPERIMENTS, PRESETS, run
 
     names = " ".join(EXPERIMENTS)
@@ -44,7 +49,11 @@ def main(argv: list[str] | None = None) -> int:
         "do not depend on it (default: 2)",
     )
     cmd.add_argument("--no-pictures", action="store_true", help="skip the rendered pictures")
+    seeds.add_parser(sub)
     args = parser.parse_args(argv)
+    if args.command == "seeds":
+        seeds.main(args)
+        return 0
     run(
         args.preset,
         experiments=tuple(args.experiments),
