@@ -405,7 +405,8 @@ def test_contact_experts_carry_a_push_the_global_factor_never_saw():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         still = (
-            forward_models.make("KDEF-Gq", global_frame="world")
+            # no finger separation: it would move the still box out of the finger's way
+            forward_models.make("KDEF-Gq", global_frame="world", separate_finger=False)
             .fit(data)
             .predict_rollout(obj_poses[0], finger, random_state=0)
         )
@@ -511,7 +512,11 @@ def test_far_query_keeps_still_and_warns_once_with_count(box_pushes):
     # global information only, literal eq. 3 input: ten metres away nothing is near
     # (contact experts would still apply there, see
     # test_contact_experts_carry_a_push_the_global_factor_never_saw)
-    model = forward_models.make("KDEF-Gq", global_frame="world").fit(box_pushes)
+    model = forward_models.make(
+        "KDEF-Gq",
+        global_frame="world",
+        separate_finger=False,  # the box must stay still
+    ).fit(box_pushes)
     pose0, finger = _query(box_pushes, 1)
     far0 = pose0[0].copy()
     far_finger = finger[0].copy()
