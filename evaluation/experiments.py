@@ -36,7 +36,7 @@ simulation:
 
 Presets (:data:`PRESETS`) set the number of pushes, the predictors and their
 hyperparameters (``Preset.model_params``, per registered predictor: the physics grid,
-LWPR's epochs); ``quick`` takes about a minute and a quarter on two cores, ``paper`` has 400
+LWPR's epochs); ``quick`` takes about 80 s on two cores, ``paper`` has 400
 training and 50 test pushes per experiment. Predictors are :func:`forward_models.make` names or a :data:`VARIANTS`
 label (a registered predictor with other hyperparameters, such as ``KDEF-GAq-mean``,
 beyond the paper). The runner itself gives a predictor only ``workers`` (if it takes

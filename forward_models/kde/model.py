@@ -648,7 +648,9 @@ class KDEF(_KernelModel):
             see :mod:`forward_models.contacts`.
         separate_finger: after each predicted rollout step, move the object out of the
             finger tip sphere along the contact normal where they overlap
-            (:func:`forward_models.consistency.separate_finger`, beyond the paper).
+            (:func:`forward_models.consistency.separate_finger`, beyond the paper); also
+            at a step kept still for want of kernels, where the finger then pushes the
+            object out of its way.
         smoothing: Savitzky-Golay window (frames) applied to the tracked training poses,
             ``"auto"`` (smooth only data with tracking noise) or ``None``; see
             :mod:`forward_models.smoothing`. The fitted ``smoothing_window_`` says which.
