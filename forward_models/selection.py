@@ -19,8 +19,16 @@ import numpy as np
 from forward_models.base import BaseForwardModel, clone
 from forward_models.metrics import normalised_error
 from push_envs.data import PushDataset
+from push_envs.validation import check_scalar
 
-__all__ = ["Selection", "holdout_error", "select_hyperparameter", "select_within", "split_holdout"]
+__all__ = [
+    "Selection",
+    "check_selectable",
+    "holdout_error",
+    "select_hyperparameter",
+    "select_within",
+    "split_holdout",
+]
 
 
 class Selection(NamedTuple):
@@ -124,6 +132,27 @@ def select_hyperparameter(
         raise ValueError(f"no candidate {param} gave a finite hold-out error: {scores}")
     best = min(finite, key=lambda v: scores[v])  # min keeps the first of equal scores
     return Selection(best, scores, fitted[best])
+
+
+def check_selectable(value: Any, name: str, fraction: Any) -> None:
+    """Check a hyperparameter that is a positive number or ``"select"``, and its fraction.
+
+    Args:
+        value: the hyperparameter's value.
+        name: its name, for the error message.
+        fraction: the ``select_fraction`` that goes with it, in (0, 1).
+
+    Raises:
+        ValueError: naming the parameter, for any other value.
+    """
+    if value != "select":
+        try:
+            check_scalar(value, name, float, min_val=0.0, include_boundaries="neither")
+        except ValueError as exc:
+            raise ValueError(f"{exc} (or 'select')") from None
+    check_scalar(
+        fraction, "select_fraction", float, min_val=0.0, max_val=1.0, include_boundaries="neither"
+    )
 
 
 def split_holdout(

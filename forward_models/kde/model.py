@@ -80,7 +80,12 @@ from forward_models.parameterisation import (
     get_parameterisation,
 )
 from forward_models.registry import make, register
-from forward_models.selection import Selection, select_hyperparameter, select_within
+from forward_models.selection import (
+    Selection,
+    check_selectable,
+    select_hyperparameter,
+    select_within,
+)
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
@@ -214,25 +219,7 @@ class _KernelModel(BaseForwardModel):
     def _validate(self) -> None:
         check_choice(self.info, "info", INFO_SETS)
         get_parameterisation(self.rotation)
-        if self.bandwidth_scale != "select":
-            try:
-                check_scalar(
-                    self.bandwidth_scale,
-                    "bandwidth_scale",
-                    float,
-                    min_val=0.0,
-                    include_boundaries="neither",
-                )
-            except ValueError as exc:
-                raise ValueError(f"{exc} (or 'select')") from None
-        check_scalar(
-            self.select_fraction,
-            "select_fraction",
-            float,
-            min_val=0.0,
-            max_val=1.0,
-            include_boundaries="neither",
-        )
+        check_selectable(self.bandwidth_scale, "bandwidth_scale", self.select_fraction)
         check_scalar(self.n_kernels, "n_kernels", int, min_val=1)
         check_scalar(self.population, "population", int, min_val=4)
         check_scalar(self.generations, "generations", int, min_val=0)

@@ -65,7 +65,12 @@ from forward_models.features import training_transitions
 from forward_models.lwpr.core import LWPR
 from forward_models.parameterisation import EULER
 from forward_models.registry import register
-from forward_models.selection import Selection, select_hyperparameter, select_within
+from forward_models.selection import (
+    Selection,
+    check_selectable,
+    select_hyperparameter,
+    select_within,
+)
 from forward_models.smoothing import resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
@@ -206,26 +211,12 @@ class LWPRModel(BaseForwardModel):
 
     def _validate(self) -> None:
         check_choice(self.info, "info", INFO_SETS)
-        if self.init_D != "select":
-            try:
-                check_scalar(
-                    self.init_D, "init_D", float, min_val=0.0, include_boundaries="neither"
-                )
-            except ValueError as exc:
-                raise ValueError(f"{exc} (or 'select')") from None
+        check_selectable(self.init_D, "init_D", self.select_fraction)
         check_scalar(
             self.init_alpha, "init_alpha", float, min_val=0.0, include_boundaries="neither"
         )
         check_scalar(self.epochs, "epochs", int, min_val=1)
         check_scalar(self.n_env_points, "n_env_points", int, min_val=1)
-        check_scalar(
-            self.select_fraction,
-            "select_fraction",
-            float,
-            min_val=0.0,
-            max_val=1.0,
-            include_boundaries="neither",
-        )
         check_scalar(
             self.confidence_limit,
             "confidence_limit",

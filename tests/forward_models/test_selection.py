@@ -112,3 +112,19 @@ def test_holdout_of_several_objects_scores_each_on_its_own(box_pushes, cylinder_
     assert holdout_error(model, hold) == pytest.approx(
         values[np.isfinite(values)].mean(), abs=1e-15
     )
+
+
+@pytest.mark.parametrize(
+    ("params", "message"),
+    [
+        (
+            {"bandwidth_scale": "best"},
+            r"bandwidth_scale must be a number, got 'best' \(or 'select'\)",
+        ),
+        ({"bandwidth_scale": 0.0}, r"bandwidth_scale must be a number in \(0, inf\)"),
+        ({"select_fraction": 1.0}, r"select_fraction must be a number in \(0, 1\)"),
+    ],
+)
+def test_selectable_hyperparameters_refuse_bad_values(params, message, box_pushes):
+    with pytest.raises(ValueError, match=message):
+        forward_models.make("KDEF-Gq", **params).fit(box_pushes[:2])
