@@ -2,7 +2,7 @@
 
 Layout of the file:
 
-- ``__meta__``: a JSON string ``{"format": "forward_models.model", "version": 1,
+- ``__meta__``: a JSON string ``{"format": "forward_models.model", "version": 2,
   "class": <class name>, "params": <hyperparameters>, "fitted": bool, "n_objects": n,
   "terrain": <name>, "n_train_pushes": int}``;
 - ``object<i>/<key>``: the fitted objects (:meth:`ObjectSpec.to_arrays`);
@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 __all__ = ["MODEL_CLASSES", "load_model", "register_model_class", "save_model"]
 
 FORMAT = "forward_models.model"
-VERSION = 1
+VERSION = 2  # 2: KDE/KDEF state carries the bandwidth scale used (bandwidth_scale="select")
 MODEL_CLASSES: dict[str, type] = {}
 
 

@@ -235,3 +235,19 @@ def test_no_random_state_is_still_deterministic(fitted, box_pushes):
     np.testing.assert_array_equal(fitted.predict_rollout(pose0, finger), a)
     if fitted.is_density:
         np.testing.assert_array_equal(fitted.predict_rollout(pose0, finger, random_state=0), a)
+
+
+def test_a_file_of_another_format_version_is_refused(box_pushes, tmp_path):
+    import json
+
+    from forward_models.io import VERSION
+
+    path = tmp_path / "m.npz"
+    forward_models.make("Stationary").fit(box_pushes).save(path)
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays.pop("__meta__")[()]))
+    meta["version"] = VERSION - 1
+    np.savez(path, __meta__=np.array(json.dumps(meta)), **arrays)
+    with pytest.raises(ValueError, match=f"version {VERSION - 1} is not {VERSION}"):
+        forward_models.load(path)
