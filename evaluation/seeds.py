@@ -9,7 +9,8 @@ It writes ``out/<object>_<reality>_<n_train>x<n_test>/``:
 
 - ``seed<k>/data.h5`` and ``seed<k>/<label>__<key>.json``: the pushes and one score per
   predictor, written as soon as known (a rerun skips what is done; ``key`` is a hash of
-  the predictor's settings, the sizes and the seed);
+  the predictor's resolved hyperparameters, the sizes, the world and the seed, so a
+  changed default recomputes);
 - ``table.md``: per predictor the E_av^norm of every seed, their mean and standard error
   over seeds, and the mean finger-inside and table-penetration fractions.
 
@@ -49,6 +50,17 @@ P1_SIZES = {"polyflap": (700, 90), "box": (400, 50), "cylinder": (200, 25)}
 """The paper's P1 training / test sizes per object."""
 
 DEFAULT_MODELS = ("Stationary", "KDEF-GAq", "KDEF-GAEq", "LWPR-G", "PyBullet", "oracle")
+
+
+def _params(label: str) -> dict[str, object]:
+    """The hyperparameters ``label`` resolves to (all but ``workers``): part of a score's key."""
+    if label == "oracle":
+        return {}
+    import forward_models
+
+    params = forward_models.make(label).get_params()
+    params.pop("workers", None)  # processes: no part of the result
+    return json.loads(json.dumps(params, default=repr))
 
 
 def _score(label: str, train: PushDataset, test: PushDataset, workers: int) -> ResultRow:
@@ -129,7 +141,13 @@ def run_seeds(
         )
         train, test = data.split(n_train)
         for label in models:
-            produced_by = {"label": label, "seed": seed, "sizes": [n_train, n_test]}
+            produced_by = {
+                "label": label,
+                "seed": seed,
+                "sizes": [n_train, n_test],
+                "reality": reality,
+                "params": _params(label),
+            }
             key = hashlib.sha256(json.dumps(produced_by, sort_keys=True).encode()).hexdigest()
             path = folder / f"{label}__{key[:12]}.json"
             if path.exists():

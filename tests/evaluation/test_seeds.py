@@ -32,3 +32,16 @@ def test_tiny_run_writes_the_table_and_reuses_finished_scores(tmp_path, monkeypa
 def test_unknown_object_lists_the_valid_ones(tmp_path):
     with pytest.raises(ValueError, match="unknown object 'teapot'; valid: "):
         seeds.run_seeds("teapot", "ideal", [0], out=tmp_path)
+
+
+def test_a_changed_default_hyperparameter_changes_the_key(monkeypatch):
+    import forward_models
+
+    assert "workers" not in seeds._params("PyBullet") and seeds._params("oracle") == {}
+    before = seeds._params("KDEF-Gq")
+    real_make = forward_models.make
+    monkeypatch.setattr(
+        forward_models, "make", lambda name, **kw: real_make(name, **{"n_kernels": 7, **kw})
+    )
+    after = seeds._params("KDEF-Gq")
+    assert before["n_kernels"] == 24 and after["n_kernels"] == 7
