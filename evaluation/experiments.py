@@ -247,13 +247,18 @@ def _json_value(value: Any) -> Any:
 def _key(exp: Experiment, preset: Preset, seed: int, label: str) -> tuple[str, dict[str, Any]]:
     """Short hash of what produces ``label``'s result on ``exp``, and that (JSON-ready).
 
-    ``workers`` given by the runner is left out: it changes no result.
+    The predictor enters with every hyperparameter it resolves to (its defaults too), so
+    a changed default recomputes; ``workers`` is left out: it changes no result.
     """
+    import forward_models
+
     if label == "oracle":
         predictor: dict[str, Any] = {"name": "oracle"}
     else:
         registered, params = _settings(label, preset)
-        predictor = {"name": registered, "params": params}
+        resolved = forward_models.registry.resolved_params(registered, **params)
+        resolved.pop("workers", None)
+        predictor = {"name": registered, "params": resolved}
     definition = {k: v for k, v in asdict(exp).items() if k != "title"}  # title: cosmetic
     produced_by = {
         "experiment": definition,

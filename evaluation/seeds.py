@@ -32,19 +32,11 @@ import numpy as np
 
 from evaluation.metrics import normalised_error
 from evaluation.results import ResultRow, read_score, write_score
-from push_envs import objects
+from push_envs import ENV_OF_OBJECT, objects
 from push_envs.data import PushDataset, collect
 
-__all__ = ["ENV_OF_OBJECT", "P1_SIZES", "run_seeds"]
+__all__ = ["P1_SIZES", "run_seeds"]
 
-ENV_OF_OBJECT = {
-    "polyflap": "PushPolyflap-v0",
-    "box": "PushBox-v0",
-    "cylinder": "PushCylinder-v0",
-    "lflap": "PushLFlap-v0",
-    "double_cylinder": "PushDoubleCylinder-v0",
-}
-"""The push environment of each library object."""
 
 P1_SIZES = {"polyflap": (700, 90), "box": (400, 50), "cylinder": (200, 25)}
 """The paper's P1 training / test sizes per object."""
@@ -58,7 +50,7 @@ def _params(label: str) -> dict[str, object]:
         return {}
     import forward_models
 
-    params = forward_models.make(label).get_params()
+    params = forward_models.registry.resolved_params(label)
     params.pop("workers", None)  # processes: no part of the result
     return json.loads(json.dumps(params, default=repr))
 

@@ -99,6 +99,9 @@ class BaseForwardModel:
     """
 
     is_density: ClassVar[bool] = False
+    # move the object out of the finger after each rollout step (a hyperparameter of the
+    # predictors that offer it, forward_models.consistency)
+    separate_finger: bool = False
     accepts_several_objects: ClassVar[bool] = False
     accepts_several_terrains: ClassVar[bool] = False
 
@@ -350,7 +353,7 @@ class BaseForwardModel:
                     rng,
                     n_samples is not None,
                 )
-                if getattr(self, "separate_finger", False):  # the hyperparameter, where it exists
+                if self.separate_finger:
                     nxt[touched] = separate_finger(obj, nxt[touched], fing[touched, t + 1])
             poses[:, t + 1] = nxt
         if n_samples is None:

@@ -18,7 +18,7 @@ from typing import Any, TypeVar
 
 from forward_models.io import register_model_class
 
-__all__ = ["aliases", "available", "make", "register", "spec"]
+__all__ = ["aliases", "available", "make", "register", "resolved_params", "spec"]
 
 _T = TypeVar("_T", bound=type)
 
@@ -38,7 +38,6 @@ _ALIASES: dict[str, str] = {}
 
 def register(
     names: str | Mapping[str, Mapping[str, Any]],
-    _cls: Any = None,  # TEMPORARY: old call form register(name, cls), removed below
     *,
     aliases: Mapping[str, str] | None = None,
 ) -> Callable[[_T], _T]:
@@ -74,8 +73,6 @@ def register(
         register_model_class(cls)
         return cls
 
-    if _cls is not None:
-        decorate(_cls)
     return decorate
 
 
@@ -103,6 +100,21 @@ def spec(name: str) -> PredictorSpec:
         extra = f" (aliases: {sorted(_ALIASES)})" if _ALIASES else ""
         raise ValueError(f"unknown predictor {name!r}; valid: {available()}{extra}")
     return _SPECS[resolved]
+
+
+def resolved_params(name: str, **kwargs: Any) -> dict[str, Any]:
+    """Every hyperparameter ``make(name, **kwargs)`` would build with, defaults included.
+
+    Nothing is built: the class's keyword defaults, then what the name fixes, then
+    ``kwargs`` (which :func:`make` would check).
+    """
+    entry = spec(name)
+    defaults = {
+        p.name: p.default
+        for p in inspect.signature(entry.cls).parameters.values()
+        if p.kind is p.KEYWORD_ONLY and p.default is not p.empty
+    }
+    return {**defaults, **entry.fixed, **kwargs}
 
 
 def make(name: str, **kwargs: Any) -> Any:

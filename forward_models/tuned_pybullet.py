@@ -49,7 +49,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
-from forward_models.io import register_model_class
 from forward_models.metrics import normalised_error
 from forward_models.registry import register
 from push_envs.data import PushDataset
@@ -163,7 +162,7 @@ def _worker_job(job: tuple[int, float, float, float]) -> tuple[int, float]:
 
 
 # --------------------------------------------------------------------- the predictor
-@register_model_class
+@register("PyBullet")
 class TunedPyBullet(BaseForwardModel):
     """PyBullet with restitution and frictions tuned by grid search (the paper's PhysX).
 
@@ -407,6 +406,3 @@ class TunedPyBullet(BaseForwardModel):
         self.finger_friction_grid_ = np.asarray(arrays["finger_friction_grid"], dtype=np.float64)
         self.tuning_indices_ = np.asarray(arrays["tuning_indices"], dtype=np.int64)
         self.tuning_seconds_ = float(arrays["tuning_seconds"])
-
-
-register("PyBullet", TunedPyBullet)

@@ -17,7 +17,15 @@ from push_envs.cone import ConePush, sample_cone_push
 from push_envs.objects import ObjectSpec
 from push_envs.policy import ConePushPolicy
 
-__all__ = ["ENV_IDS", "ConePush", "ConePushPolicy", "ObjectSpec", "objects", "sample_cone_push"]
+__all__ = [
+    "ENV_IDS",
+    "ENV_OF_OBJECT",
+    "ConePush",
+    "ConePushPolicy",
+    "ObjectSpec",
+    "objects",
+    "sample_cone_push",
+]
 
 EPISODE_STEPS = 150
 
@@ -29,6 +37,8 @@ _ENV_OBJECTS = {
     "push_envs/PushDoubleCylinder-v0": "double_cylinder",
 }
 ENV_IDS: tuple[str, ...] = tuple(_ENV_OBJECTS)
+ENV_OF_OBJECT: dict[str, str] = {name: env_id for env_id, name in _ENV_OBJECTS.items()}
+"""The push environment id of each library object."""
 
 for _env_id, _object_name in _ENV_OBJECTS.items():
     if _env_id not in gym.registry:

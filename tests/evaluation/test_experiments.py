@@ -66,7 +66,9 @@ def test_a_rerun_reuses_every_result(tiny_run, monkeypatch):
     (name,) = [n for n in before if n.startswith("P1__KDEF-Gq__")]
     record = json.loads(before[name])
     assert record["model"] == "KDEF-Gq" and name == f"P1__KDEF-Gq__{record['key']}.json"
-    assert record["produced_by"]["predictor"] == {"name": "KDEF-Gq", "params": {}}
+    predictor = record["produced_by"]["predictor"]
+    assert predictor["name"] == "KDEF-Gq"  # with every hyperparameter, defaults too
+    assert predictor["params"]["info"] == "G" and predictor["params"]["n_kernels"] == 24
 
 
 def test_a_different_custom_preset_or_seed_computes_its_own(tmp_path):
@@ -108,6 +110,23 @@ def test_keys_cover_what_produces_a_result():
     assert experiments._key(exp, retuned, 0, "PyBullet")[0] != key
     # a predictor's key ignores the settings of the others
     assert experiments._key(exp, retuned, 0, "KDEF-GAq")[0] == changed[3]
+
+
+def test_a_changed_default_changes_the_key(monkeypatch):
+    import forward_models
+
+    exp, quick = experiments.EXPERIMENTS["P1"], experiments.PRESETS["quick"]
+    key = experiments._key(exp, quick, 0, "KDEF-GAq")[0]
+    real = forward_models.registry.resolved_params
+    monkeypatch.setattr(
+        forward_models.registry,
+        "resolved_params",
+        lambda name, **kw: (
+            {**real(name, **kw), "n_kernels": 7} if "KDE" in name else real(name, **kw)
+        ),
+    )
+    assert experiments._key(exp, quick, 0, "KDEF-GAq")[0] != key
+    assert "workers" not in experiments._key(exp, quick, 0, "PyBullet")[1]["predictor"]["params"]
 
 
 def test_an_unreadable_score_file_is_named(tmp_path):

@@ -39,9 +39,11 @@ def test_a_changed_default_hyperparameter_changes_the_key(monkeypatch):
 
     assert "workers" not in seeds._params("PyBullet") and seeds._params("oracle") == {}
     before = seeds._params("KDEF-Gq")
-    real_make = forward_models.make
+    real = forward_models.registry.resolved_params
     monkeypatch.setattr(
-        forward_models, "make", lambda name, **kw: real_make(name, **{"n_kernels": 7, **kw})
+        forward_models.registry,
+        "resolved_params",
+        lambda name, **kw: {**real(name), "n_kernels": 7},
     )
     after = seeds._params("KDEF-Gq")
     assert before["n_kernels"] == 24 and after["n_kernels"] == 7

@@ -251,3 +251,10 @@ def test_a_file_of_another_format_version_is_refused(box_pushes, tmp_path):
     np.savez(path, __meta__=np.array(json.dumps(meta)), **arrays)
     with pytest.raises(ValueError, match=f"version {VERSION - 1} is not {VERSION}"):
         forward_models.load(path)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_resolved_params_are_what_make_builds(name):
+    kwargs = QUICK_FIT.get(name, {})
+    params = forward_models.make(name, **kwargs).get_params()
+    assert forward_models.registry.resolved_params(name, **kwargs) == params
