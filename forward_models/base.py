@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import inspect
 import warnings
-from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
+from dataclasses import dataclass
+from typing import Any, ClassVar, Literal, Protocol, TypeVar, overload, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -34,7 +35,7 @@ from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 from push_envs.validation import check_scalar
 
-__all__ = ["BaseForwardModel", "ForwardModel", "NotFittedError", "clone"]
+__all__ = ["BaseForwardModel", "ForwardModel", "NotFittedError", "RolloutInfo", "clone"]
 
 
 _Model = TypeVar("_Model", bound="BaseForwardModel")
@@ -54,6 +55,30 @@ class ForwardModel(Protocol):
         """Learn from the pushes of ``dataset``; returns the fitted model."""
         ...
 
+    @overload
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | str | None = ...,
+        n_samples: int | None = ...,
+        random_state: int | np.random.Generator | None = ...,
+        return_info: Literal[False] = ...,
+    ) -> NDArray[np.float64]: ...
+
+    @overload
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | str | None = ...,
+        n_samples: int | None = ...,
+        random_state: int | np.random.Generator | None = ...,
+        return_info: Literal[True],
+    ) -> tuple[NDArray[np.float64], RolloutInfo]: ...
+
     def predict_rollout(
         self,
         object_pose0: ArrayLike,
@@ -62,13 +87,32 @@ class ForwardModel(Protocol):
         obj: ObjectSpec | str | None = None,
         n_samples: int | None = None,
         random_state: int | np.random.Generator | None = None,
-    ) -> NDArray[np.float64]:
-        """Object poses ``(..., T+1, 7)`` following ``object_pose0`` under ``finger_poses``."""
+        return_info: bool = False,
+    ) -> NDArray[np.float64] | tuple[NDArray[np.float64], RolloutInfo]:
+        """Object poses ``(..., T+1, 7)`` following ``object_pose0`` under ``finger_poses``.
+
+        With ``return_info``: the pair ``(poses, RolloutInfo)``.
+        """
         ...
 
 
 class NotFittedError(ValueError, AttributeError):
     """The predictor was used before ``fit``."""
+
+
+@dataclass(frozen=True)
+class RolloutInfo:
+    """What ``predict_rollout(..., return_info=True)`` reports beside the poses.
+
+    Attributes:
+        unsupported_steps: int array with the rollouts' leading shape (``()``, ``(B,)`` or
+            ``(B, k)`` with ``n_samples=k``): the predicted steps of each rollout at which
+            the model had no support (no training data near the query, an untrusted
+            confidence bound) and kept the object still. A planner can penalise those
+            candidates; 0 for models that always predict (the physics engine).
+    """
+
+    unsupported_steps: NDArray[np.int64]
 
 
 def clone(model: _Model) -> _Model:
@@ -155,6 +199,7 @@ class BaseForwardModel:
                 f"{self.name}: the dataset mixes terrains {sorted(terrains)}; fit one model per terrain"
             )
         self._fit(dataset)
+        self._still_warned: set[str] = set()  # a new fit warns anew (_warn_still)
         self.objects_ = objects
         self.terrain_ = Terrain(sorted(terrains)[0])
         self.n_train_pushes_ = len(dataset)
@@ -194,6 +239,30 @@ class BaseForwardModel:
         return obj
 
     # ----------------------------------------------------------------- prediction
+    @overload
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | str | None = ...,
+        n_samples: int | None = ...,
+        random_state: int | np.random.Generator | None = ...,
+        return_info: Literal[False] = ...,
+    ) -> NDArray[np.float64]: ...
+
+    @overload
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | str | None = ...,
+        n_samples: int | None = ...,
+        random_state: int | np.random.Generator | None = ...,
+        return_info: Literal[True],
+    ) -> tuple[NDArray[np.float64], RolloutInfo]: ...
+
     def predict_rollout(
         self,
         object_pose0: ArrayLike,
@@ -202,7 +271,8 @@ class BaseForwardModel:
         obj: ObjectSpec | str | None = None,
         n_samples: int | None = None,
         random_state: int | np.random.Generator | None = None,
-    ) -> NDArray[np.float64]:
+        return_info: bool = False,
+    ) -> NDArray[np.float64] | tuple[NDArray[np.float64], RolloutInfo]:
         """Predict the object's trajectory under a known finger trajectory.
 
         Args:
@@ -214,10 +284,18 @@ class BaseForwardModel:
             n_samples: density models: draw this many stochastic rollouts per input.
             random_state: seed or generator; the same value gives identical output.
                 ``None``: the model's ``random_state`` hyperparameter, if any.
+            return_info: also return a :class:`RolloutInfo` (the unsupported steps of each
+                rollout).
 
         Returns:
             ``(..., T+1, 7)`` object poses whose first row is ``object_pose0`` (with
-            ``n_samples=k``: ``(..., k, T+1, 7)``).
+            ``n_samples=k``: ``(..., k, T+1, 7)``); with ``return_info``, the pair
+            ``(poses, info)``.
+
+        Warns:
+            RuntimeWarning: the first time this fitted model kept the object still at an
+            unsupported step, with the count of that call (once per fitted model, so a
+            planner's replanning does not repeat it; ``return_info`` gives every count).
         """
         self._check_fitted()
         pose0 = validate_poses(object_pose0, "object_pose0")
@@ -247,15 +325,22 @@ class BaseForwardModel:
                 )
             check_scalar(n_samples, "n_samples", int, min_val=1)
         obj = self._resolve_object(obj)
-        self._n_still = 0
+        k = n_samples or 1
+        self._unsupported = np.zeros(len(b0) * k, dtype=np.int64)
         out = self._rollout(b0, f0, obj, n_samples, self._rng(random_state))
-        self._warn_still("rollout")
+        unsupported = self._unsupported
+        self._warn_still("rollout", int(unsupported.sum()))
         out = normalise_quaternions(out)
         if n_samples is None:
             out[:, 0] = b0
         else:
             out[:, :, 0] = b0[:, None]
-        return out if batched else out[0]
+        counts = unsupported.reshape(len(b0), k) if n_samples is not None else unsupported
+        if not batched:
+            out, counts = out[0], counts[0]
+        if return_info:
+            return out, RolloutInfo(unsupported_steps=np.asarray(counts))
+        return out
 
     def predict_step(
         self,
@@ -281,25 +366,43 @@ class BaseForwardModel:
             )
         b, a, a1 = (np.broadcast_to(v, shape).reshape(-1, 7) for v in (b, a, a1))
         spec = self._resolve_object(obj)
-        self._n_still = 0
+        self._still_rows: NDArray[np.bool_] | None = None
         out = normalise_quaternions(self._step(b, a, a1, spec, self._rng(random_state), False))
-        self._warn_still("predict_step")
+        still = self._take_still(len(b))
+        self._warn_still("predict_step", int(still.sum()))
         return out.reshape(shape)
 
     # why a model keeps the object still at a step it cannot predict (see _warn_still)
     _still_reason: str = "could not be predicted"
 
-    def _count_still(self, n: int) -> None:
-        """Record ``n`` predicted steps at which the object was kept still (see _warn_still)."""
-        self._n_still = getattr(self, "_n_still", 0) + int(n)
+    def _count_still(self, still: NDArray[np.bool_]) -> None:
+        """Mark the rows of the current ``_step`` call at which the object was kept still."""
+        self._still_rows = np.asarray(still, dtype=bool)
 
-    def _warn_still(self, what: str) -> None:
-        """One ``RuntimeWarning`` per call, at the user's line, counting the still steps."""
-        n, self._n_still = getattr(self, "_n_still", 0), 0
-        if n:
+    def _take_still(self, n: int) -> NDArray[np.bool_]:
+        """The rows ``(n,)`` the last ``_step`` kept still (none if it marked none)."""
+        still: NDArray[np.bool_] | None = getattr(self, "_still_rows", None)
+        self._still_rows = None
+        if still is None:
+            return np.zeros(n, dtype=bool)
+        if still.shape != (n,):
+            raise RuntimeError(
+                f"{self.name}._step marked {still.shape} still rows for a batch of {n}"
+            )
+        return still
+
+    def _warn_still(self, what: str, n: int) -> None:
+        """Warn at the user's line when ``n > 0`` steps of a ``what`` were kept still.
+
+        Once per fitted model and ``what`` (``"rollout"`` or ``"predict_step"``).
+        """
+        warned = self.__dict__.setdefault("_still_warned", set())
+        if n and what not in warned:
+            warned.add(what)
             warnings.warn(
                 f"{self.name}: {n} predicted step(s) of this {what} {self._still_reason}; "
-                "the object was kept still there",
+                "the object was kept still there (warned once per fitted model; "
+                "predict_rollout(..., return_info=True) counts them per rollout)",
                 RuntimeWarning,
                 stacklevel=3,  # _warn_still < predict_rollout / predict_step < caller
             )
@@ -345,6 +448,7 @@ class BaseForwardModel:
                 touched[waiting] = first_contact_mask(obj, current[waiting], fing[waiting, t])
             nxt = current.copy()
             if touched.any():
+                self._still_rows = None
                 nxt[touched] = self._step(
                     current[touched],
                     fing[touched, t],
@@ -353,6 +457,7 @@ class BaseForwardModel:
                     rng,
                     n_samples is not None,
                 )
+                self._unsupported[touched] += self._take_still(int(touched.sum()))
                 if self.separate_finger:
                     nxt[touched] = separate_finger(obj, nxt[touched], fing[touched, t + 1])
             poses[:, t + 1] = nxt

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-from typing import Any
+from typing import Any, Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from forward_models.base import BaseForwardModel
+from forward_models.base import BaseForwardModel, RolloutInfo
 from forward_models.io import model_arrays, model_from_arrays
 from forward_models.registry import make, register
 from push_envs.data import PushDataset
@@ -100,6 +100,32 @@ class ModularPredictor(BaseForwardModel):
             raise ValueError(f"{self.name} holds contexts {self.contexts_}: pass obj= to choose")
         return super()._resolve_object(obj)
 
+    @overload
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | str | None = ...,
+        n_samples: int | None = ...,
+        random_state: int | np.random.Generator | None = ...,
+        return_info: Literal[False] = ...,
+        terrain: str | None = ...,
+    ) -> NDArray[np.float64]: ...
+
+    @overload
+    def predict_rollout(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | str | None = ...,
+        n_samples: int | None = ...,
+        random_state: int | np.random.Generator | None = ...,
+        return_info: Literal[True],
+        terrain: str | None = ...,
+    ) -> tuple[NDArray[np.float64], RolloutInfo]: ...
+
     def predict_rollout(
         self,
         object_pose0: ArrayLike,
@@ -108,24 +134,24 @@ class ModularPredictor(BaseForwardModel):
         obj: ObjectSpec | str | None = None,
         n_samples: int | None = None,
         random_state: int | np.random.Generator | None = None,
+        return_info: bool = False,
         terrain: str | None = None,
-    ) -> NDArray[np.float64]:
+    ) -> NDArray[np.float64] | tuple[NDArray[np.float64], RolloutInfo]:
         """As :meth:`BaseForwardModel.predict_rollout`, choosing the context by ``obj`` and ``terrain``."""
         self._check_fitted()
         spec = self._resolve_object(obj)
         model = self.predictor_for(spec, terrain)
-        return model.predict_rollout(
-            object_pose0,
-            finger_poses,
-            obj=spec,
-            n_samples=n_samples,
-            random_state=random_state,
-        )
+        kwargs: dict[str, Any] = {"obj": spec, "n_samples": n_samples, "random_state": random_state}
+        if return_info:
+            return model.predict_rollout(object_pose0, finger_poses, return_info=True, **kwargs)
+        return model.predict_rollout(object_pose0, finger_poses, **kwargs)
 
     def _step(self, object_pose, finger_pose, finger_next, obj, rng, sample):
-        return self.predictor_for(obj)._step(
-            object_pose, finger_pose, finger_next, obj, rng, sample
-        )
+        model = self.predictor_for(obj)
+        model._still_rows = None
+        out = model._step(object_pose, finger_pose, finger_next, obj, rng, sample)
+        self._count_still(model._take_still(len(object_pose)))
+        return out
 
     @property
     def is_density(self) -> bool:  # type: ignore[override]

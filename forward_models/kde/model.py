@@ -19,7 +19,7 @@ Gaussians (a factor in proportion to its support weight; Fig. 8 draws uniformly)
 to the object motion ``y_G = F y_f F^{-1}``; differential evolution then maximises the
 tempered log of eq. 9, ``sum_f tau_f log p_f(F^{-1} y_G F)``, over all queries at once, and
 the arg-max candidate is the step's motion. Where no factor has a usable kernel the object
-is predicted not to move (counted; one ``RuntimeWarning`` per rollout).
+is predicted not to move (counted per rollout, ``predict_rollout(..., return_info=True)``).
 
 Design choices where the paper is silent, one sentence each (the figures and the
 alternatives tried are in docs/design-notes.md, in the section named in brackets):
@@ -479,7 +479,7 @@ class _KernelModel(BaseForwardModel):
         prob = self._problem(self._factors(si, n), n)
         usable = np.asarray((prob.counts > 0).any(axis=1))
         out = object_pose.copy()
-        self._count_still((~usable).sum())
+        self._count_still(~usable)
         if not usable.any():
             return out
         if not usable.all():

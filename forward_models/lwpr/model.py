@@ -201,9 +201,11 @@ class LWPRModel(BaseForwardModel):
 
     @property
     def _still_reason(self) -> str:  # type: ignore[override]
+        if self.confidence_limit is None:
+            return "had non-finite inputs (a degenerate contact frame)"
         return (
-            f"had a confidence bound over {self.confidence_limit} training spreads "
-            "(confidence_limit)"
+            f"had non-finite inputs or a confidence bound over {self.confidence_limit} "
+            "training spreads (confidence_limit)"
         )
 
     # ----------------------------------------------------------------- validation
@@ -349,6 +351,7 @@ class LWPRModel(BaseForwardModel):
         # as does any state no receptive field covers (LWPR predicts 0 there)
         finite = np.isfinite(X).all(axis=1)
         Y = np.zeros((len(X), 6))
+        still = np.logical_not(finite)
         if finite.any():
             if self.confidence_limit is None:
                 Y[finite] = self.lwpr_.predict(X[finite])
@@ -357,7 +360,8 @@ class LWPRModel(BaseForwardModel):
                 untrusted = (bound > self.confidence_limit * self.lwpr_.norm_out).any(axis=1)
                 y[untrusted] = 0.0
                 Y[finite] = y
-                self._count_still(untrusted.sum())
+                still[np.flatnonzero(finite)[untrusted]] = True
+        self._count_still(still)
         return compose(object_pose, EULER.decode(Y))
 
     # ----------------------------------------------------------------- storage

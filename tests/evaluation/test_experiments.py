@@ -146,7 +146,7 @@ def test_warnings_name_the_row_and_the_metric_gets_the_terrain(tmp_path, monkeyp
     rollout = forward_models.Stationary._rollout
 
     def still(self, *args, **kwargs):
-        self._count_still(3)  # the base class warns "<paper name>: 3 predicted step(s) ..."
+        self._unsupported[0] += 3  # the base class warns "<paper name>: 3 predicted step(s) ..."
         return rollout(self, *args, **kwargs)
 
     monkeypatch.setattr(forward_models.Stationary, "_rollout", still)

@@ -47,6 +47,23 @@ def test_output_shape_first_row_and_unit_quaternions(fitted, box_pushes):
     assert np.all(np.isfinite(out))
 
 
+def test_return_info_counts_unsupported_steps_per_rollout(fitted, box_pushes):
+    pose0, finger = _query(box_pushes)
+    plain = fitted.predict_rollout(pose0, finger, random_state=0)
+    out, info = fitted.predict_rollout(pose0, finger, random_state=0, return_info=True)
+    np.testing.assert_array_equal(out, plain)
+    assert info.unsupported_steps.shape == (2,)
+    assert info.unsupported_steps.dtype.kind == "i"
+    assert np.all((info.unsupported_steps >= 0) & (info.unsupported_steps < finger.shape[1]))
+    _, single = fitted.predict_rollout(pose0[0], finger[0], random_state=0, return_info=True)
+    assert single.unsupported_steps.shape == ()
+    if fitted.is_density:
+        _, drawn = fitted.predict_rollout(
+            pose0, finger, n_samples=3, random_state=0, return_info=True
+        )
+        assert drawn.unsupported_steps.shape == (2, 3)
+
+
 def test_same_random_state_same_output(fitted, box_pushes):
     pose0, finger = _query(box_pushes)
     a = fitted.predict_rollout(pose0, finger, random_state=3)

@@ -537,6 +537,25 @@ def test_far_query_keeps_still_and_warns_once_with_count(box_pushes):
         model.predict_step(far0, far_finger[t], far_finger[t + 1])
     assert step_warning[0].filename == __file__
 
+    # per rollout: the far push's count is the warning's, the near one's is smaller; a
+    # planner's repeated calls do not warn again
+    counted = int(messages[0].split(": ")[1].split()[0])
+    with warnings.catch_warnings(record=True) as again:
+        warnings.simplefilter("always")
+        _, info = model.predict_rollout(
+            np.stack([far0, pose0[0]]),
+            np.stack([far_finger, finger[0]]),
+            random_state=0,
+            return_info=True,
+        )
+    assert not [w for w in again if issubclass(w.category, RuntimeWarning)]
+    assert info.unsupported_steps[0] == counted
+    assert info.unsupported_steps[1] < counted
+    # a new fit warns anew
+    model.fit(box_pushes)
+    with pytest.warns(RuntimeWarning, match="no training kernel"):
+        model.predict_rollout(far0, far_finger, random_state=0)
+
 
 def test_n_samples_shape_and_spread_grows_with_bandwidth(box_pushes):
     pose0, finger = _query(box_pushes, 1)
