@@ -9,11 +9,18 @@ Every predictor keeps the :class:`ForwardModel` contract (``fit`` and
     model.save("model.npz"); same = forward_models.load("model.npz")
 """
 
-from forward_models.base import BaseForwardModel, ForwardModel, NotFittedError, clone
+from forward_models.base import (
+    BaseForwardModel,
+    ForwardModel,
+    NotFittedError,
+    RolloutInfo,
+    clone,
+)
 from forward_models.baselines import Stationary
 from forward_models.io import load_model as load
 from forward_models.kde import KDE, KDEF
 from forward_models.lwpr.model import LWPRModel
+from forward_models.model_env import ModelEnv
 from forward_models.modular import ModularPredictor
 from forward_models.registry import aliases, available, make, register
 from forward_models.tuned_pybullet import TunedPyBullet
@@ -24,8 +31,10 @@ __all__ = [
     "BaseForwardModel",
     "ForwardModel",
     "LWPRModel",
+    "ModelEnv",
     "ModularPredictor",
     "NotFittedError",
+    "RolloutInfo",
     "Stationary",
     "TunedPyBullet",
     "aliases",

@@ -16,6 +16,7 @@ from push_envs.reality import RealityProfile, get_reality
 from push_envs.rendering import Camera
 from push_envs.scene import CONTROL_HZ, SETTLE_STEPS, FingerGeometry, PhysicalObject, PushScene
 from push_envs.terrain import Terrain, get_terrain
+from push_envs.validation import check_finger_action
 
 __all__ = ["PushEnv", "push_env_of"]
 
@@ -235,19 +236,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         if self.push is None:
             raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (3,):
-            raise ValueError(
-                f"action must have shape (3,) (finger displacement in m), got {a.shape}"
-            )
-        # one comparison rejects NaN, infinities and out-of-bound values alike
-        if not abs(a).max() <= self.MAX_STEP + 1e-12:
-            problem = (
-                "NaN or infinite values"
-                if not np.isfinite(a).all()
-                else f"values beyond +/-{self.MAX_STEP} m"
-            )
-            raise ValueError(f"action {a} has {problem} (finger displacement per step, metres)")
+        a = check_finger_action(action, self.MAX_STEP)
         self._target = self._target + a
         scene = self.scene
         scene.step(self._target)

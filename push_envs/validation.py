@@ -9,7 +9,9 @@ from __future__ import annotations
 import numbers
 from typing import Any, Literal, TypeVar
 
-__all__ = ["check_choice", "check_scalar"]
+import numpy as np
+
+__all__ = ["check_choice", "check_finger_action", "check_scalar"]
 
 Number = TypeVar("Number", int, float)
 
@@ -79,3 +81,23 @@ def check_choice(value: Any, name: str, choices: tuple[Any, ...] | list[Any]) ->
     if isinstance(value, (list, dict, set)) or value not in choices:
         raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
     return value
+
+
+def check_finger_action(action: Any, max_step: float) -> np.ndarray:
+    """``action`` as a float64 finger displacement ``(3,)`` (m per step) within ``max_step``.
+
+    Raises:
+        ValueError: a wrong shape, NaN or infinite values, or a value beyond ``max_step``.
+    """
+    a = np.asarray(action, dtype=np.float64)
+    if a.shape != (3,):
+        raise ValueError(f"action must have shape (3,) (finger displacement in m), got {a.shape}")
+    # one comparison rejects NaN, infinities and out-of-bound values alike
+    if not abs(a).max() <= max_step + 1e-12:
+        problem = (
+            "NaN or infinite values"
+            if not np.isfinite(a).all()
+            else f"values beyond +/-{max_step} m"
+        )
+        raise ValueError(f"action {a} has {problem} (finger displacement per step, metres)")
+    return a

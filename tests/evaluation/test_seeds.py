@@ -47,3 +47,20 @@ def test_a_changed_default_hyperparameter_changes_the_key(monkeypatch):
     )
     after = seeds._params("KDEF-Gq")
     assert before["n_kernels"] == 24 and after["n_kernels"] == 7
+
+
+def test_transfer_experiment_trains_on_one_kind_and_tests_on_another(tmp_path):
+    rows = seeds.run_transfer_seeds(
+        "P3", "ideal", [0], n_train=2, n_test=2, models=["Stationary", "oracle"], out=tmp_path
+    )
+    folder = tmp_path / "P3_ideal_2x2"
+    from push_envs.data import PushDataset
+
+    train = PushDataset.load(folder / "seed0" / "train.h5")
+    test = PushDataset.load(folder / "seed0" / "test.h5")
+    assert train.obj.name == "polyflap" and test.obj.name == "box"
+    assert rows["Stationary"][0].experiment == "P3"
+    assert rows["Stationary"][0].norm == pytest.approx(1.0, abs=1e-12)  # scored on the box
+    assert "P3.A shape transfer" in (folder / "table.md").read_text()
+    with pytest.raises(ValueError, match="unknown experiment 'P9'; valid: "):
+        seeds.run_transfer_seeds("P9", "ideal", [0], out=tmp_path)
