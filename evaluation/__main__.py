@@ -1,7 +1,9 @@
-"""Command line: ``python -m evaluation run`` and ``python -m evaluation seeds``.
+"""Command line: ``python -m evaluation run``, ``seeds`` and ``plan``.
 
 ``run [--preset quick] [--experiments P1 P2 P3 P3B]``: the experiments;
-``seeds [--object box] [--reality realistic] [--seeds 0 1 2]``: P1 over collection seeds.
+``seeds [--experiment P1] [--object box] [--reality realistic] [--seeds 0 1 2]``: P1 (or
+P2, P3) over collection seeds;
+``plan [--object box] [--models ...] [--preset quick]``: the closed-loop planning benchmark.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``) and run; returns the exit status."""
-    from evaluation import seeds
+    from evaluation import planning, seeds
     from evaluation.experiments import DEFAULT_EXPERIMENTS, EXPERIMENTS, PRESETS, run
 
     names = " ".join(EXPERIMENTS)
@@ -50,9 +52,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     cmd.add_argument("--no-pictures", action="store_true", help="skip the rendered pictures")
     seeds.add_parser(sub)
+    planning.add_parser(sub)
     args = parser.parse_args(argv)
     if args.command == "seeds":
         seeds.main(args)
+        return 0
+    if args.command == "plan":
+        planning.main(args)
         return 0
     run(
         args.preset,

@@ -17,6 +17,9 @@ predictor's information: no strict lower bound for every predictor (one could he
 between the branches of a push whose outcome flips with the friction), but the scale
 below which a target cannot honestly be asked (figures: docs/design-notes.md, "Oracle: the
 predictability floor").
+
+:class:`TruePhysics` is the same simulation as a forward model (``predict_rollout``), for
+the planning benchmark: a planner that plans with the world's own physics is its ceiling.
 """
 
 from __future__ import annotations
@@ -24,12 +27,14 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from forward_models.base import BaseForwardModel
 from push_envs.data import PushDataset
-from push_envs.reality import get_reality
+from push_envs.objects import ObjectSpec
+from push_envs.reality import RealityProfile, get_reality
 from push_envs.scene import PhysicalObject
-from push_envs.simulation import shared_scene, simulate_rollout
+from push_envs.simulation import check_buildable, shared_scene, simulate_rollout
 
-__all__ = ["oracle_rollouts"]
+__all__ = ["TruePhysics", "oracle_rollouts", "true_physical_object"]
 
 _STARTS = ("observed", "true")
 _FRICTIONS = ("nominal", "true")
@@ -64,12 +69,66 @@ def oracle_rollouts(
                     "this dataset does not carry it"
                 )
             mu = ep.object_table_friction
-        physical = PhysicalObject(
-            com_offset=tuple(reality.com_offset(ctx.obj.half_extents)),
-            anisotropic_friction=reality.anisotropic_friction,
-            friction=float(mu),
-        )
+        physical = true_physical_object(ctx.obj, reality, friction=float(mu))
         pose0 = ep.object_poses[0] if start == "observed" else ep.object_poses_true[0]
         scene = shared_scene(ctx.terrain)  # the envs' 20 solver iterations
         out.append(simulate_rollout(scene, ctx.obj, pose0, ep.finger_poses, physical))
     return np.stack(out)
+
+
+def true_physical_object(
+    obj: ObjectSpec, reality: RealityProfile, *, friction: float | None = None
+) -> PhysicalObject:
+    """The physics of ``obj`` in ``reality``: its true flaws, the given object-table friction.
+
+    ``friction=None``: the object's nominal value.
+    """
+    return PhysicalObject(
+        com_offset=tuple(reality.com_offset(obj.half_extents)),
+        anisotropic_friction=reality.anisotropic_friction,
+        friction=obj.friction if friction is None else float(friction),
+    )
+
+
+class TruePhysics(BaseForwardModel):
+    """The world's own physics as a forward model, the planning benchmark's ceiling.
+
+    Rolls a push out in the environments' simulator with the reality profile's true flaws
+    (the offset centre of mass, the anisotropic friction) and the nominal object-table
+    friction (a push's draw is unobservable), from the pose it is given; as
+    :func:`oracle_rollouts` with ``friction="nominal"``. ``fit`` learns nothing: it only
+    records the objects and the terrain, as every predictor does.
+
+    Args:
+        reality: the world whose physics it is, ``"ideal"`` or ``"realistic"`` (or a
+            :class:`~push_envs.reality.RealityProfile`).
+    """
+
+    def __init__(self, *, reality: str | RealityProfile = "realistic") -> None:
+        self.reality = reality
+
+    @property
+    def name(self) -> str:
+        """``"oracle"``, as the tables spell it."""
+        return "oracle"
+
+    def _fit(self, dataset: PushDataset) -> None:
+        get_reality(self.reality)  # validates
+
+    def _rollout(
+        self,
+        pose0: NDArray[np.float64],
+        finger: NDArray[np.float64],
+        obj: ObjectSpec,
+        n_samples: int | None,
+        rng: np.random.Generator,
+    ) -> NDArray[np.float64]:
+        scene = shared_scene(self.terrain_)
+        check_buildable(obj, scene)
+        physical = true_physical_object(obj, get_reality(self.reality))
+        return np.stack(
+            [
+                simulate_rollout(scene, obj, p, f, physical)
+                for p, f in zip(pose0, finger, strict=True)
+            ]
+        )

@@ -7,6 +7,7 @@ They follow Gymnasium-Robotics' goal-conditioned convention (a ``Dict`` observat
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import gymnasium as gym
@@ -15,16 +16,22 @@ import numpy.typing as npt
 from gymnasium import spaces
 from scipy.spatial.transform import Rotation
 
+from push_envs.cone import ConePush
 from push_envs.env import PushEnv
+from push_envs.geometry import signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
 from push_envs.reality import RealityProfile
 from push_envs.rendering import Camera
+from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 from push_envs.validation import check_choice, check_scalar
 
 __all__ = ["REWARD_TYPES", "PushGoalEnv"]
 
 REWARD_TYPES = ("sparse", "dense")
+FINGER_HEIGHT = 0.025
+"""Default height (m) of the finger tip centre at the start: low, so a push slides the
+object rather than toppling it (the tip's radius is 15 mm)."""
 _RESET_OPTIONS = ("goal", "push")
 
 
@@ -114,7 +121,9 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
     ## Starting State
     The object rests at the origin in its rest orientation (settled for 0.4 s), as in
     :class:`~push_envs.env.PushEnv`. The finger is at the start of a random cone push
-    drawn from ``np_random`` (out of contact, on the ``push_side`` of the object). The goal
+    drawn from ``np_random`` (on the ``push_side`` of the object), lowered to
+    ``finger_height`` (25 mm: a push there slides the object instead of toppling it) and
+    backed off along the push until at least 1 cm clear of the object. The goal
     is drawn from ``np_random``: at a distance uniform in ``goal_distance`` (8-20 cm) from
     the object's start position in a uniformly random direction, with a yaw change uniform
     within ``+/-max_yaw_change`` (45 degrees). ``options={"goal": (x, y, yaw)}`` (m, m,
@@ -151,6 +160,7 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
     | ``yaw_threshold`` | ``deg2rad(15)`` | success yaw tolerance (rad) |
     | ``goal_distance`` | ``(0.08, 0.20)`` | range of the random goal's distance (m) |
     | ``max_yaw_change`` | ``deg2rad(45)`` | half-range of the random goal's yaw change (rad) |
+    | ``finger_height`` | ``0.025`` | finger tip centre height at the start (m); ``None``: the cone push's own |
 
     ## Version History
     - v0: initial release.
@@ -166,6 +176,8 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
     """Length (m per rad) that turns a yaw error into a distance in the dense reward."""
     GOAL_MARGIN = 0.1
     """Goals keep this far (m) inside the push env's workspace, so they are reachable."""
+    START_CLEARANCE = 0.01
+    """Least gap (m) between the finger tip and the object at the start."""
 
     def __init__(
         self,
@@ -183,6 +195,7 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
         yaw_threshold: float = YAW_THRESHOLD,
         goal_distance: tuple[float, float] = (0.08, 0.20),
         max_yaw_change: float = float(np.deg2rad(45.0)),
+        finger_height: float | None = FINGER_HEIGHT,
     ) -> None:
         self.reward_type = check_choice(reward_type, "reward_type", REWARD_TYPES)
         self.distance_threshold = check_scalar(
@@ -211,6 +224,11 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
         self.goal_distance = (low, high)
         self.max_yaw_change = check_scalar(
             max_yaw_change, "max_yaw_change", float, min_val=0.0, max_val=np.pi
+        )
+        self.finger_height = (
+            None
+            if finger_height is None
+            else check_scalar(finger_height, "finger_height", float, min_val=FINGER_TIP_RADIUS)
         )
         self.push_env = PushEnv(
             object_name,
@@ -374,8 +392,10 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
         goal = self._checked_goal(options["goal"]) if "goal" in options else None
         # one generator for the scene, the observation noise and the goal: a seed fixes all
         self.push_env.np_random = self.np_random
-        push_options = {"push": options["push"]} if "push" in options else None
-        observation, info = self.push_env.reset(options=push_options)
+        push = options.get("push")
+        if push is None and self.finger_height is not None:
+            push = self._low_push(self.push_env.sample_push(), self.finger_height)
+        observation, info = self.push_env.reset(options=None if push is None else {"push": push})
         start = self.planar_pose(self.push_env.start_pose)
         self._goal = self._draw_goal(start) if goal is None else goal
         if self.render_mode is not None:
@@ -398,6 +418,21 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
         terminated = self.compute_terminated(achieved, desired, info)
         truncated = self.compute_truncated(achieved, desired, info)
         return obs, reward, terminated, truncated, info
+
+    def _low_push(self, push: ConePush, height: float) -> ConePush:
+        """``push`` started at ``height`` (m), backed off until clear of the object."""
+        env = self.push_env
+        pose = env._nominal_start_pose()
+        start = np.array(push.start, dtype=np.float64)
+        start[2] = height
+        rotation = Rotation.from_quat(pose[3:])
+        for _ in range(50):
+            local = rotation.inv().apply(start - pose[:3])
+            gap = signed_distance_lower_bound(env.obj.parts, local[None])[0]
+            if gap > env.finger_geometry.tip_radius + self.START_CLEARANCE:
+                break
+            start = start - push.direction * self.START_CLEARANCE
+        return dataclasses.replace(push, start=start)
 
     def _ghost_pose(self) -> np.ndarray:
         """The object at rest at the goal ``(7,)``, for drawing it."""

@@ -11,7 +11,7 @@ import pytest
 
 import forward_models
 from evaluation.metrics import normalised_error
-from evaluation.oracle import oracle_rollouts
+from evaluation.oracle import TruePhysics, oracle_rollouts
 from push_envs.data import PushDataset, collect
 
 
@@ -99,3 +99,13 @@ def test_p1_box_realistic_predictability_floor():
     # knowing everything it is close; denied the friction draw and the true start it is not
     assert scores["true", "true"] < 0.05
     assert scores["true", "true"] < scores["true", "nominal"] < scores["observed", "nominal"]
+
+
+def test_true_physics_model_is_the_oracle_as_a_predictor(realistic_pushes):
+    model = TruePhysics(reality="realistic").fit(realistic_pushes)
+    pose0 = np.stack([ep.object_poses[0] for ep in realistic_pushes])
+    predicted = model.predict_rollout(pose0, realistic_pushes.stack("finger_poses"))
+    # the same simulation; predict_rollout renormalises the quaternions once more
+    np.testing.assert_allclose(predicted, oracle_rollouts(realistic_pushes), atol=1e-12, rtol=0)
+    with pytest.raises(ValueError, match="unknown reality"):
+        TruePhysics(reality="dreamy").fit(realistic_pushes)

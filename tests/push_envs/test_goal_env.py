@@ -364,3 +364,26 @@ def test_sb3_her_replay_buffer_learns_a_few_steps():
     assert batch.observations["desired_goal"].shape == (64, 4)
     assert set(np.unique(batch.rewards.numpy())) <= {0.0, -1.0}
     env.close()
+
+
+@pytest.mark.parametrize("env_id", GOAL_ENV_IDS)
+def test_the_finger_starts_low_and_clear_of_the_object(env_id):
+    from push_envs.geometry import signed_distance_lower_bound
+    from push_envs.poses import relative
+
+    env = gym.make(env_id)
+    base = env.unwrapped
+    for seed in range(6):
+        _, info = env.reset(seed=seed)
+        finger = info["finger_pose"]
+        assert finger[2] == pytest.approx(base.finger_height, abs=2e-3)  # held stiffly
+        assert not info["contact"]
+        local = relative(info["object_pose_true"], finger)[:3]
+        gap = signed_distance_lower_bound(base.push_env.obj.parts, local[None])[0]
+        assert gap > base.push_env.finger_geometry.tip_radius
+    env.close()
+    # None keeps the cone push's own start height
+    env = gym.make(env_id, finger_height=None)
+    _, info = env.reset(seed=0)
+    assert info["finger_pose"][2] == pytest.approx(env.unwrapped.push_env.push.start[2], abs=2e-3)
+    env.close()

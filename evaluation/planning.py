@@ -1,0 +1,517 @@
+"""The closed-loop planning benchmark: which model lets a planner push an object to a goal.
+
+``python -m evaluation plan --object box --reality realistic --models PyBullet KDEF-GAq
+LWPR-G Stationary oracle --preset quick`` fits each model on the same training pushes (the
+P1 pushes of that object, collected as :mod:`evaluation.seeds` does), then lets a planner
+(:class:`forward_models.planning.MPPI` by default) plan with it in the push-to-goal env
+``push_envs/Push<Object>Goal-v0`` of that world, over the same seeded goals for every
+model. ``oracle`` plans with the world's own physics (:class:`evaluation.oracle.TruePhysics`):
+the ceiling; ``Stationary`` (the object never moves) is the floor.
+
+An episode ends at success (the true object pose within the env's 2 cm and 15 degrees of
+the goal: ``info["is_success"]``), when the env ends it, or after ``max_steps`` control
+steps; its result is the success, the number of steps, the final position and yaw errors
+of the true pose and the planner's wall time per control step. It writes
+``out/plan/<preset>/<object>_<reality>_seed<k>/``:
+
+- ``data.h5``: the training pushes;
+- ``episodes/<model>__<i>__<key>.json`` and ``.npz`` (the actions and true object poses):
+  one episode, written as soon as it ends; ``<key>`` hashes everything that produced it
+  (the model's resolved hyperparameters, the planner's settings, the sizes, the world, the
+  seeds), so a rerun skips what is done and a changed setting recomputes only its cells;
+- ``plan.md`` / ``plan.csv``: per model the success rate with a 95% Wilson interval, the
+  mean final errors with standard errors, and the planning time per control step;
+- ``plan_pictures.png``: the first episode of each model, a strip of frames over the push
+  with the goal drawn as a ghost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import json
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from push_envs import ENV_OF_OBJECT, GOAL_ENV_OF_OBJECT
+from push_envs.data import PushDataset, collect
+
+if TYPE_CHECKING:
+    from forward_models import ForwardModel
+    from forward_models.planning._receding import RecedingHorizonPlanner
+
+__all__ = ["PLAN_PRESETS", "EpisodeResult", "PlanPreset", "run_plan"]
+
+PLANNERS = ("mppi", "cem")
+DEFAULT_MODELS = ("Stationary", "KDEF-GAq", "LWPR-G", "PyBullet", "oracle")
+
+
+@dataclass(frozen=True)
+class PlanPreset:
+    """Sizes and planner settings of a benchmark run.
+
+    Attributes:
+        n_train: training pushes (``None``: the paper's P1 size of the object).
+        episodes: seeded goals per model.
+        max_steps: control steps per episode at most (the env truncates at 150).
+        planner: keyword arguments of the planner (horizon, candidates, iterations,
+            ``replan_every``); what is not given keeps the planner's default.
+        experiments_preset: the :data:`evaluation.experiments.PRESETS` entry whose
+            ``model_params`` the models get (the physics grid, LWPR's epochs).
+    """
+
+    n_train: int | None
+    episodes: int
+    max_steps: int = 150
+    planner: dict[str, Any] = field(default_factory=dict)
+    experiments_preset: str = "quick"
+
+
+PLAN_PRESETS: dict[str, PlanPreset] = {
+    "tiny": PlanPreset(
+        6,
+        1,
+        max_steps=4,
+        planner={"horizon": 4, "n_candidates": 8, "n_iterations": 1},
+        experiments_preset="tiny",
+    ),
+    # replanning every 3 steps: the physics models cost ~1 s per optimisation on 2 cores
+    "quick": PlanPreset(100, 10, planner={"replan_every": 3}),
+    "paper": PlanPreset(None, 50, experiments_preset="paper"),
+}
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """One planned episode.
+
+    Attributes:
+        model: the planner's model label.
+        episode: index of the seeded goal.
+        success: the true object pose came within the env's thresholds of the goal.
+        steps: control steps taken.
+        position_error: final distance of the true object position to the goal (m).
+        yaw_error: final absolute yaw error of the true pose (rad).
+        seconds_per_step: the planner's wall time per control step (s).
+        unsupported_fraction: of the candidate rollouts' predicted steps, the fraction the
+            model could not support (it kept the object still there).
+    """
+
+    model: str
+    episode: int
+    success: bool
+    steps: int
+    position_error: float
+    yaw_error: float
+    seconds_per_step: float
+    unsupported_fraction: float = 0.0
+
+
+def _episode_seed(seed: int, episode: int) -> int:
+    """The env seed of goal ``episode`` of run ``seed`` (the same for every model)."""
+    return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
+
+
+def _model_params(label: str, preset: PlanPreset) -> tuple[str, dict[str, Any]]:
+    """The registered name and hyperparameters of ``label`` in ``preset``."""
+    from evaluation.experiments import PRESETS, _settings
+
+    return _settings(label, PRESETS[preset.experiments_preset])
+
+
+def _resolved(label: str, preset: PlanPreset, reality: str) -> dict[str, Any]:
+    """What defines the model ``label``: part of an episode's key (JSON-ready)."""
+    if label == "oracle":
+        return {"name": "oracle", "reality": reality}
+    import forward_models
+
+    name, params = _model_params(label, preset)
+    resolved = forward_models.registry.resolved_params(name, **params)
+    resolved.pop("workers", None)  # processes: no part of the result
+    return json.loads(json.dumps({"name": name, **resolved}, default=repr))
+
+
+def _fit(label: str, preset: PlanPreset, train: PushDataset, reality: str, workers: int) -> Any:
+    """The fitted model ``label`` (``"oracle"``: the world's own physics)."""
+    if label == "oracle":
+        from evaluation.oracle import TruePhysics
+
+        return TruePhysics(reality=reality).fit(train)
+    import forward_models
+
+    name, params = _model_params(label, preset)
+    model = forward_models.make(name, **params)
+    if "workers" in model.get_params() and "workers" not in params:
+        model.set_params(workers=workers)
+    return model.fit(train)
+
+
+def _planner(
+    kind: str, model: ForwardModel, preset: PlanPreset, seed: int
+) -> RecedingHorizonPlanner:
+    from forward_models.planning import CEM, MPPI
+
+    planner_cls = {"mppi": MPPI, "cem": CEM}[kind]
+    return planner_cls(model, seed=seed, **preset.planner)
+
+
+def _run_episode(
+    env: Any,
+    planner: RecedingHorizonPlanner,
+    label: str,
+    episode: int,
+    env_seed: int,
+    max_steps: int,
+) -> tuple[EpisodeResult, dict[str, NDArray[np.float64]]]:
+    """Plan one episode in ``env``; its result and its trajectory (actions, true poses)."""
+    obs, info = env.reset(seed=env_seed)
+    planner.reset(seed=env_seed)
+    actions, poses = [], [info["object_pose_true"]]
+    seconds = 0.0
+    rollouts0, unsupported0 = planner.stats.rollouts, planner.stats.unsupported_steps
+    success = bool(info["is_success"])
+    for _ in range(max_steps):
+        if success:
+            break
+        t0 = time.perf_counter()
+        action = planner.act(obs)
+        seconds += time.perf_counter() - t0
+        obs, _, terminated, truncated, info = env.step(action)
+        actions.append(action)
+        poses.append(info["object_pose_true"])
+        success = bool(info["is_success"])
+        if terminated or truncated:
+            break
+    steps = len(actions)
+    predicted = (planner.stats.rollouts - rollouts0) * planner.horizon
+    unsupported = planner.stats.unsupported_steps - unsupported0
+    result = EpisodeResult(
+        model=label,
+        episode=episode,
+        success=success,
+        steps=steps,
+        position_error=float(info["position_error"]),
+        yaw_error=float(info["yaw_error"]),
+        seconds_per_step=seconds / max(steps, 1),
+        unsupported_fraction=float(unsupported / predicted) if predicted else 0.0,
+    )
+    trajectory = {
+        "actions": np.asarray(actions, dtype=np.float64).reshape(-1, 3),
+        "object_poses_true": np.asarray(poses, dtype=np.float64),
+        "goal": np.asarray(env.unwrapped.goal_pose, dtype=np.float64),
+    }
+    return result, trajectory
+
+
+def _read_episode(path: Path) -> tuple[EpisodeResult, str]:
+    try:
+        data = json.loads(path.read_text())
+        return EpisodeResult(**data["result"]), str(data["key"])
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ValueError(
+            f"{path} is not a readable episode result ({err}); delete it to recompute it"
+        ) from err
+
+
+def _write_json(path: Path, payload: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(payload, indent=1))
+    tmp.replace(path)  # atomic: an interrupted run leaves no half-written result
+
+
+def run_plan(
+    obj: str = "box",
+    reality: str = "realistic",
+    models: Sequence[str] = DEFAULT_MODELS,
+    *,
+    preset: str | PlanPreset = "quick",
+    planner: str = "mppi",
+    episodes: int | None = None,
+    seed: int = 0,
+    out: str | Path = "results",
+    workers: int = 2,
+    pictures: bool = True,
+    log: Callable[[str], object] = print,
+) -> dict[str, list[EpisodeResult]]:
+    """Plan with each model towards the same seeded goals; returns ``{model: results}``.
+
+    Args:
+        obj: a library object name (its goal env is ``push_envs/Push<Object>Goal-v0``).
+        reality: ``"ideal"`` or ``"realistic"``.
+        models: registered predictor names, :data:`evaluation.experiments.VARIANTS`
+            labels, or ``"oracle"`` (the world's own physics).
+        preset: a :data:`PLAN_PRESETS` name or a :class:`PlanPreset`.
+        planner: ``"mppi"`` or ``"cem"``.
+        episodes: goals per model (default: the preset's).
+        seed: seed of the training pushes and of the goals.
+        out: results folder (the run writes below ``out/plan/``).
+        workers: processes for collection and the physics grid search.
+        pictures: render the picture strip.
+        log: where progress lines go.
+    """
+    import gymnasium as gym
+    from tqdm import tqdm
+
+    import forward_models
+    from evaluation.experiments import VARIANTS
+    from push_envs import objects
+
+    if obj not in ENV_OF_OBJECT:
+        raise ValueError(f"unknown object {obj!r}; valid: {list(ENV_OF_OBJECT)}")
+    objects.get(obj)
+    if reality not in ("ideal", "realistic"):
+        raise ValueError(f"unknown reality {reality!r}; valid: ['ideal', 'realistic']")
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r}; valid: {list(PLANNERS)}")
+    if isinstance(preset, str):
+        if preset not in PLAN_PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; valid: {list(PLAN_PRESETS)}")
+        name, settings = preset, PLAN_PRESETS[preset]
+    else:
+        name, settings = "custom", preset
+    known = {*forward_models.available(), *VARIANTS, "oracle"}
+    unknown = [m for m in models if m not in known]
+    if unknown:
+        raise ValueError(f"unknown models {unknown}; valid: {sorted(known)}")
+    n_episodes = settings.episodes if episodes is None else int(episodes)
+    if n_episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {n_episodes}")
+    from evaluation.seeds import P1_SIZES
+
+    n_train = settings.n_train or P1_SIZES.get(obj, (400, 50))[0]
+    root = Path(out) / "plan" / name / f"{obj}_{reality}_seed{seed}"
+    folder = root / "episodes"
+    folder.mkdir(parents=True, exist_ok=True)
+    train = collect(
+        ENV_OF_OBJECT[obj],
+        n_train,
+        seed=seed,
+        path=root / "data.h5",
+        workers=workers,
+        progress=False,
+        reality=reality,
+    )
+    results: dict[str, list[EpisodeResult]] = {}
+    trajectories: dict[str, dict[str, NDArray[np.float64]]] = {}
+    env = gym.make(GOAL_ENV_OF_OBJECT[obj], reality=reality)
+    try:
+        for label in models:
+            produced_by = {
+                "model": _resolved(label, settings, reality),
+                "planner": planner,
+                "planner_settings": settings.planner,
+                "max_steps": settings.max_steps,
+                "object": obj,
+                "reality": reality,
+                "n_train": n_train,
+                "seed": seed,
+            }
+            key = hashlib.sha256(
+                json.dumps(produced_by, sort_keys=True, default=repr).encode()
+            ).hexdigest()[:12]
+            rows: list[EpisodeResult] = []
+            planner_obj = None
+            bar = tqdm(range(n_episodes), desc=f"plan {label}", leave=False, disable=None)
+            for i in bar:
+                stem = folder / f"{label}__{i}__{key}"
+                path = stem.with_suffix(".json")
+                if path.exists() and stem.with_suffix(".npz").exists():
+                    row, stored = _read_episode(path)
+                    if stored == key:
+                        rows.append(row)
+                        continue
+                if planner_obj is None:
+                    t0 = time.perf_counter()
+                    with warnings.catch_warnings():
+                        # counted per candidate instead (unsupported_fraction)
+                        warnings.simplefilter("ignore", RuntimeWarning)
+                        model = _fit(label, settings, train, reality, workers)
+                    log(
+                        f"  {label}: fitted on {n_train} pushes in {time.perf_counter() - t0:.1f} s"
+                    )
+                    planner_obj = _planner(planner, model, settings, seed)
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", RuntimeWarning)
+                    row, trajectory = _run_episode(
+                        env, planner_obj, label, i, _episode_seed(seed, i), settings.max_steps
+                    )
+                np.savez(
+                    stem.with_suffix(".npz"),
+                    actions=trajectory["actions"],
+                    object_poses_true=trajectory["object_poses_true"],
+                    goal=trajectory["goal"],
+                )
+                _write_json(path, {"key": key, "produced_by": produced_by, "result": asdict(row)})
+                rows.append(row)
+                log(
+                    f"  {label} episode {i}: {'success' if row.success else 'failure'} in "
+                    f"{row.steps} steps, final error {1e3 * row.position_error:.0f} mm / "
+                    f"{np.rad2deg(row.yaw_error):.0f} deg, {1e3 * row.seconds_per_step:.0f} ms/step"
+                )
+            results[label] = rows
+            first = folder / f"{label}__0__{key}.npz"
+            with np.load(first, allow_pickle=False) as data:
+                trajectories[label] = {k: data[k] for k in data.files}
+    finally:
+        env.close()
+    _write_tables(results, root, f"Planning: {obj}, {reality}, {planner.upper()}, {name}")
+    if pictures:
+        _pictures(trajectories, obj, reality, _episode_seed(seed, 0), root / "plan_pictures.png")
+    return results
+
+
+def wilson_interval(successes: int, n: int) -> tuple[float, float]:
+    """The 95% Wilson score interval of a success rate ``successes / n``."""
+    from scipy.stats import binomtest
+
+    ci = binomtest(successes, n).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _mean_se(values: Sequence[float]) -> tuple[float, float]:
+    v = np.asarray(values, dtype=np.float64)
+    return float(v.mean()), float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0
+
+
+def _write_tables(results: dict[str, list[EpisodeResult]], root: Path, title: str) -> None:
+    header = [
+        "model",
+        "episodes",
+        "success",
+        "success_low",
+        "success_high",
+        "position_error_mm",
+        "position_error_se_mm",
+        "yaw_error_deg",
+        "yaw_error_se_deg",
+        "ms_per_step",
+        "unsupported_percent",
+    ]
+    lines = [
+        f"{title}: success rate (95% Wilson interval), final errors of the true pose "
+        "(mean ± standard error over episodes), planning wall time per control step",
+        "",
+        "| model | episodes | success | final position error | final yaw error | "
+        "planning per step | unsupported |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    table = []
+    for label, rows in results.items():
+        n = len(rows)
+        k = sum(r.success for r in rows)
+        low, high = wilson_interval(k, n)
+        pos, pos_se = _mean_se([1e3 * r.position_error for r in rows])
+        yaw, yaw_se = _mean_se([np.rad2deg(r.yaw_error) for r in rows])
+        total_steps = max(sum(r.steps for r in rows), 1)
+        ms = 1e3 * sum(r.seconds_per_step * r.steps for r in rows) / total_steps
+        unsupported = 100 * float(np.mean([r.unsupported_fraction for r in rows]))
+        table.append([label, n, k / n, low, high, pos, pos_se, yaw, yaw_se, ms, unsupported])
+        lines.append(
+            f"| {label} | {n} | {100 * k / n:.0f}% [{100 * low:.0f}, {100 * high:.0f}] | "
+            f"{pos:.0f} ± {pos_se:.0f} mm | {yaw:.1f} ± {yaw_se:.1f}° | {ms:.0f} ms | "
+            f"{unsupported:.1f}% |"
+        )
+    (root / "plan.md").write_text("\n".join(lines) + "\n")
+    with open(root / "plan.csv", "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(table)
+
+
+def _pictures(
+    trajectories: dict[str, dict[str, NDArray[np.float64]]],
+    obj: str,
+    reality: str,
+    env_seed: int,
+    path: Path,
+    n_frames: int = 5,
+) -> None:
+    """A strip of rendered frames of each model's first episode, the goal as a ghost."""
+    import gymnasium as gym
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels = list(trajectories)
+    fig, axes = plt.subplots(
+        len(labels), n_frames, figsize=(2.4 * n_frames, 2.1 * len(labels)), squeeze=False
+    )
+    env = gym.make(GOAL_ENV_OF_OBJECT[obj], reality=reality, render_mode="rgb_array")
+    try:
+        for row, label in enumerate(labels):
+            actions = trajectories[label]["actions"]
+            frames = np.unique(np.linspace(0, len(actions), n_frames).round().astype(int))
+            env.reset(seed=env_seed)  # the same episode, bitwise: the env is seeded
+            images = {0: env.render()}
+            for t, action in enumerate(actions, start=1):
+                env.step(action)
+                if t in frames:
+                    images[t] = env.render()
+            for col in range(n_frames):
+                ax = axes[row, col]
+                ax.set_axis_off()
+                if col < len(frames):
+                    ax.imshow(images[int(frames[col])])
+                    ax.set_title(f"step {frames[col]}", fontsize=8)
+            axes[row, 0].text(
+                -0.05, 0.5, label, transform=axes[row, 0].transAxes, ha="right", va="center"
+            )
+    finally:
+        env.close()
+    fig.suptitle(f"Planning, {obj}, {reality}: the object pushed, the goal as a ghost")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    """The ``plan`` subcommand of ``python -m evaluation``."""
+    cmd = sub.add_parser("plan", help="the closed-loop planning benchmark (push to a goal)")
+    cmd.add_argument("--object", default="box", choices=list(ENV_OF_OBJECT))
+    cmd.add_argument("--reality", default="realistic", choices=["ideal", "realistic"])
+    cmd.add_argument(
+        "--models",
+        nargs="+",
+        default=list(DEFAULT_MODELS),
+        help="planning models: registered predictors, or oracle (the world's own physics)",
+    )
+    cmd.add_argument(
+        "--preset",
+        default="quick",
+        choices=list(PLAN_PRESETS),
+        help="sizes and planner settings: tiny (a smoke test), quick (100 training pushes, "
+        "10 goals, replanning every 3 steps), paper (the P1 size, 50 goals); default: quick",
+    )
+    cmd.add_argument("--planner", default="mppi", choices=list(PLANNERS))
+    cmd.add_argument("--episodes", type=int, help="goals per model (default: the preset's)")
+    cmd.add_argument("--seed", type=int, default=0, help="seed of the training pushes and goals")
+    cmd.add_argument("--out", default="results", help="results folder (default: results)")
+    cmd.add_argument("--workers", type=int, default=2, help="processes (collection, tuning)")
+    cmd.add_argument("--no-pictures", action="store_true", help="skip the picture strip")
+
+
+def main(args: argparse.Namespace) -> None:
+    """Run the ``plan`` subcommand and print its table."""
+    run_plan(
+        args.object,
+        args.reality,
+        args.models,
+        preset=args.preset,
+        planner=args.planner,
+        episodes=args.episodes,
+        seed=args.seed,
+        out=args.out,
+        workers=args.workers,
+        pictures=not args.no_pictures,
+    )
+    root = Path(args.out) / "plan" / args.preset / f"{args.object}_{args.reality}_seed{args.seed}"
+    print((root / "plan.md").read_text())
