@@ -223,7 +223,9 @@ def _read_episode(path: Path) -> tuple[EpisodeResult, str]:
 
 def _write_json(path: Path, payload: dict[str, Any]) -> None:
     tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps(payload, indent=1))
+    tmp.write_text(
+        json.dumps(payload, indent=1, default=repr)
+    )  # a planner setting may be an object
     tmp.replace(path)  # atomic: an interrupted run leaves no half-written result
 
 
