@@ -4,6 +4,11 @@ Times ``act`` of MPPI and CEM (default settings: horizon 15, 64 candidates) in a
 loop with a box, for :class:`~forward_models.Stationary` (the model costs nothing: this
 is the planner's own overhead) and a toy model whose touched object follows the finger
 (the base class's contact gating and multi-step rollout, a cheap ``_step``).
+
+``bench --models KDEF-GAq PyBullet`` also fits those predictors on ``--pushes`` realistic
+box pushes and times MPPI with each in the goal env ``push_envs/PushBoxGoal-v0`` (the
+first ``--steps`` control steps of seeded episodes, replanning every step and every
+third). Set ``NUMBA_NUM_THREADS=1`` to time one core.
 """
 
 from __future__ import annotations
@@ -87,15 +92,65 @@ def bench_planning(steps: int = 40) -> dict[str, float]:
     return figures
 
 
+def bench_models(
+    names: list[str], pushes: int = 40, steps: int = 30, episodes: int = 2
+) -> dict[str, float]:
+    """Print and return MPPI's milliseconds per control step with fitted predictors."""
+    import warnings
+
+    import gymnasium as gym
+
+    from forward_models.registry import make
+    from push_envs.data import collect
+
+    train = collect("PushBox-v0", pushes, seed=0, progress=False, reality="realistic")
+    env = gym.make("push_envs/PushBoxGoal-v0", reality="realistic")
+    figures: dict[str, float] = {}
+    warnings.simplefilter("ignore", RuntimeWarning)  # kept-still steps: counted by the cost
+    for name in names:
+        model = make(name)
+        if "workers" in model.get_params():
+            model.set_params(workers=1)
+        model.fit(train)
+        for replan_every in (1, 3):
+            planner = MPPI(model, seed=0, replan_every=replan_every)
+            seconds, taken = 0.0, 0
+            for episode in range(episodes):
+                obs, _ = env.reset(seed=episode)
+                planner.reset(seed=episode)
+                for _ in range(steps):
+                    t0 = time.perf_counter()
+                    action = planner.act(obs)
+                    seconds += time.perf_counter() - t0
+                    taken += 1
+                    obs, *_ = env.step(action)
+            ms = 1e3 * seconds / taken
+            key = f"MPPI/{name}/replan{replan_every}"
+            figures[key] = ms
+            print(
+                f"{key:28s} {ms:7.1f} ms per control step ({1e3 / ms:5.1f} steps/s; "
+                f"{planner.n_iterations} iterations of {planner.n_candidates} x "
+                f"{planner.horizon} steps per optimisation)"
+            )
+    env.close()
+    return figures
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     parser = argparse.ArgumentParser(prog="python -m forward_models.planning")
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="milliseconds per control step of MPPI and CEM")
     bench.add_argument("--steps", type=int, default=40, help="control steps timed per planner")
+    bench.add_argument(
+        "--models", nargs="*", default=[], help="predictors to fit and time in the goal env"
+    )
+    bench.add_argument("--pushes", type=int, default=40, help="training pushes for --models")
     args = parser.parse_args(argv)
     if args.command == "bench":
         bench_planning(args.steps)
+        if args.models:
+            bench_models(args.models, args.pushes)
     return 0
 
 

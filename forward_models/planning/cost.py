@@ -113,6 +113,12 @@ def planar_yaw(
     return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
 
 
+SUCCESS_DISTANCE = 0.02
+"""The goal envs' success tolerance on the position (m), ``PushGoalEnv.DISTANCE_THRESHOLD``."""
+SUCCESS_YAW = float(np.deg2rad(15.0))
+"""The goal envs' success tolerance on the yaw (rad), ``PushGoalEnv.YAW_THRESHOLD``."""
+
+
 @dataclass(frozen=True)
 class PushGoalCost:
     """Push the object to a planar goal pose; every term in metres of goal error.
@@ -123,8 +129,9 @@ class PushGoalCost:
     Attributes:
         position_weight: per metre of the final predicted distance of the object's
             position to the goal: the unit every other weight is relative to.
-        yaw_length: metres per radian of the final yaw error (wrapped to ``[-pi, pi]``),
-            as ``PushGoalEnv.YAW_LENGTH``: 45 degrees weigh as 4 cm.
+        yaw_length: metres per radian of the final yaw error (wrapped to ``[-pi, pi]``):
+            the goal envs' success tolerances in ratio (2 cm per 15 degrees), so each
+            error counts in units of what success allows; 45 degrees weigh as 6 cm.
         running_weight: times the mean goal distance (position and yaw) over the predicted
             steps: prefers plans that make progress early (and so are robust to being cut
             short by replanning).
@@ -151,7 +158,7 @@ class PushGoalCost:
     """
 
     position_weight: float = 1.0
-    yaw_length: float = 0.05
+    yaw_length: float = SUCCESS_DISTANCE / SUCCESS_YAW
     running_weight: float = 0.2
     action_weight: float = 1.0
     contact_weight: float = 0.2

@@ -387,3 +387,11 @@ def test_the_finger_starts_low_and_clear_of_the_object(env_id):
     _, info = env.reset(seed=0)
     assert info["finger_pose"][2] == pytest.approx(env.unwrapped.push_env.push.start[2], abs=2e-3)
     env.close()
+
+
+def test_the_planning_cost_weighs_yaw_by_the_success_tolerances():
+    from forward_models.planning.cost import SUCCESS_DISTANCE, SUCCESS_YAW, PushGoalCost
+
+    assert SUCCESS_DISTANCE == PushGoalEnv.DISTANCE_THRESHOLD
+    assert SUCCESS_YAW == pytest.approx(PushGoalEnv.YAW_THRESHOLD, abs=1e-15)
+    assert PushGoalCost().yaw_length == pytest.approx(0.02 / np.deg2rad(15))
