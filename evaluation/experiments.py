@@ -58,7 +58,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation.metrics import normalised_error
-from evaluation.results import ResultRow, read_score, write_score, write_table
+from evaluation.results import (
+    ResultRow,
+    kept_still_fraction,
+    read_score,
+    write_score,
+    write_table,
+)
 from push_envs.data import PushDataset, collect
 
 if TYPE_CHECKING:
@@ -371,6 +377,7 @@ def _evaluate(
         t0 = time.perf_counter()
         names: tuple[str, ...] = ()
         tuned = None
+        still = 0.0
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", RuntimeWarning)
             if label == "oracle":
@@ -378,7 +385,10 @@ def _evaluate(
             else:
                 model, name = _build(label, preset, workers, len(train.objects))
                 model.fit(train)
-                pred = model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
+                pred, info = model.predict_rollout(
+                    pose0, finger, obj=test.obj, random_state=0, return_info=True
+                )
+                still = kept_still_fraction(info, pred)
                 tuned = _tuned_parameters(model)
                 names = (_settings(label, preset)[0], name)
         texts = [_relabel(str(w.message), label, names) for w in caught]
@@ -388,6 +398,7 @@ def _evaluate(
             label,
             result,
             seconds=time.perf_counter() - t0,
+            kept_still_fraction=still,
             warnings=texts,
             tuned_parameters=tuned,
         )
@@ -507,6 +518,24 @@ def run(
         _plot(exp, exp_rows, root)
         if pictures:
             _pictures(exp, test, rollouts, root)
-    write_table(rows, root)
+    # the table shows every result of these settings on disk, also of experiments not run now
+    by_experiment = {name: [r for r in rows if r.experiment == name] for name in experiments}
+    for name in EXPERIMENTS:
+        if name not in by_experiment:
+            by_experiment[name] = _stored_rows(EXPERIMENTS[name], spec, seed, root / "scores")
+    write_table([r for name in EXPERIMENTS for r in by_experiment[name]], root)
     log(f"results in {root}/ (table.md, table.csv, P*.png)")
+    return rows
+
+
+def _stored_rows(exp: Experiment, preset: Preset, seed: int, scores: Path) -> list[ResultRow]:
+    """The finished rows of ``exp`` under these settings that are on disk (none: ``[]``)."""
+    rows = []
+    for label in (*preset.models, "oracle"):
+        key, _ = _key(exp, preset, seed, label)
+        path = scores / f"{exp.name}__{label}__{key}.json"
+        if path.exists():
+            row, stored_key = read_score(path)
+            if stored_key == key:
+                rows.append(row)
     return rows

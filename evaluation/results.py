@@ -15,9 +15,20 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
-from evaluation.metrics import ErrorResult
+import numpy as np
+from numpy.typing import NDArray
 
-__all__ = ["TABLE_COLUMNS", "ResultRow", "read_score", "write_score", "write_table"]
+from evaluation.metrics import ErrorResult
+from forward_models.base import RolloutInfo
+
+__all__ = [
+    "TABLE_COLUMNS",
+    "ResultRow",
+    "kept_still_fraction",
+    "read_score",
+    "write_score",
+    "write_table",
+]
 
 TABLE_COLUMNS = (
     "experiment",
@@ -30,10 +41,14 @@ TABLE_COLUMNS = (
     "table_penetration_fraction",
     "finger_penetration_fraction",
     "finger_inside_fraction",
+    "kept_still_fraction",
     "n_pushes",
     "seconds",
 )
 """The columns of ``table.csv``, in order (every :class:`ResultRow` field but the last two)."""
+
+_OPTIONAL = {"kept_still_fraction": float("nan")}
+"""Fields a score file written before they existed may lack, and what they read as."""
 
 
 @dataclass(frozen=True)
@@ -54,6 +69,9 @@ class ResultRow:
         finger_penetration_fraction: the same for the finger alone.
         finger_inside_fraction: fraction of those steps in which the finger is inside the
             predicted object at all (over the metric's 0.5 mm tolerance).
+        kept_still_fraction: fraction of all predicted steps at which the predictor had no
+            support and kept the object still
+            (:attr:`forward_models.RolloutInfo.unsupported_steps`; NaN: not recorded).
         n_pushes: number of test pushes scored.
         seconds: wall-clock time of fitting and predicting (or simulating), seconds.
         warnings: the distinct warning texts raised meanwhile, sorted.
@@ -72,6 +90,7 @@ class ResultRow:
     table_penetration_fraction: float
     finger_penetration_fraction: float
     finger_inside_fraction: float
+    kept_still_fraction: float
     n_pushes: int
     seconds: float
     warnings: tuple[str, ...] = ()
@@ -85,6 +104,7 @@ class ResultRow:
         result: ErrorResult,
         *,
         seconds: float,
+        kept_still_fraction: float = float("nan"),
         warnings: Sequence[str] = (),
         tuned_parameters: Mapping[str, Any] | None = None,
     ) -> ResultRow:
@@ -100,6 +120,7 @@ class ResultRow:
             table_penetration_fraction=float(result.table_penetration_fraction),
             finger_penetration_fraction=float(result.finger_penetration_fraction),
             finger_inside_fraction=float(result.finger_inside_fraction),
+            kept_still_fraction=float(kept_still_fraction),
             n_pushes=int(result.n_pushes),
             seconds=float(seconds),
             warnings=tuple(sorted(set(warnings))),
@@ -121,7 +142,7 @@ class ResultRow:
         Raises:
             ValueError: if a field is missing or has a value of the wrong kind.
         """
-        missing = [f.name for f in fields(cls) if f.name not in data]
+        missing = [f.name for f in fields(cls) if f.name not in data and f.name not in _OPTIONAL]
         if missing:
             raise ValueError(f"missing fields {missing}")
         try:
@@ -142,6 +163,9 @@ class ResultRow:
                 table_penetration_fraction=float(data["table_penetration_fraction"]),
                 finger_penetration_fraction=float(data["finger_penetration_fraction"]),
                 finger_inside_fraction=float(data["finger_inside_fraction"]),
+                kept_still_fraction=float(
+                    data.get("kept_still_fraction", _OPTIONAL["kept_still_fraction"])
+                ),
                 n_pushes=int(data["n_pushes"]),
                 seconds=float(data["seconds"]),
                 warnings=tuple(warnings),
@@ -149,6 +173,12 @@ class ResultRow:
             )
         except (TypeError, ValueError) as err:
             raise ValueError(f"invalid field value: {err}") from err
+
+
+def kept_still_fraction(info: RolloutInfo, predicted: NDArray[np.float64]) -> float:
+    """Share of the predicted steps of ``predicted`` ``(B, T+1, 7)`` kept still (``info``)."""
+    steps = predicted.shape[0] * (predicted.shape[1] - 1)
+    return float(np.sum(info.unsupported_steps) / steps) if steps else 0.0
 
 
 def write_score(
@@ -193,13 +223,19 @@ def write_table(rows: Sequence[ResultRow], out: str | Path) -> None:
         writer.writerow(TABLE_COLUMNS)
         writer.writerows([getattr(r, c) for c in TABLE_COLUMNS] for r in rows)
     lines = [
-        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm | finger inside |",
-        "| --- | --- | --- | --- | --- | --- |",
+        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm | finger inside "
+        "| kept still |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
     ]
     for r in rows:
+        still = (
+            "-"
+            if r.kept_still_fraction != r.kept_still_fraction
+            else f"{100 * r.kept_still_fraction:.1f}%"
+        )
         lines.append(
             f"| {r.experiment} | {r.model} | {r.norm:.3f} ± {r.norm_se:.3f} | "
             f"{r.avg_mm:.1f} ± {r.avg_se_mm:.1f} | {100 * r.penetration_fraction:.1f}% | "
-            f"{100 * r.finger_inside_fraction:.1f}% |"
+            f"{100 * r.finger_inside_fraction:.1f}% | {still} |"
         )
     (out / "table.md").write_text("\n".join(lines) + "\n")

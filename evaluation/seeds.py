@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 
 from evaluation.metrics import normalised_error
-from evaluation.results import ResultRow, read_score, write_score
+from evaluation.results import ResultRow, kept_still_fraction, read_score, write_score
 from push_envs import ENV_OF_OBJECT, objects
 from push_envs.data import PushDataset, collect
 
@@ -98,6 +98,7 @@ def _score(
     pose0 = np.stack([ep.object_poses[0] for ep in test])
     finger = test.stack("finger_poses")
     t0 = time.perf_counter()
+    still = 0.0
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         if label == "oracle":
@@ -107,7 +108,10 @@ def _score(
             if "workers" in model.get_params():
                 model.set_params(workers=workers)
             model.fit(train)
-            predicted = model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
+            predicted, info = model.predict_rollout(
+                pose0, finger, obj=test.obj, random_state=0, return_info=True
+            )
+            still = kept_still_fraction(info, predicted)
     result = normalised_error(
         test.stack("object_poses_true"), predicted, obj=test.obj, finger_poses=finger
     )
@@ -116,6 +120,7 @@ def _score(
         label,
         result,
         seconds=time.perf_counter() - t0,
+        kept_still_fraction=still,
         warnings=[str(w.message) for w in caught],
     )
 
@@ -258,18 +263,19 @@ def _write_table(
     lines = [
         f"{title}: E_av^norm per collection seed, mean ± standard error over seeds",
         "",
-        f"| predictor | {head} | mean | finger inside | table > 3 mm |",
-        "| --- |" + " --- |" * (len(seeds) + 3),
+        f"| predictor | {head} | mean | finger inside | table > 3 mm | kept still |",
+        "| --- |" + " --- |" * (len(seeds) + 4),
     ]
     for label, by_seed in rows.items():
         norms = np.array([by_seed[s].norm for s in seeds])
         se = norms.std(ddof=1) / np.sqrt(len(norms)) if len(norms) > 1 else 0.0
         inside = np.mean([by_seed[s].finger_inside_fraction for s in seeds])
         table = np.mean([by_seed[s].table_penetration_fraction for s in seeds])
+        still = np.mean([by_seed[s].kept_still_fraction for s in seeds])  # NaN: not recorded
         cells = " | ".join(f"{v:.3f}" for v in norms)
         lines.append(
             f"| {label} | {cells} | {norms.mean():.3f} ± {se:.3f} | {100 * inside:.1f}% | "
-            f"{100 * table:.1f}% |"
+            f"{100 * table:.1f}% | {'-' if np.isnan(still) else f'{100 * still:.1f}%'} |"
         )
     (root / "table.md").write_text("\n".join(lines) + "\n")
 

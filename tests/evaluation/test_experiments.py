@@ -71,6 +71,16 @@ def test_a_rerun_reuses_every_result(tiny_run, monkeypatch):
     assert predictor["params"]["info"] == "G" and predictor["params"]["n_kernels"] == 24
 
 
+def test_running_one_experiment_keeps_the_others_in_the_table(tiny_run, monkeypatch):
+    root, rows, _ = tiny_run
+    monkeypatch.setattr(forward_models, "make", lambda *a, **k: pytest.fail("recomputed"))
+    p1 = experiments.run("tiny", experiments=("P1",), out=root.parent, pictures=False, log=quiet)
+    assert {r.experiment for r in p1} == {"P1"}
+    with open(root / "table.csv") as fh:
+        table = [(row["experiment"], row["model"]) for row in csv.DictReader(fh)]
+    assert table == [(r.experiment, r.model) for r in rows]  # P2's stored rows stay
+
+
 def test_a_different_custom_preset_or_seed_computes_its_own(tmp_path):
     first = experiments.run(SMALL, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
     bigger = experiments.Preset(3, 2, ("Stationary",))

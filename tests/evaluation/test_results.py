@@ -24,6 +24,7 @@ ROW = ResultRow(
     table_penetration_fraction=0.0900398406374502,
     finger_penetration_fraction=0.25816733067729086,
     finger_inside_fraction=0.4,
+    kept_still_fraction=0.02,
     n_pushes=10,
     seconds=0.511273325000019,
     warnings=("KDEF-GAq-mean: 3 predicted step(s) ...",),
@@ -66,6 +67,25 @@ def test_a_score_file_reads_back_the_row_and_its_key(tmp_path, row):
     assert set(data) == {f.name for f in dataclasses.fields(ResultRow)} | {"key", "produced_by"}
 
 
+def test_a_score_file_from_before_the_kept_still_column_reads_as_not_recorded(tmp_path):
+    path = tmp_path / "old.json"
+    old = {k: v for k, v in ROW.to_json().items() if k != "kept_still_fraction"}
+    path.write_text(json.dumps(old | {"key": "abc"}))
+    row, _ = read_score(path)
+    assert np.isnan(row.kept_still_fraction)
+    write_table([row], tmp_path)
+    assert "| - |" in (tmp_path / "table.md").read_text()
+
+
+def test_kept_still_fraction_is_the_share_of_predicted_steps():
+    from evaluation.results import kept_still_fraction
+    from forward_models import RolloutInfo
+
+    predicted = np.zeros((2, 11, 7))  # 2 rollouts of 10 predicted steps
+    info = RolloutInfo(unsupported_steps=np.array([3, 2]))
+    assert kept_still_fraction(info, predicted) == pytest.approx(5 / 20)
+
+
 @pytest.mark.parametrize(
     "text",
     [
@@ -94,8 +114,9 @@ def test_the_tables_keep_their_format(tmp_path):
     with open(tmp_path / "table.csv", newline="") as fh:
         assert fh.read() == expected.getvalue()
     assert (tmp_path / "table.md").read_text().splitlines() == [
-        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm | finger inside |",
-        "| --- | --- | --- | --- | --- | --- |",
-        "| P1 | KDEF-GAq-mean | 0.290 ± 0.065 | 28.8 ± 8.6 | 32.9% | 40.0% |",
-        "| P1 | PyBullet | 0.290 ± 0.065 | 28.8 ± 8.6 | 32.9% | 40.0% |",
+        "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm | finger inside "
+        "| kept still |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| P1 | KDEF-GAq-mean | 0.290 ± 0.065 | 28.8 ± 8.6 | 32.9% | 40.0% | 2.0% |",
+        "| P1 | PyBullet | 0.290 ± 0.065 | 28.8 ± 8.6 | 32.9% | 40.0% | 2.0% |",
     ]
