@@ -25,8 +25,9 @@ The experiments (:data:`EXPERIMENTS`; :data:`DEFAULT_EXPERIMENTS` runs them all)
 simulation:
 
 - ``P1``: action interpolation, the box, ``reality="realistic"``, front pushes;
-- ``P2``: action transfer, the L-flap, ideal, trained on pushes from its base side
-  (``push_side="back"``) and tested on the other side (the paper's Fig. 6);
+- ``P2``: action transfer, the polyflap (the paper's L, whose P2 is this object), ideal,
+  trained on pushes from its base side (``push_side="back"``) and tested on the other
+  side (the paper's Fig. 6); the library's wider ``lflap`` stays an object of its own;
 - ``P3``: shape transfer, trained on the polyflap and tested on the box (P3.A), ideal;
 - ``P3B``: shape transfer, trained on the box and the upright cylinder (half of the
   training pushes each) and tested on the double cylinder (the paper's P3.B), ideal.
@@ -36,7 +37,7 @@ simulation:
 
 Presets (:data:`PRESETS`) set the number of pushes, the predictors and their
 hyperparameters (``Preset.model_params``, per registered predictor: the physics grid,
-LWPR's epochs); ``quick`` takes about 80 s on two cores, ``paper`` has 400
+LWPR's epochs); ``quick`` takes about 90 s on two cores, ``paper`` has 400
 training and 50 test pushes per experiment. Predictors are :func:`forward_models.make` names or a :data:`VARIANTS`
 label (a registered predictor with other hyperparameters, such as ``KDEF-GAq-mean``,
 beyond the paper). The runner itself gives a predictor only ``workers`` (if it takes
@@ -107,9 +108,9 @@ EXPERIMENTS: dict[str, Experiment] = {
     ),
     "P2": Experiment(
         "P2",
-        "P2 action transfer: L-flap, base side -> other side",
-        "PushLFlap-v0",
-        "PushLFlap-v0",
+        "P2 action transfer: polyflap (L), base side -> other side",
+        "PushPolyflap-v0",
+        "PushPolyflap-v0",
         {"push_side": "back"},
         {"push_side": "front"},
     ),

@@ -14,7 +14,7 @@ steps; its result is the success, the number of steps, the final position and ya
 of the true pose and the planner's wall time per control step. It writes
 ``out/plan/<preset>/<object>_<reality>_seed<k>/``:
 
-- ``data.h5``: the training pushes;
+- ``data.h5``: the training pushes (``_any`` in the folder name: ``--train-side any``);
 - ``episodes/<model>__<i>__<key>.json`` and ``.npz`` (the actions and true object poses):
   one episode, written as soon as it ends; ``<key>`` hashes everything that produced it
   (the model's resolved hyperparameters, the planner's settings, the sizes, the world, the
@@ -238,6 +238,7 @@ def run_plan(
     planner: str = "mppi",
     episodes: int | None = None,
     seed: int = 0,
+    train_side: str = "front",
     out: str | Path = "results",
     workers: int = 2,
     pictures: bool = True,
@@ -254,6 +255,8 @@ def run_plan(
         planner: ``"mppi"`` or ``"cem"``.
         episodes: goals per model (default: the preset's).
         seed: seed of the training pushes and of the goals.
+        train_side: the side the training pushes come from: ``"front"`` (the P1 pushes)
+            or ``"any"`` (either side of the object, as the goals need).
         out: results folder (the run writes below ``out/plan/``).
         workers: processes for collection and the physics grid search.
         pictures: render the picture strip.
@@ -288,8 +291,10 @@ def run_plan(
         raise ValueError(f"episodes must be at least 1, got {n_episodes}")
     from evaluation.seeds import P1_SIZES
 
+    if train_side not in ("front", "any"):
+        raise ValueError(f"unknown train_side {train_side!r}; valid: ['front', 'any']")
     n_train = settings.n_train or P1_SIZES.get(obj, (400, 50))[0]
-    root = Path(out) / "plan" / name / f"{obj}_{reality}_seed{seed}"
+    root = Path(out) / "plan" / name / _folder(obj, reality, seed, train_side)
     folder = root / "episodes"
     folder.mkdir(parents=True, exist_ok=True)
     train = collect(
@@ -300,6 +305,7 @@ def run_plan(
         workers=workers,
         progress=False,
         reality=reality,
+        push_side=train_side,
     )
     results: dict[str, list[EpisodeResult]] = {}
     trajectories: dict[str, dict[str, NDArray[np.float64]]] = {}
@@ -315,6 +321,8 @@ def run_plan(
                 "reality": reality,
                 "n_train": n_train,
                 "seed": seed,
+                # the default (P1's front pushes) is left out: keys from before the option
+                **({} if train_side == "front" else {"train_side": train_side}),
             }
             key = hashlib.sha256(
                 json.dumps(produced_by, sort_keys=True, default=repr).encode()
@@ -368,6 +376,12 @@ def run_plan(
     if pictures:
         _pictures(trajectories, obj, reality, _episode_seed(seed, 0), root / "plan_pictures.png")
     return results
+
+
+def _folder(obj: str, reality: str, seed: int, train_side: str) -> str:
+    """The run's folder name below ``out/plan/<preset>/``."""
+    side = "" if train_side == "front" else f"_{train_side}"
+    return f"{obj}_{reality}{side}_seed{seed}"
 
 
 def wilson_interval(successes: int, n: int) -> tuple[float, float]:
@@ -496,6 +510,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     cmd.add_argument("--planner", default="mppi", choices=list(PLANNERS))
     cmd.add_argument("--episodes", type=int, help="goals per model (default: the preset's)")
     cmd.add_argument("--seed", type=int, default=0, help="seed of the training pushes and goals")
+    cmd.add_argument(
+        "--train-side",
+        default="front",
+        choices=["front", "any"],
+        help="side of the training pushes: front (the P1 pushes, default) or any",
+    )
     cmd.add_argument("--out", default="results", help="results folder (default: results)")
     cmd.add_argument("--workers", type=int, default=2, help="processes (collection, tuning)")
     cmd.add_argument("--no-pictures", action="store_true", help="skip the picture strip")
@@ -511,9 +531,11 @@ def main(args: argparse.Namespace) -> None:
         planner=args.planner,
         episodes=args.episodes,
         seed=args.seed,
+        train_side=args.train_side,
         out=args.out,
         workers=args.workers,
         pictures=not args.no_pictures,
     )
-    root = Path(args.out) / "plan" / args.preset / f"{args.object}_{args.reality}_seed{args.seed}"
+    folder = _folder(args.object, args.reality, args.seed, args.train_side)
+    root = Path(args.out) / "plan" / args.preset / folder
     print((root / "plan.md").read_text())

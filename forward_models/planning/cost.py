@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from forward_models.base import RolloutInfo
 from push_envs.geometry import closest_points
 from push_envs.objects import ObjectSpec
-from push_envs.poses import relative
+from push_envs.poses import compose, inverse, relative, to_matrix
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 
@@ -63,33 +63,6 @@ def wrap_angle(angle: NDArray[np.float64] | float) -> NDArray[np.float64]:
     return np.arctan2(np.sin(a), np.cos(a))
 
 
-def _quat_multiply(qa: NDArray[np.float64], qb: NDArray[np.float64]) -> NDArray[np.float64]:
-    x1, y1, z1, w1 = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
-    x2, y2, z2, w2 = qb[..., 0], qb[..., 1], qb[..., 2], qb[..., 3]
-    return np.stack(
-        [
-            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
-        ],
-        axis=-1,
-    )
-
-
-def _rotation_matrices(q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``(..., 3, 3)`` from unit quaternions ``(..., 4)``; numpy, no per-call scipy overhead."""
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-        ],
-        -2,
-    )
-
-
 def planar_yaw(
     poses: NDArray[np.float64], rest_orientation: NDArray[np.float64] | None = None
 ) -> NDArray[np.float64]:
@@ -107,8 +80,8 @@ def planar_yaw(
     """
     q = poses[..., 3:7]
     if rest_orientation is not None:
-        inv = np.asarray(rest_orientation, dtype=np.float64) * [-1.0, -1.0, -1.0, 1.0]
-        q = _quat_multiply(q, inv)
+        rest = np.concatenate([np.zeros(3), np.asarray(rest_orientation, dtype=np.float64)])
+        q = compose(poses, inverse(rest))[..., 3:7]
     x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
     return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
 
@@ -246,7 +219,7 @@ class PushGoalCost:
         gap = np.linalg.norm(to_goal, axis=1)
         u = to_goal / np.maximum(gap, 1e-9)[:, None]
         # footprint extent opposite u: max over vertices of (R v)_xy . (-u) = v . (R_xy^T (-u))
-        planar_rot = _rotation_matrices(final_obj[:, 3:7])[:, :2, :]  # (N, 2, 3)
+        planar_rot = to_matrix(final_obj)[:, :2, :3]  # (N, 2, 3)
         extent = np.max(np.einsum("nij,ni->nj", planar_rot, -u) @ vertices_t, axis=1)
         prepush = final_obj[:, :2] - u * (extent + self.tip_radius)[:, None]
         fade = np.minimum(gap / self.prepush_fade, 1.0)
@@ -261,7 +234,9 @@ class PushGoalCost:
             row = np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)
             depth = -(row @ vertices_t + poses[..., 2:3])  # (N, H+1, V)
         else:
-            world = _rotation_matrices(q) @ vertices_t + poses[..., :3, None]  # (N, H+1, 3, V)
+            world = (
+                to_matrix(poses)[..., :3, :3] @ vertices_t + poses[..., :3, None]
+            )  # (N, H+1, 3, V)
             depth = terrain.height(np.moveaxis(world[..., :2, :], -2, -1)) - world[..., 2, :]
         worst = depth.reshape(len(poses), -1).max(axis=1)
         terms["penetration"] = self.penetration_weight * np.maximum(

@@ -61,6 +61,7 @@ def test_wilson_interval_matches_the_textbook_formula():
         ({"preset": "huge"}, "unknown preset 'huge'; valid: "),
         ({"models": ["KDEF-XYZ"]}, r"unknown models \['KDEF-XYZ'\]"),
         ({"episodes": 0}, "episodes must be at least 1"),
+        ({"train_side": "left"}, r"unknown train_side 'left'; valid: \['front', 'any'\]"),
     ],
 )
 def test_bad_input_names_the_problem(kwargs, message, tmp_path):
