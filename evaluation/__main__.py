@@ -54,20 +54,28 @@ def main(argv: list[str] | None = None) -> int:
     seeds.add_parser(sub)
     planning.add_parser(sub)
     args = parser.parse_args(argv)
-    if args.command == "seeds":
-        seeds.main(args)
-        return 0
-    if args.command == "plan":
-        planning.main(args)
-        return 0
-    run(
-        args.preset,
-        experiments=tuple(args.experiments),
-        out=args.out,
-        seed=args.seed,
-        workers=args.workers,
-        pictures=not args.no_pictures,
-    )
+    try:
+        if args.command == "seeds":
+            seeds.main(args)
+        elif args.command == "plan":
+            planning.main(args)
+        else:
+            run(
+                args.preset,
+                experiments=tuple(args.experiments),
+                out=args.out,
+                seed=args.seed,
+                workers=args.workers,
+                pictures=not args.no_pictures,
+            )
+    except KeyboardInterrupt:
+        # every finished job is on disk already: say so instead of a traceback
+        print(
+            f"\ninterrupted: finished results are saved in {args.out}/; run the same "
+            "command again to resume",
+            file=sys.stderr,
+        )
+        return 130
     return 0
 
 

@@ -49,6 +49,7 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+import traceback
 import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
@@ -286,7 +287,8 @@ def _datasets(
 
     def get(env_id: str, n: int, s: int, kwargs: dict[str, Any], tag: str) -> PushDataset:
         path = root / f"{exp.name}_{tag}.h5"
-        return collect(env_id, n, seed=s, path=path, workers=workers, progress=False, **kwargs)
+        # a progress bar on a terminal, none in logs
+        return collect(env_id, n, seed=s, path=path, workers=workers, progress=None, **kwargs)
 
     if exp.same_pool:
         if not isinstance(exp.train_env, str):
@@ -350,21 +352,24 @@ def _evaluate(
     workers: int,
     scores: Path,
     log: Callable[[str], object],
-) -> tuple[list[ResultRow], dict[str, NDArray[np.float64]]]:
+) -> tuple[list[ResultRow], dict[str, NDArray[np.float64]], dict[str, str]]:
     """Every predictor of ``preset`` on ``exp`` (cached rows), and their rollouts.
 
-    Returns:
-        The rows in the order of ``preset.models`` then the oracle, and each label's
-        predicted object poses ``(K, T+1, 7)`` of the ``K`` test pushes.
-    """
-    from evaluation.oracle import oracle_rollouts
+    A predictor that raises is recorded as failed (its traceback in
+    ``scores/<stem>.failed.txt``) and the others go on; a rerun tries it again.
 
+    Returns:
+        The rows in the order of ``preset.models`` then the oracle, each label's
+        predicted object poses ``(K, T+1, 7)`` of the ``K`` test pushes, and the failed
+        labels with their error.
+    """
     scores.mkdir(parents=True, exist_ok=True)
     pose0 = np.stack([e.object_poses[0] for e in test])
     finger = test.stack("finger_poses")
     truth = test.stack("object_poses_true")
-    terrain = _terrain(test)
+    _terrain(test)  # one terrain, checked before any fit
     rows, rollouts = [], {}
+    failures: dict[str, str] = {}
     for label in (*preset.models, "oracle"):
         key, produced_by = _key(exp, preset, seed, label)
         stem = f"{exp.name}__{label}__{key}"
@@ -375,40 +380,67 @@ def _evaluate(
                 rows.append(row)
                 rollouts[label] = np.load(rollout_path, allow_pickle=False)
                 continue
-        t0 = time.perf_counter()
-        names: tuple[str, ...] = ()
-        tuned = None
-        still = 0.0
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", RuntimeWarning)
-            if label == "oracle":
-                pred = oracle_rollouts(test)
-            else:
-                model, name = _build(label, preset, workers, len(train.objects))
-                model.fit(train)
-                pred, info = model.predict_rollout(
-                    pose0, finger, obj=test.obj, random_state=0, return_info=True
-                )
-                still = kept_still_fraction(info, pred)
-                tuned = _tuned_parameters(model)
-                names = (_settings(label, preset)[0], name)
-        texts = [_relabel(str(w.message), label, names) for w in caught]
-        result = normalised_error(truth, pred, obj=test.obj, finger_poses=finger, terrain=terrain)
-        row = ResultRow.from_error(
-            exp.name,
-            label,
-            result,
-            seconds=time.perf_counter() - t0,
-            kept_still_fraction=still,
-            warnings=texts,
-            tuned_parameters=tuned,
-        )
+        try:
+            row, pred = _score(exp, preset, label, train, test, workers, (pose0, finger, truth))
+        except Exception as err:  # a failed job is recorded; the others go on
+            trace = scores / f"{stem}.failed.txt"
+            trace.write_text(traceback.format_exc())
+            failures[label] = f"{type(err).__name__}: {err}"
+            log(f"  {exp.name} {label:13s} FAILED ({failures[label]}); traceback in {trace}")
+            continue
         np.save(rollout_path, pred, allow_pickle=False)
         write_score(path, row, key=key, produced_by=produced_by)
-        log(f"  {exp.name} {label:13s} E_norm {result.norm:.3f} +/- {result.norm_se:.3f}")
+        (scores / f"{stem}.failed.txt").unlink(missing_ok=True)  # an earlier failure, retried
+        log(f"  {exp.name} {label:13s} E_norm {row.norm:.3f} +/- {row.norm_se:.3f}")
         rows.append(row)
         rollouts[label] = pred
-    return rows, rollouts
+    return rows, rollouts, failures
+
+
+def _score(
+    exp: Experiment,
+    preset: Preset,
+    label: str,
+    train: PushDataset,
+    test: PushDataset,
+    workers: int,
+    arrays: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
+) -> tuple[ResultRow, NDArray[np.float64]]:
+    """Fit ``label`` on ``train``, roll it out over ``test``; its row and its rollouts."""
+    from evaluation.oracle import oracle_rollouts
+
+    pose0, finger, truth = arrays
+    t0 = time.perf_counter()
+    names: tuple[str, ...] = ()
+    tuned = None
+    still = 0.0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        if label == "oracle":
+            pred = oracle_rollouts(test)
+        else:
+            model, name = _build(label, preset, workers, len(train.objects))
+            model.fit(train)
+            pred, info = model.predict_rollout(
+                pose0, finger, obj=test.obj, random_state=0, return_info=True
+            )
+            still = kept_still_fraction(info, pred)
+            tuned = _tuned_parameters(model)
+            names = (_settings(label, preset)[0], name)
+    texts = [_relabel(str(w.message), label, names) for w in caught]
+    result = normalised_error(
+        truth, pred, obj=test.obj, finger_poses=finger, terrain=_terrain(test)
+    )
+    row = ResultRow.from_error(
+        exp.name,
+        label,
+        result,
+        seconds=time.perf_counter() - t0,
+        kept_still_fraction=still,
+        warnings=texts,
+        tuned_parameters=tuned,
+    )
+    return row, pred
 
 
 def _plot(exp: Experiment, rows: Sequence[ResultRow], out: Path) -> None:
@@ -510,12 +542,16 @@ def run(
     root = Path(out) / label
     root.mkdir(parents=True, exist_ok=True)
     rows: list[ResultRow] = []
+    failed: dict[tuple[str, str], str] = {}
     for name in experiments:
         exp = EXPERIMENTS[name]
         log(f"{exp.title}: {spec.n_train} training, {spec.n_test} test pushes")
         train, test = _datasets(exp, spec, root / f"seed{seed}" / "data", seed, workers)
-        exp_rows, rollouts = _evaluate(exp, spec, seed, train, test, workers, root / "scores", log)
+        exp_rows, rollouts, exp_failed = _evaluate(
+            exp, spec, seed, train, test, workers, root / "scores", log
+        )
         rows += exp_rows
+        failed.update({(name, label): error for label, error in exp_failed.items()})
         _plot(exp, exp_rows, root)
         if pictures:
             _pictures(exp, test, rollouts, root)
@@ -524,7 +560,7 @@ def run(
     for name in EXPERIMENTS:
         if name not in by_experiment:
             by_experiment[name] = _stored_rows(EXPERIMENTS[name], spec, seed, root / "scores")
-    write_table([r for name in EXPERIMENTS for r in by_experiment[name]], root)
+    write_table([r for name in EXPERIMENTS for r in by_experiment[name]], root, failed=failed)
     log(f"results in {root}/ (table.md, table.csv, P*.png)")
     return rows
 

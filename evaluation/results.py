@@ -215,8 +215,17 @@ def read_score(path: str | Path) -> tuple[ResultRow, str]:
         ) from err
 
 
-def write_table(rows: Sequence[ResultRow], out: str | Path) -> None:
-    """Write ``out/table.csv`` (the :data:`TABLE_COLUMNS`) and ``out/table.md``."""
+def write_table(
+    rows: Sequence[ResultRow],
+    out: str | Path,
+    *,
+    failed: Mapping[tuple[str, str], str] | None = None,
+) -> None:
+    """Write ``out/table.csv`` (the :data:`TABLE_COLUMNS`) and ``out/table.md``.
+
+    ``failed`` maps ``(experiment, model)`` of the jobs that raised to their error; the
+    markdown table lists them below the rows (their cells are missing, not zero).
+    """
     out = Path(out)
     with open(out / "table.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
@@ -238,4 +247,7 @@ def write_table(rows: Sequence[ResultRow], out: str | Path) -> None:
             f"{r.avg_mm:.1f} ± {r.avg_se_mm:.1f} | {100 * r.penetration_fraction:.1f}% | "
             f"{100 * r.finger_inside_fraction:.1f}% | {still} |"
         )
+    if failed:
+        lines += ["", "Failed (no row; rerun to retry):", ""]
+        lines += [f"- {exp} {model}: {error}" for (exp, model), error in failed.items()]
     (out / "table.md").write_text("\n".join(lines) + "\n")

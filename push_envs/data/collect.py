@@ -151,7 +151,7 @@ def collect(
     *,
     path: str | Path | None = None,
     workers: int = 1,
-    progress: bool = True,
+    progress: bool | None = True,
     **env_kwargs: Any,
 ) -> PushDataset:
     """Record ``n_pushes`` random cone pushes in ``gym.make(env_id, **env_kwargs)``.
@@ -171,7 +171,7 @@ def collect(
         seed: collection seed.
         path: optional HDF5 file to write (and resume from).
         workers: number of worker processes (1: in this process).
-        progress: show a tqdm progress bar.
+        progress: show a tqdm progress bar (``None``: only on a terminal).
         **env_kwargs: passed to ``gym.make`` (``reality``, ``push_side``, ``terrain``, ...).
 
     Returns:
@@ -207,7 +207,11 @@ def collect(
     results: dict[int, PushEpisode] = {}
     context: PushContext | None = None
     bar = tqdm(
-        total=n_pushes, initial=n_pushes - len(jobs), disable=not progress, desc=env_id, unit="push"
+        total=n_pushes,
+        initial=n_pushes - len(jobs),
+        disable=None if progress is None else not progress,
+        desc=env_id,
+        unit="push",
     )
     try:
         for index, fields in _run(env_id, env_kwargs, jobs, min(workers, max(len(jobs), 1))):

@@ -289,3 +289,35 @@ def test_p3b_runs_end_to_end_with_a_modular_engine(tmp_path):
     assert tuned["box"]["friction"] == 0.5 and np.isfinite(rows[1].norm)
     (path,) = (tmp_path / "custom" / "scores").glob("P3B__PyBullet__*.json")
     assert json.loads(path.read_text())["tuned_parameters"] == tuned
+
+
+def test_a_failing_predictor_is_recorded_and_the_others_go_on(tmp_path, monkeypatch):
+    preset = experiments.Preset(3, 1, ("KDEF-Gq", "Stationary"))
+
+    def boom(self, dataset):
+        raise ValueError("boom")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(forward_models.KDEF, "_fit", boom)
+        rows = experiments.run(preset, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    assert [r.model for r in rows] == ["Stationary", "oracle"]
+    root = tmp_path / "custom"
+    assert "- P1 KDEF-Gq: ValueError: boom" in (root / "table.md").read_text()
+    (trace,) = (root / "scores").glob("P1__KDEF-Gq__*.failed.txt")
+    assert "Traceback" in trace.read_text() and "boom" in trace.read_text()
+    again = experiments.run(preset, experiments=("P1",), out=tmp_path, pictures=False, log=quiet)
+    assert [r.model for r in again] == ["KDEF-Gq", "Stationary", "oracle"]  # retried
+    assert "Failed" not in (root / "table.md").read_text() and not trace.exists()
+
+
+def test_ctrl_c_ends_with_one_line_saying_the_run_resumes(monkeypatch, capsys):
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(experiments, "run", interrupted)
+    assert main(["run", "--out", "somewhere"]) == 130
+    err = capsys.readouterr().err.strip()
+    assert err.splitlines() == [
+        "interrupted: finished results are saved in somewhere/; run the same command again "
+        "to resume"
+    ]
