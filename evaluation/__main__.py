@@ -3,7 +3,8 @@
 ``run [--preset quick] [--experiments P1 P2 P3 P3B]``: the experiments;
 ``seeds [--experiment P1] [--object box] [--reality realistic] [--seeds 0 1 2]``: P1 (or
 P2, P3) over collection seeds;
-``plan [--object box] [--models ...] [--preset quick]``: the closed-loop planning benchmark.
+``plan [--object box] [--models ...] [--preset quick]``: the closed-loop planning benchmark;
+``report --table results/quick/table.csv``: REPORT.md (H1-H3 verdicts) of a table.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``) and run; returns the exit status."""
-    from evaluation import planning, seeds
+    from evaluation import planning, report, seeds
     from evaluation.experiments import DEFAULT_EXPERIMENTS, EXPERIMENTS, PRESETS, run
 
     names = " ".join(EXPERIMENTS)
@@ -53,12 +54,15 @@ def main(argv: list[str] | None = None) -> int:
     cmd.add_argument("--no-pictures", action="store_true", help="skip the rendered pictures")
     seeds.add_parser(sub)
     planning.add_parser(sub)
+    report.add_parser(sub)
     args = parser.parse_args(argv)
     try:
         if args.command == "seeds":
             seeds.main(args)
         elif args.command == "plan":
             planning.main(args)
+        elif args.command == "report":
+            report.main(args)
         else:
             run(
                 args.preset,
@@ -70,8 +74,9 @@ def main(argv: list[str] | None = None) -> int:
             )
     except KeyboardInterrupt:
         # every finished job is on disk already: say so instead of a traceback
+        where = f"{args.out}/" if getattr(args, "out", None) else "the results folder"
         print(
-            f"\ninterrupted: finished results are saved in {args.out}/; run the same "
+            f"\ninterrupted: finished results are saved in {where}; run the same "
             "command again to resume",
             file=sys.stderr,
         )

@@ -18,8 +18,11 @@ finger trajectory, and writes into ``out/<preset>/`` (``custom`` for a :class:`P
   3 mm, per experiment and predictor; the oracle row is the world's own physics from a
   predictor's information (:mod:`evaluation.oracle`);
 - ``<experiment>.png``: the normalised errors as bars with standard errors (Fig. 10/14);
-- ``<experiment>_pictures.png``: the first test push at its last step, the true object
-  solid and each predictor's final pose as a ghost (Fig. 13/15).
+- ``<experiment>_pictures.png``: the first two test pushes at steps 0, 30, 60, 90 and 150,
+  the true object solid and each predictor's pose as a translucent ghost (Figs. 13/15/17,
+  :func:`evaluation.pictures.picture_strip`);
+- ``REPORT.md``: the tables beside the paper's numbers and the verdicts on H1-H3 computed
+  from them (:mod:`evaluation.report`).
 
 The experiments (:data:`EXPERIMENTS`; :data:`DEFAULT_EXPERIMENTS` runs them all), in
 simulation:
@@ -37,7 +40,7 @@ simulation:
 
 Presets (:data:`PRESETS`) set the number of pushes, the predictors and their
 hyperparameters (``Preset.model_params``, per registered predictor: the physics grid,
-LWPR's epochs); ``quick`` takes about 90 s on two cores, ``paper`` has 400
+LWPR's epochs); ``quick`` takes about 95 s on two cores, ``paper`` has 400
 training and 50 test pushes per experiment. Predictors are :func:`forward_models.make` names or a :data:`VARIANTS`
 label (a registered predictor with other hyperparameters, such as ``KDEF-GAq-mean``,
 beyond the paper). The runner itself gives a predictor only ``workers`` (if it takes
@@ -60,6 +63,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation.metrics import normalised_error
+from evaluation.report import write_report
 from evaluation.results import (
     ResultRow,
     kept_still_fraction,
@@ -462,40 +466,11 @@ def _plot(exp: Experiment, rows: Sequence[ResultRow], out: Path) -> None:
 def _pictures(
     exp: Experiment, test: PushDataset, rollouts: Mapping[str, NDArray[np.float64]], out: Path
 ) -> None:
-    """The first test push at its last step: true object solid, a predictor's as a ghost."""
-    import matplotlib
+    """Frames of the first two test pushes: the true object and each predictor's ghost."""
+    from evaluation.pictures import picture_strip
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from push_envs.rendering import Camera
-    from push_envs.scene import PushScene
-    from push_envs.terrain import get_terrain
-
-    ep = test[0]
-    names = [n for n in rollouts if n != "Stationary"]
-    scene = PushScene(get_terrain(ep.context.terrain))
-    camera = Camera(width=320, height=240)
-    try:
-        scene.load(ep.obj, ep.object_poses_true[-1], ep.finger_poses[-1, :3])
-        images = []
-        for name in names:
-            scene.set_ghosts(rollouts[name][0, -1:])
-            images.append(camera.render(scene.client, ep.object_poses_true[-1, :3]))
-        scene.set_ghosts(None)
-    finally:
-        scene.close()
-    cols = min(3, len(images))
-    rows = -(-len(images) // cols)
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 2.6 * rows), squeeze=False)
-    for ax in axes.ravel():
-        ax.axis("off")
-    for ax, name, image in zip(axes.ravel(), names, images, strict=False):
-        ax.imshow(image)
-        ax.set_title(f"{name} (ghost) vs truth", fontsize=9)
-    fig.suptitle(f"{exp.title}: test push 0, step {ep.n_steps}", fontsize=10)
-    fig.savefig(out / f"{exp.name}_pictures.png", dpi=100)
-    plt.close(fig)
+    if any(label != "Stationary" for label in rollouts):
+        picture_strip(test, rollouts, out / f"{exp.name}_pictures.png", title=exp.title)
 
 
 def run(
@@ -560,8 +535,16 @@ def run(
     for name in EXPERIMENTS:
         if name not in by_experiment:
             by_experiment[name] = _stored_rows(EXPERIMENTS[name], spec, seed, root / "scores")
-    write_table([r for name in EXPERIMENTS for r in by_experiment[name]], root, failed=failed)
-    log(f"results in {root}/ (table.md, table.csv, P*.png)")
+    every = [r for name in EXPERIMENTS for r in by_experiment[name]]
+    write_table(every, root, failed=failed)
+    write_report(
+        every,
+        root,
+        title=f"Kopicki et al. reproduced: the {label} preset, seed {seed}",
+        expected_models=(*spec.models, "oracle"),
+        failed=failed,
+    )
+    log(f"results in {root}/ (table.md, table.csv, REPORT.md, P*.png)")
     return rows
 
 

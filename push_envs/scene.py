@@ -473,6 +473,11 @@ class PushScene:
         """Draw visual-only copies of the object at ``poses`` ``(K, 7)`` (``None`` clears).
 
         Ghost bodies have no collision shape: they are invisible to the physics.
+
+        Args:
+            poses: the ghosts' object poses, or ``None`` to remove them.
+            rgba: their colour (default :data:`push_envs.rendering.GHOST_RGBA`).
+                TinyRenderer draws any alpha above 0 opaque.
         """
         from push_envs.rendering import GHOST_RGBA
 

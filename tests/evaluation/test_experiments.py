@@ -47,6 +47,9 @@ def test_table_plots_and_pictures_are_written(tiny_run):
     assert (root / "table.md").read_text().count("\n") == len(rows) + 2
     for name in ("P1.png", "P2.png", "P1_pictures.png", "P2_pictures.png"):
         assert (root / name).stat().st_size > 1000
+    report = (root / "REPORT.md").read_text()
+    assert "H1" in report and "H2" in report and "H3" in report
+    assert "—, not run" in report  # P3 and P3B were not run: their cells are marked
     assert any("results in" in line for line in lines)
     assert (root / "seed0" / "data" / "P1_pool.h5").exists()
 
