@@ -25,22 +25,24 @@ finger trajectory, and writes into ``out/<preset>/`` (``custom`` for a :class:`P
   from them (:mod:`evaluation.report`).
 
 The experiments (:data:`EXPERIMENTS`; :data:`DEFAULT_EXPERIMENTS` runs them all), in
-simulation:
+simulation, all in the realistic world (``reality="realistic"``: the engine knows only the
+nominal object, as the paper's knew only a model of the real one; in the ideal world the
+tuned engine *is* the world, so H1-H3 cannot be judged there):
 
-- ``P1``: action interpolation, the box, ``reality="realistic"``, front pushes;
-- ``P2``: action transfer, the polyflap (the paper's L, whose P2 is this object), ideal,
-  trained on pushes from its base side (``push_side="back"``) and tested on the other
-  side (the paper's Fig. 6); the library's wider ``lflap`` stays an object of its own;
-- ``P3``: shape transfer, trained on the polyflap and tested on the box (P3.A), ideal;
+- ``P1``: action interpolation, the box, front pushes;
+- ``P2``: action transfer, the polyflap (the paper's L, whose P2 is this object), trained
+  on pushes from its base side (``push_side="back"``) and tested on the other side (the
+  paper's Fig. 6); the library's wider ``lflap`` stays an object of its own;
+- ``P3``: shape transfer, trained on the polyflap and tested on the box (P3.A);
 - ``P3B``: shape transfer, trained on the box and the upright cylinder (half of the
-  training pushes each) and tested on the double cylinder (the paper's P3.B), ideal.
+  training pushes each) and tested on the double cylinder (the paper's P3.B).
   A predictor that cannot pool several objects runs in the paper's modular scheme
   (:class:`forward_models.ModularPredictor`: one per object, the most similar object's
   for the novel one); the factorised models pool every object into one.
 
 Presets (:data:`PRESETS`) set the number of pushes, the predictors and their
 hyperparameters (``Preset.model_params``, per registered predictor: the physics grid,
-LWPR's epochs); ``quick`` takes about 95 s on two cores, ``paper`` has 400
+LWPR's epochs); ``quick`` takes about 90 s on two cores, ``paper`` has 400
 training and 50 test pushes per experiment. Predictors are :func:`forward_models.make` names or a :data:`VARIANTS`
 label (a registered predictor with other hyperparameters, such as ``KDEF-GAq-mean``,
 beyond the paper). The runner itself gives a predictor only ``workers`` (if it takes
@@ -101,35 +103,42 @@ class Experiment:
     same_pool: bool = False  # test pushes are the last ones of the training collection
 
 
+# the headline world of every experiment: there the engine knows only the nominal object
+_REALISTIC: dict[str, Any] = {"reality": "realistic"}
+
 EXPERIMENTS: dict[str, Experiment] = {
     "P1": Experiment(
         "P1",
         "P1 action interpolation: box, realistic",
         "PushBox-v0",
         "PushBox-v0",
-        {"reality": "realistic"},
-        {"reality": "realistic"},
+        _REALISTIC,
+        _REALISTIC,
         same_pool=True,
     ),
     "P2": Experiment(
         "P2",
-        "P2 action transfer: polyflap (L), base side -> other side",
+        "P2 action transfer: polyflap (L), base side -> other side, realistic",
         "PushPolyflap-v0",
         "PushPolyflap-v0",
-        {"push_side": "back"},
-        {"push_side": "front"},
+        {"push_side": "back", **_REALISTIC},
+        {"push_side": "front", **_REALISTIC},
     ),
     "P3": Experiment(
         "P3",
-        "P3 shape transfer: polyflap -> box",
+        "P3 shape transfer: polyflap -> box, realistic",
         "PushPolyflap-v0",
         "PushBox-v0",
+        _REALISTIC,
+        _REALISTIC,
     ),
     "P3B": Experiment(
         "P3B",
-        "P3.B shape transfer: box + cylinder -> double cylinder",
+        "P3.B shape transfer: box + cylinder -> double cylinder, realistic",
         ("PushBox-v0", "PushCylinder-v0"),
         "PushDoubleCylinder-v0",
+        _REALISTIC,
+        _REALISTIC,
     ),
 }
 

@@ -93,8 +93,9 @@ MATCH_FACTOR = 1.5
 engine's error (beyond the standard errors)."""
 
 DEFAULT_WORLD = (
-    "PyBullet simulation: P1 in the realistic world (per-push friction, mass and "
-    "tracking noise), P2-P3B in the ideal one"
+    "PyBullet simulation in the realistic world (an offset centre of mass, anisotropic "
+    "friction, a per-push friction draw, tracking noise), which the tuned engine knows "
+    "only nominally"
 )
 """The world of :func:`evaluation.experiments.run`'s rows, as the report states it."""
 
