@@ -20,6 +20,7 @@ from push_envs.cone import ConePush
 from push_envs.env import PushEnv
 from push_envs.geometry import signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
+from push_envs.poses import planar_yaw, wrap_angle
 from push_envs.reality import RealityProfile
 from push_envs.rendering import Camera
 from push_envs.scene import FINGER_TIP_RADIUS
@@ -241,9 +242,8 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
             camera=camera,
         )
         self.render_mode = self.push_env.render_mode
-        self._rest_rotation_inv = Rotation.from_quat(
-            self.push_env.obj.orientation(orientation)
-        ).inv()
+        # yaw is measured from the rest orientation (push_envs.poses.planar_yaw)
+        self._rest_quaternion = np.asarray(self.push_env.obj.orientation(orientation))
 
         self.action_space = self.push_env.action_space
         low_goal = np.array([-10.0, -10.0, -1.0, -1.0])
@@ -270,8 +270,7 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
     def planar_pose(self, pose: npt.ArrayLike) -> np.ndarray:
         """The goal vector ``(4,)`` ``[x, y, cos(yaw), sin(yaw)]`` of an object pose ``(7,)``."""
         p = np.asarray(pose, dtype=np.float64)
-        m = (Rotation.from_quat(p[3:]) * self._rest_rotation_inv).as_matrix()
-        return _planar_goal(p[0], p[1], np.arctan2(m[1, 0], m[0, 0]))
+        return _planar_goal(p[0], p[1], float(planar_yaw(p, self._rest_quaternion)))
 
     def _draw_goal(self, start: np.ndarray) -> np.ndarray:
         x, y, cos_yaw, sin_yaw = start
@@ -284,7 +283,7 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
             [
                 x + distance * np.cos(direction),
                 y + distance * np.sin(direction),
-                np.arctan2(np.sin(yaw), np.cos(yaw)),
+                wrap_angle(yaw),
             ]
         )
 
@@ -307,7 +306,7 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
             for i, axis in enumerate("xy")
         )
         yaw = check_scalar(values[2].item(), "options['goal'] yaw", float)
-        return np.array([x, y, np.arctan2(np.sin(yaw), np.cos(yaw))])
+        return np.array([x, y, wrap_angle(yaw)])
 
     # ----------------------------------------------------------------- goal-env API
     def compute_reward(

@@ -48,11 +48,13 @@ __all__ = [
     "inverse",
     "mean_pose",
     "normalise_quaternions",
+    "planar_yaw",
     "relative",
     "similarity_transform",
     "to_matrix",
     "transform_points",
     "validate_poses",
+    "wrap_angle",
 ]
 
 POSE_DIM = 7
@@ -520,3 +522,32 @@ def inertial_from_body(pose_frame: ArrayLike, transform: ArrayLike) -> NDArray[n
     pose_frame = _as_poses(pose_frame, "pose_frame")
     transform = _as_poses(transform, "transform")
     return compose(pose_frame, compose(transform, inverse(pose_frame)))
+
+
+def wrap_angle(angle: ArrayLike) -> NDArray[np.float64]:
+    """Angles (rad) wrapped to ``[-pi, pi]``."""
+    a = np.asarray(angle, dtype=np.float64)
+    return np.arctan2(np.sin(a), np.cos(a))
+
+
+def planar_yaw(poses: ArrayLike, rest_orientation: ArrayLike | None = None) -> NDArray[np.float64]:
+    """Yaw (rad, in ``[-pi, pi]``) of poses about frame O's z axis, from a rest orientation.
+
+    The z angle of ``R @ R_rest.T`` (intrinsic z-y-x Euler angles): the heading of an
+    object sliding flat from its rest orientation, 0 at rest.
+
+    Args:
+        poses: ``(..., 7)`` poses.
+        rest_orientation: ``(4,)`` rest quaternion ``[x, y, z, w]``; ``None``: identity.
+
+    Returns:
+        ``(...,)`` yaw angles.
+    """
+    p = _as_poses(poses, "poses")
+    q = p[..., 3:7]
+    if rest_orientation is not None:
+        rest = np.concatenate([np.zeros(3), np.asarray(rest_orientation, dtype=np.float64)])
+        q = compose(p, inverse(rest))[..., 3:7]
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    # the (1, 0) and (0, 0) entries of the rotation matrix, up to the same factor |q|^2
+    return np.arctan2(2 * (x * y + w * z), w * w + x * x - y * y - z * z)

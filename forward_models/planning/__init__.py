@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from forward_models.planning._receding import MAX_STEP, WORKSPACE, PlannerStats
 from forward_models.planning.cem import CEM
-from forward_models.planning.cost import PlanningCost, PushGoalCost, planar_yaw, wrap_angle
+from forward_models.planning.cost import PlanningCost, PushGoalCost
 from forward_models.planning.mppi import MPPI
 from forward_models.planning.sampling import colored_noise, shift_plans
 
@@ -34,7 +34,5 @@ __all__ = [
     "PlanningCost",
     "PushGoalCost",
     "colored_noise",
-    "planar_yaw",
     "shift_plans",
-    "wrap_angle",
 ]

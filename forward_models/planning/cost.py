@@ -17,13 +17,11 @@ from numpy.typing import NDArray
 from forward_models.base import RolloutInfo
 from push_envs.geometry import closest_points
 from push_envs.objects import ObjectSpec
-from push_envs.poses import compose, inverse, relative, to_matrix
+from push_envs.poses import planar_yaw, relative, to_matrix, wrap_angle
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 
-__all__ = ["PlanningCost", "PushGoalCost", "planar_yaw", "wrap_angle"]
-
-_IDENTITY_Q = np.array([0.0, 0.0, 0.0, 1.0])
+__all__ = ["PlanningCost", "PushGoalCost"]
 
 
 class PlanningCost(Protocol):
@@ -55,35 +53,6 @@ class PlanningCost(Protocol):
     ) -> NDArray[np.float64]:
         """``(N,)`` costs."""
         ...
-
-
-def wrap_angle(angle: NDArray[np.float64] | float) -> NDArray[np.float64]:
-    """Angles wrapped to ``[-pi, pi]`` (rad)."""
-    a = np.asarray(angle, dtype=np.float64)
-    return np.arctan2(np.sin(a), np.cos(a))
-
-
-def planar_yaw(
-    poses: NDArray[np.float64], rest_orientation: NDArray[np.float64] | None = None
-) -> NDArray[np.float64]:
-    """Yaw (rad, in ``[-pi, pi]``) of object poses about the table's z axis.
-
-    The z angle of ``R @ R_rest.T`` (intrinsic z-y-x Euler angles), as the push-to-goal
-    envs define it: the heading of an object sliding flat from its rest orientation.
-
-    Args:
-        poses: ``(..., 7)`` object poses.
-        rest_orientation: ``(4,)`` rest quaternion ``[x, y, z, w]``; ``None``: identity.
-
-    Returns:
-        ``(...,)`` yaw angles.
-    """
-    q = poses[..., 3:7]
-    if rest_orientation is not None:
-        rest = np.concatenate([np.zeros(3), np.asarray(rest_orientation, dtype=np.float64)])
-        q = compose(poses, inverse(rest))[..., 3:7]
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.arctan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z))
 
 
 SUCCESS_DISTANCE = 0.02

@@ -17,13 +17,12 @@ from forward_models.planning import (
     WORKSPACE,
     PushGoalCost,
     colored_noise,
-    planar_yaw,
     shift_plans,
 )
 from push_envs.data import PushContext, PushDataset, PushEpisode
 from push_envs.geometry import closest_points
 from push_envs.objects import get as get_object
-from push_envs.poses import relative
+from push_envs.poses import planar_yaw, relative
 from push_envs.scene import FINGER_TIP_RADIUS
 
 BOX = get_object("box")  # 60 (x) x 80 (y) x 120 (z) mm

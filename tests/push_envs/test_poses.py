@@ -449,3 +449,21 @@ def test_mean_pose_bad_input(rng):
         mean_pose(poses, np.ones((2, 3)))
     with pytest.raises(ValueError, match="non-negative"):
         mean_pose(poses, np.zeros((2, 4)))
+
+
+def test_planar_yaw_is_the_z_angle_of_the_rotation_from_rest():
+    # slow twin: scipy's intrinsic z-y-x Euler angles of R @ R_rest.T
+    from scipy.spatial.transform import Rotation
+
+    from push_envs.poses import planar_yaw, wrap_angle
+
+    rng = np.random.default_rng(4)
+    quats = Rotation.random(50, random_state=rng).as_quat()
+    rest = Rotation.random(random_state=rng).as_quat()
+    poses = np.concatenate([rng.normal(size=(50, 3)), quats], axis=1)
+    expected = (Rotation.from_quat(quats) * Rotation.from_quat(rest).inv()).as_euler("ZYX")[:, 0]
+    np.testing.assert_allclose(planar_yaw(poses, rest), expected, atol=1e-12)
+    np.testing.assert_allclose(
+        planar_yaw(poses), Rotation.from_quat(quats).as_euler("ZYX")[:, 0], atol=1e-12
+    )
+    np.testing.assert_allclose(wrap_angle([3 * np.pi / 2, -3 * np.pi / 2]), [-np.pi / 2, np.pi / 2])
