@@ -1,149 +1,287 @@
-"""The paper's experiments P1-P3B as one resumable run: data, models, table, plots, pictures.
+"""The paper's experiments as one resumable grid of jobs: data, models, tables, figures.
 
 ``python -m evaluation run --preset quick`` (or :func:`run`) collects the pushes of each
-experiment with the push worlds, fits every predictor of the preset on the training
-pushes, rolls it out over the test pushes from their first observed pose and the known
-finger trajectory, and writes into ``out/<preset>/`` (``custom`` for a :class:`Preset`):
+experiment block with the push worlds, then runs a grid of independent jobs (block x
+predictor x cross-validation fold, :mod:`evaluation.jobs`) on an executor
+(:mod:`evaluation.executors`: this process, a local process pool, or Ray). Each job fits
+one predictor on its training pushes and rolls it out over its test pushes from their
+first observed pose and the known finger trajectory. Into ``out/<preset>/`` (``custom``
+for a :class:`Preset`) go:
 
 - ``seed<k>/data/*.h5``: the datasets of seed ``k`` (:func:`push_envs.data.collect`; an
   interrupted collection resumes, a larger preset extends it);
-- ``scores/<experiment>__<model>__<key>.json`` and ``.npy``: one result row
-  (:class:`evaluation.results.ResultRow`) and its rollouts per experiment and predictor,
-  written as soon as they are known. ``<key>`` is a short hash of everything that produced
-  them (the experiment's definition, the preset's sizes, the seed, the predictor's
-  registered name and resolved hyperparameters, also stored in the file): a rerun skips
-  what is done, and a run that differs in any of these computes its own;
+- ``scores/<block>__<model>__<key>.json`` and ``.npy``: one result row
+  (:class:`evaluation.results.ResultRow`) and its rollouts per block and predictor;
+  ``scores/folds/...``: each cross-validation fold's rollouts as soon as it finishes.
+  ``<key>`` is a short hash of everything that produced them (the block's definition, its
+  sizes and folds, the seed, the predictor's registered name and resolved
+  hyperparameters, also stored in the file): a rerun skips what is done, a killed run
+  loses no finished job, and a run that differs in any of these computes its own;
 - ``table.csv`` and ``table.md``: normalised error E_av^norm (mean and standard error over
-  the test pushes), E_av in millimetres and the fraction of steps with a penetration over
-  3 mm, per experiment and predictor; the oracle row is the world's own physics from a
-  predictor's information (:mod:`evaluation.oracle`);
-- ``<experiment>.png``: the normalised errors as bars with standard errors (Fig. 10/14);
-- ``<experiment>_pictures.png``: the first two test pushes at steps 0, 30, 60, 90 and 150,
+  every test push of every fold), E_av in millimetres, penetration and kept-still
+  fractions, per block and predictor; the oracle row is the world's own physics
+  (:mod:`evaluation.oracle`), the floor no predictor can beat;
+- ``<block>.png``: the block's errors as bars; ``P1_information.png`` (Fig. 10: error
+  against information per algorithm), ``P1C_convergence.png`` (Fig. 10: error against
+  training pushes), ``<block>_transfer.png`` (Figs. 14 and 16), see
+  :mod:`evaluation.figures`;
+- ``<block>_pictures.png``: the first two test pushes at steps 0, 30, 60, 90 and 150,
   the true object solid and each predictor's pose as a translucent ghost (Figs. 13/15/17,
   :func:`evaluation.pictures.picture_strip`);
 - ``REPORT.md``: the tables beside the paper's numbers and the verdicts on H1-H3 computed
   from them (:mod:`evaluation.report`).
 
-The experiments (:data:`EXPERIMENTS`; :data:`DEFAULT_EXPERIMENTS` runs them all), in
-simulation, all in the realistic world (``reality="realistic"``: the engine knows only the
-nominal object, as the paper's knew only a model of the real one; in the ideal world the
-tuned engine *is* the world, so H1-H3 cannot be judged there):
+The blocks (:data:`EXPERIMENTS`; a name of :data:`GROUPS` stands for its blocks):
 
-- ``P1``: action interpolation, the box, front pushes;
+- ``P1-polyflap``, ``P1-box``, ``P1-cylinder``: action interpolation, front pushes,
+  cross-validated over one pool of pushes;
+- ``P1U-upright``, ``P1U-side``: the same for the cylinder on uneven ground (a ramp and
+  bumps), started upright and on its side;
 - ``P2``: action transfer, the polyflap (the paper's L, whose P2 is this object), trained
-  on pushes from its base side (``push_side="back"``) and tested on the other side (the
-  paper's Fig. 6); the library's wider ``lflap`` stays an object of its own;
-- ``P3``: shape transfer, trained on the polyflap and tested on the box (P3.A);
+  on pushes from its base side (``push_side="back"``), tested on the other side;
+- ``P3``: shape transfer, trained on the polyflap, tested on the box (P3.A);
 - ``P3B``: shape transfer, trained on the box and the upright cylinder (half of the
-  training pushes each) and tested on the double cylinder (the paper's P3.B).
-  A predictor that cannot pool several objects runs in the paper's modular scheme
-  (:class:`forward_models.ModularPredictor`: one per object, the most similar object's
-  for the novel one); the factorised models pool every object into one.
+  training pushes each), tested on the double cylinder. A predictor that cannot pool
+  several objects runs in the paper's modular scheme (one per object, the most similar
+  object's for the novel one);
+- ``P2-ideal``, ``P3-ideal``: P2 and P3 in the ideal world, a noise-free check of the
+  learned models (the engine is left out there: it *is* the world);
+- ``P1C-box``: the convergence curve, fold 0 of ``P1-box`` with the first 25, 50, ...
+  of its training pushes (``Preset.curve``).
 
-Presets (:data:`PRESETS`) set the number of pushes, the predictors and their
-hyperparameters (``Preset.model_params``, per registered predictor: the physics grid,
-LWPR's epochs); ``quick`` takes about 90 s on two cores, ``paper`` has 400
-training and 50 test pushes per experiment. Predictors are :func:`forward_models.make` names or a :data:`VARIANTS`
-label (a registered predictor with other hyperparameters, such as ``KDEF-GAq-mean``,
-beyond the paper). The runner itself gives a predictor only ``workers`` (if it takes
-that parameter): processes, a resource that is no part of the results' key.
+Every block but the ideal ones runs in the realistic world (``reality="realistic"``:
+the engine knows only the nominal object, as the paper's knew only a model of the real
+one).
+
+Cross-validation (``Preset.folds`` > 1, the blocks with ``same_pool``): the pool holds
+``n_train + 2 * n_test`` pushes, cut into ``folds`` consecutive test folds; each fold
+trains on the rest, from which model selection inside ``fit`` (bandwidth scales,
+``init_D``) holds out ``n_test`` pushes (``select_fraction``): with the paper's sizes and
+ten folds, that is its 400 training, 50 hold-out and 50 test pushes of the box. Each
+predictor selects on its own block's training pushes; no test push enters a choice.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-import time
-import traceback
-import warnings
-from collections.abc import Callable, Mapping, Sequence
+import sys
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from tqdm import tqdm
 
+from evaluation.executors import LocalExecutor, RayExecutor, make_executor
+from evaluation.jobs import (
+    DataSlice,
+    JobOutput,
+    JobSpec,
+    build,
+    fit_and_predict,
+)
 from evaluation.metrics import normalised_error
 from evaluation.report import write_report
-from evaluation.results import (
-    ResultRow,
-    kept_still_fraction,
-    read_score,
-    write_score,
-    write_table,
-)
+from evaluation.results import ResultRow, read_score, write_score, write_table
 from push_envs.data import PushDataset, collect
-
-if TYPE_CHECKING:
-    from forward_models import BaseForwardModel
 
 __all__ = [
     "DEFAULT_EXPERIMENTS",
+    "ENGINE",
     "EXPERIMENTS",
+    "GROUPS",
     "PRESETS",
     "VARIANTS",
     "Experiment",
     "Preset",
     "ResultRow",
+    "expand_experiments",
+    "fold_indices",
+    "pool_size",
     "run",
 ]
+
+ENGINE = "PyBullet"
+"""The tuned physics engine's label: left out of the ideal blocks, where it is the world."""
 
 
 @dataclass(frozen=True)
 class Experiment:
-    """One prediction problem: where the training and the test pushes come from."""
+    """One block: where the training and the test pushes come from, in which world.
+
+    Attributes:
+        name: the block's name, e.g. ``"P1-box"``.
+        title: a line for tables and figures.
+        train_env: push env id(s); several: the training pushes are split between them.
+        test_env: push env id of the test pushes.
+        train_kwargs: ``gym.make`` keywords of the training pushes (world, side, ...).
+        test_kwargs: those of the test pushes.
+        same_pool: the test pushes are folds of the training pool (cross-validated).
+        data: the block whose pushes this one uses (``None``: its own).
+        curve: a convergence curve over the sizes ``Preset.curve`` (fold 0 only).
+    """
 
     name: str
     title: str
-    train_env: str | tuple[str, ...]  # several: the training pushes are split between them
+    train_env: str | tuple[str, ...]
     test_env: str
     train_kwargs: dict[str, Any] = field(default_factory=dict)
     test_kwargs: dict[str, Any] = field(default_factory=dict)
-    same_pool: bool = False  # test pushes are the last ones of the training collection
+    same_pool: bool = False
+    data: str | None = None
+    curve: bool = False
+
+    @property
+    def group(self) -> str:
+        """The paper's experiment: ``"P1"``, ``"P1U"``, ``"P1C"``, ``"P2"``, ...."""
+        return self.name.split("-")[0]
+
+    @property
+    def world(self) -> str:
+        """``"realistic"`` or ``"ideal"`` (the push envs' ``reality``)."""
+        return str(self.test_kwargs.get("reality", "ideal"))
+
+    @property
+    def data_name(self) -> str:
+        """Name of the block whose pushes (files) this block uses."""
+        return self.data or self.name
 
 
-# the headline world of every experiment: there the engine knows only the nominal object
 _REALISTIC: dict[str, Any] = {"reality": "realistic"}
+_IDEAL: dict[str, Any] = {"reality": "ideal"}
 
-EXPERIMENTS: dict[str, Experiment] = {
-    "P1": Experiment(
-        "P1",
-        "P1 action interpolation: box, realistic",
-        "PushBox-v0",
-        "PushBox-v0",
+
+def _p1(obj: str, env: str) -> Experiment:
+    return Experiment(
+        f"P1-{obj}",
+        f"P1 action interpolation: {obj}, realistic",
+        env,
+        env,
         _REALISTIC,
         _REALISTIC,
         same_pool=True,
-    ),
-    "P2": Experiment(
-        "P2",
-        "P2 action transfer: polyflap (L), base side -> other side, realistic",
-        "PushPolyflap-v0",
-        "PushPolyflap-v0",
-        {"push_side": "back", **_REALISTIC},
-        {"push_side": "front", **_REALISTIC},
-    ),
-    "P3": Experiment(
-        "P3",
-        "P3 shape transfer: polyflap -> box, realistic",
-        "PushPolyflap-v0",
-        "PushBox-v0",
-        _REALISTIC,
-        _REALISTIC,
-    ),
-    "P3B": Experiment(
-        "P3B",
-        "P3.B shape transfer: box + cylinder -> double cylinder, realistic",
-        ("PushBox-v0", "PushCylinder-v0"),
-        "PushDoubleCylinder-v0",
-        _REALISTIC,
-        _REALISTIC,
-    ),
+    )
+
+
+def _p1u(orientation: str) -> Experiment:
+    kwargs = {"terrain": "uneven", "orientation": orientation, **_REALISTIC}
+    return Experiment(
+        f"P1U-{orientation}",
+        f"P1 on uneven ground: cylinder {orientation}, realistic",
+        "PushCylinder-v0",
+        "PushCylinder-v0",
+        kwargs,
+        kwargs,
+        same_pool=True,
+    )
+
+
+def _transfer(
+    name: str,
+    what: str,
+    train_env: str | tuple[str, ...],
+    test_env: str,
+    world: dict[str, Any],
+    train: Mapping[str, Any] | None = None,
+    test: Mapping[str, Any] | None = None,
+) -> Experiment:
+    return Experiment(
+        name,
+        f"{what}, {world['reality']}",
+        train_env,
+        test_env,
+        {**(train or {}), **world},
+        {**(test or {}), **world},
+    )
+
+
+_P2 = "P2 action transfer: polyflap (L), base side -> other side"
+_P3 = "P3 shape transfer: polyflap -> box"
+EXPERIMENTS: dict[str, Experiment] = {
+    e.name: e
+    for e in (
+        _p1("polyflap", "PushPolyflap-v0"),
+        _p1("box", "PushBox-v0"),
+        _p1("cylinder", "PushCylinder-v0"),
+        _p1u("upright"),
+        _p1u("side"),
+        _transfer(
+            "P2",
+            _P2,
+            "PushPolyflap-v0",
+            "PushPolyflap-v0",
+            _REALISTIC,
+            {"push_side": "back"},
+            {"push_side": "front"},
+        ),
+        _transfer(
+            "P2-ideal",
+            _P2,
+            "PushPolyflap-v0",
+            "PushPolyflap-v0",
+            _IDEAL,
+            {"push_side": "back"},
+            {"push_side": "front"},
+        ),
+        _transfer("P3", _P3, "PushPolyflap-v0", "PushBox-v0", _REALISTIC),
+        _transfer("P3-ideal", _P3, "PushPolyflap-v0", "PushBox-v0", _IDEAL),
+        _transfer(
+            "P3B",
+            "P3.B shape transfer: box + cylinder -> double cylinder",
+            ("PushBox-v0", "PushCylinder-v0"),
+            "PushDoubleCylinder-v0",
+            _REALISTIC,
+        ),
+        Experiment(
+            "P1C-box",
+            "P1 convergence: box, realistic, error against training pushes",
+            "PushBox-v0",
+            "PushBox-v0",
+            _REALISTIC,
+            _REALISTIC,
+            same_pool=True,
+            data="P1-box",
+            curve=True,
+        ),
+    )
 }
+"""Every block, in the order of the tables."""
+
+GROUPS: dict[str, tuple[str, ...]] = {}
+for _name, _exp in EXPERIMENTS.items():
+    GROUPS.setdefault(_exp.group, ())
+    GROUPS[_exp.group] += (_name,)
+"""The paper's experiments and their blocks: ``"P1"`` -> the three P1 objects, ...."""
 
 DEFAULT_EXPERIMENTS: tuple[str, ...] = tuple(EXPERIMENTS)
-"""What :func:`run` and ``python -m evaluation run`` run unless told: every experiment."""
+"""What :func:`run` and ``python -m evaluation run`` run unless told: every block."""
+
+
+def expand_experiments(names: Iterable[str]) -> tuple[str, ...]:
+    """Block names of ``names``: a block stays itself, a group gives all its blocks.
+
+    ``"P2"`` is the realistic block (``"P2-ideal"`` its twin); ``"P1"`` gives the three
+    P1 objects.
+
+    Raises:
+        ValueError: for a name that is neither, listing the valid ones.
+    """
+    out: list[str] = []
+    unknown = []
+    for name in names:
+        if name in EXPERIMENTS:
+            out.append(name)
+        elif name in GROUPS:
+            out += GROUPS[name]
+        else:
+            unknown.append(name)
+    if unknown:
+        valid = list(dict.fromkeys([*EXPERIMENTS, *GROUPS]))
+        raise ValueError(f"unknown experiments {unknown}; valid: {valid}")
+    return tuple(dict.fromkeys(out))
 
 
 @dataclass(frozen=True)
@@ -151,20 +289,49 @@ class Preset:
     """Sizes, predictors and their hyperparameters of a run.
 
     Attributes:
-        n_train: training pushes per experiment (split between several training objects,
+        n_train: training pushes of a block (split between several training objects,
             each getting ``ceil(n_train / n_objects)``).
-        n_test: test pushes per experiment.
+        n_test: test pushes of a block.
         models: the predictors' labels in the table: :func:`forward_models.make` names or
             :data:`VARIANTS` labels.
         model_params: hyperparameters per registered predictor name (as spelled in
             ``models`` or in a variant), given to every label that builds it; a variant's
             own parameters win. A predictor not named here keeps its defaults.
+        sizes: ``(n_train, n_test)`` per block or group name, instead of the defaults.
+        folds: cross-validation folds of the ``same_pool`` blocks (``1``: the first
+            ``n_train`` pushes train, the next ``n_test`` test).
+        block_models: the labels per block or group name, instead of ``models``.
+        curve: training sizes of the convergence block (each at most the fold's
+            training pushes; the full fold is always added).
     """
 
     n_train: int
     n_test: int
     models: tuple[str, ...]
     model_params: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    sizes: Mapping[str, tuple[int, int]] = field(default_factory=dict)
+    folds: int = 1
+    block_models: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    curve: tuple[int, ...] = ()
+
+    def size(self, exp: Experiment) -> tuple[int, int]:
+        """``(n_train, n_test)`` of ``exp`` (a convergence block: its data block's)."""
+        for name in (exp.name, exp.data_name, exp.group):
+            if name in self.sizes:
+                n_train, n_test = self.sizes[name]
+                return int(n_train), int(n_test)
+        return self.n_train, self.n_test
+
+    def folds_of(self, exp: Experiment) -> int:
+        """Cross-validation folds of ``exp`` (1 unless it cuts one pool)."""
+        return self.folds if exp.same_pool else 1
+
+    def models_of(self, exp: Experiment) -> tuple[str, ...]:
+        """The labels of ``exp``, without the engine in the ideal world (it is the world)."""
+        labels = self.block_models.get(exp.name, self.block_models.get(exp.group, self.models))
+        if exp.world == "ideal":
+            labels = tuple(m for m in labels if _settings(m, self)[0] != ENGINE)
+        return tuple(labels)
 
 
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -173,37 +340,78 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 """Predictor labels of the tables that are a registered name with other hyperparameters."""
 
-_MODELS = (
+PICTURE_MODELS = ("KDEF-Gq", "KDEF-GAq", "KDEF-GAEq", "LWPR-G", ENGINE, "oracle")
+"""The predictors drawn in the pictures (those a block has), to keep them readable."""
+
+_TABLE3 = (
     "Stationary",
+    *(f"{a}-{i}{r}" for a in ("KDE", "KDEF") for i in ("G", "GA", "GAE") for r in "eqv"),
     "LWPR-G",
-    "KDEF-Gq",
-    "KDEF-GAq",
-    "KDEF-GAEq",
-    "KDEF-GAq-mean",
-    "PyBullet",
+    "LWPR-GA",
+    "LWPR-GAE",
+    ENGINE,
 )
+# P2 and P3: every algorithm x information with P1's best rotation (Gauss-quaternion)
+_TRANSFER = (
+    "Stationary",
+    *(f"{a}-{i}q" for a in ("KDE", "KDEF") for i in ("G", "GA", "GAE")),
+    "LWPR-G",
+    "LWPR-GA",
+    "LWPR-GAE",
+    ENGINE,
+)
+_UNEVEN = ("Stationary", "KDEF-GAq", ENGINE)
+_CURVE = ("KDEF-GAq", "LWPR-G", ENGINE)
 _QUICK_PHYSICS_GRID = {  # 2 x 2 x 2 of Table 2's 5 x 5 x 5 (the paper preset's)
     "restitution_grid": (0.125, 0.25),
     "friction_grid": (0.25, 0.5),
     "finger_friction_grid": (0.25, 0.5),
 }
+_LWPR = ("LWPR-G", "LWPR-GA", "LWPR-GAE")
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(6, 2, ("Stationary", "KDEF-Gq"), model_params={"LWPR-G": {"epochs": 1}}),
     "quick": Preset(
-        60,
+        40,
         10,
-        _MODELS,
+        _TRANSFER,
         model_params={
-            "PyBullet": {**_QUICK_PHYSICS_GRID, "max_tuning_pushes": 10},
-            "LWPR-G": {"epochs": 2},
+            ENGINE: {**_QUICK_PHYSICS_GRID, "max_tuning_pushes": 10},
+            **{m: {"epochs": 2} for m in _LWPR},
         },
+        folds=3,
+        block_models={"P1U": _UNEVEN, "P1C": _CURVE},
+        curve=(10, 20),
     ),
-    # the physics grid is TunedPyBullet's default, Table 2
+    # the sizes of the paper's Sections 9-10; the physics grid is TunedPyBullet's default
+    # (Table 2), init_D chosen on hold-out pushes like the bandwidth scales
     "paper": Preset(
         400,
         50,
-        _MODELS,
-        model_params={"PyBullet": {"max_tuning_pushes": 50}, "LWPR-G": {"epochs": 5}},
+        _TABLE3,
+        model_params={
+            ENGINE: {"max_tuning_pushes": 50},
+            **{m: {"epochs": 5, "init_D": "select"} for m in _LWPR},
+        },
+        sizes={
+            "P1-polyflap": (700, 90),
+            "P1-box": (400, 50),
+            "P1-cylinder": (200, 25),
+            "P1U": (900, 100),
+            "P2": (900, 100),
+            "P2-ideal": (900, 100),
+            "P3": (900, 200),
+            "P3-ideal": (900, 200),
+            "P3B": (200, 100),
+        },
+        folds=10,
+        block_models={
+            "P1U": _UNEVEN,
+            "P2": _TRANSFER,
+            "P3": _TRANSFER,
+            "P3B": _TRANSFER,
+            "P1C": _CURVE,
+        },
+        curve=(25, 50, 100, 200),
     ),
 }
 
@@ -212,15 +420,30 @@ def _check_preset(preset: Preset) -> None:
     """Refuse what would silently do something else than asked (a misspelt predictor)."""
     import forward_models
 
-    if "oracle" in preset.models:
+    registered = set(forward_models.available())
+    labels = {*preset.models, *(m for ms in preset.block_models.values() for m in ms)}
+    if "oracle" in labels:
         raise ValueError("'oracle' is the runner's own row; it cannot be a preset model")
-    known = set(forward_models.available()) | {_settings(m, preset)[0] for m in preset.models}
+    unknown_labels = sorted(m for m in labels if m not in registered and m not in VARIANTS)
+    if unknown_labels:
+        raise ValueError(
+            f"unknown predictors {unknown_labels}; registered: {sorted(registered)}, "
+            f"variants: {sorted(VARIANTS)}"
+        )
+    known = registered | {_settings(m, preset)[0] for m in labels}
     unknown = sorted(set(preset.model_params) - known)
     if unknown:
         raise ValueError(
             f"model_params for unknown predictors {unknown}; registered: "
             f"{forward_models.available()}"
         )
+    names = {*EXPERIMENTS, *GROUPS}
+    for what, mapping in (("sizes", preset.sizes), ("block_models", preset.block_models)):
+        bad = sorted(set(mapping) - names)
+        if bad:
+            raise ValueError(f"{what} for unknown experiments {bad}; valid: {sorted(names)}")
+    if int(preset.folds) < 1:
+        raise ValueError(f"folds must be at least 1, got {preset.folds}")
 
 
 def _settings(label: str, preset: Preset) -> tuple[str, dict[str, Any]]:
@@ -229,32 +452,61 @@ def _settings(label: str, preset: Preset) -> tuple[str, dict[str, Any]]:
     return registered, {**preset.model_params.get(registered, {}), **variant}
 
 
-def _build(
-    label: str, preset: Preset, workers: int, n_objects: int = 1
-) -> tuple[BaseForwardModel, str]:
-    """The predictor ``label`` for training data of ``n_objects`` objects, and its paper name.
+# ----------------------------------------------------------------------- pools and folds
+def pool_size(preset: Preset, exp: Experiment) -> int:
+    """Pushes of ``exp``'s pool: training and test, plus a hold-out under folds."""
+    n_train, n_test = preset.size(exp)
+    return n_train + n_test if preset.folds_of(exp) == 1 else n_train + 2 * n_test
 
-    The paper name is the registered predictor's own (it begins its warnings); a modular
-    predictor's is that of the predictors it holds.
+
+def fold_indices(preset: Preset, exp: Experiment, fold: int) -> tuple[list[int], list[int]]:
+    """Training and test push indices into ``exp``'s pool of fold ``fold``."""
+    n_pool, folds = pool_size(preset, exp), preset.folds_of(exp)
+    if folds == 1:
+        n_test = preset.size(exp)[1]
+        return list(range(n_pool - n_test)), list(range(n_pool - n_test, n_pool))
+    parts = np.array_split(np.arange(n_pool), folds)
+    train = np.concatenate([p for k, p in enumerate(parts) if k != fold])
+    return train.tolist(), parts[fold].tolist()
+
+
+def _job_params(
+    label: str, preset: Preset, exp: Experiment, workers: int
+) -> tuple[str, dict[str, Any]]:
+    """The registered name and the hyperparameters of ``label``'s jobs on ``exp``.
+
+    Under cross-validation a predictor that selects on held-out pushes holds out the
+    size of the test set (``select_fraction``); the runner's ``workers`` go to a
+    predictor that takes them (processes, no part of any result).
     """
     import forward_models
 
     registered, params = _settings(label, preset)
-    model = forward_models.make(registered, **params)
-    if "workers" in model.get_params() and "workers" not in params:
+    defaults = forward_models.registry.resolved_params(registered, **params)
+    if preset.folds_of(exp) > 1 and "select_fraction" in defaults and not exp.curve:
+        if "select_fraction" not in params:
+            n_test = preset.size(exp)[1]
+            n_fold_train = len(fold_indices(preset, exp, 0)[0])
+            params["select_fraction"] = n_test / n_fold_train
+    if "workers" in defaults and "workers" not in params:
         params["workers"] = workers
-        model = forward_models.make(registered, **params)
-    name = str(model.name)
-    if n_objects > 1 and not model.accepts_several_objects:
-        return forward_models.ModularPredictor(base=registered, base_params=params), name
-    return model, name
+    return registered, params
 
 
-def _model(label: str, preset: Preset, workers: int, n_objects: int = 1) -> BaseForwardModel:
-    """The predictor ``label`` of a table, for training data of ``n_objects`` objects."""
-    return _build(label, preset, workers, n_objects)[0]
+def _model(
+    label: str,
+    preset: Preset,
+    workers: int,
+    n_objects: int = 1,
+    exp: Experiment | None = None,
+) -> Any:
+    """The predictor ``label`` of ``preset`` on ``exp``, for ``n_objects`` objects."""
+    exp = exp or EXPERIMENTS["P3"]  # a block without folds: the preset's own settings
+    registered, params = _job_params(label, preset, exp, workers)
+    return build(JobSpec(label, registered, params), n_objects)[0]
 
 
+# --------------------------------------------------------------------------- result keys
 def _json_value(value: Any) -> Any:
     """``json.dumps``'s fallback for the NumPy values a hyperparameter may hold."""
     if isinstance(value, (np.ndarray, np.generic)):
@@ -265,87 +517,271 @@ def _json_value(value: Any) -> Any:
     )
 
 
-def _key(exp: Experiment, preset: Preset, seed: int, label: str) -> tuple[str, dict[str, Any]]:
+def _key(
+    exp: Experiment, preset: Preset, seed: int, label: str, n_train: int | None = None
+) -> tuple[str, dict[str, Any]]:
     """Short hash of what produces ``label``'s result on ``exp``, and that (JSON-ready).
 
     The predictor enters with every hyperparameter it resolves to (its defaults too), so
     a changed default recomputes; ``workers`` is left out: it changes no result.
+    ``n_train`` is a convergence point's training size.
     """
     import forward_models
 
     if label == "oracle":
         predictor: dict[str, Any] = {"name": "oracle"}
     else:
-        registered, params = _settings(label, preset)
+        registered, params = _job_params(label, preset, exp, workers=1)
         resolved = forward_models.registry.resolved_params(registered, **params)
         resolved.pop("workers", None)
         predictor = {"name": registered, "params": resolved}
-    definition = {k: v for k, v in asdict(exp).items() if k != "title"}  # title: cosmetic
+    n, m = preset.size(exp)
     produced_by = {
-        "experiment": definition,
-        "n_train": preset.n_train,
-        "n_test": preset.n_test,
+        "experiment": {k: v for k, v in asdict(exp).items() if k != "title"},
+        "n_train": n,
+        "n_test": m,
+        "folds": preset.folds_of(exp),
         "seed": seed,
         "predictor": predictor,
     }
+    if n_train is not None:
+        produced_by["curve_n_train"] = n_train
     text = json.dumps(produced_by, sort_keys=True, default=_json_value)
     return hashlib.sha256(text.encode()).hexdigest()[:12], json.loads(text)
+
+
+# ------------------------------------------------------------------------------ datasets
+@dataclass(frozen=True)
+class _Data:
+    """A block's pushes: its training and test datasets and the files they come from.
+
+    ``train`` and ``test`` are the whole training pool and test set; under folds
+    ``test`` is the pool too (each push is tested once, in its fold).
+    """
+
+    train: PushDataset
+    test: PushDataset
+    train_files: tuple[tuple[str, int], ...]  # (file, pushes taken from its start)
+    test_files: tuple[tuple[str, int], ...]
 
 
 def _datasets(
     exp: Experiment, preset: Preset, root: Path, seed: int, workers: int
 ) -> tuple[PushDataset, PushDataset]:
-    """Training and test pushes of ``exp`` (collected once into ``root``, resumable)."""
+    """Training and test pushes of ``exp`` (without folds; collected once, resumable)."""
+    data = _collect(exp, preset, root, seed, workers)
+    if preset.folds_of(exp) > 1:
+        train, test = fold_indices(preset, exp, 0)
+        return data.train.subset(train), data.train.subset(test)
+    return data.train, data.test
+
+
+def _collect(exp: Experiment, preset: Preset, root: Path, seed: int, workers: int) -> _Data:
+    """Collect (or read) the pushes of ``exp`` into ``root``."""
     root.mkdir(parents=True, exist_ok=True)
+    name = exp.data_name
 
-    def get(env_id: str, n: int, s: int, kwargs: dict[str, Any], tag: str) -> PushDataset:
-        path = root / f"{exp.name}_{tag}.h5"
+    def get(env_id: str, n: int, s: int, kwargs: dict[str, Any], tag: str) -> tuple[Any, ...]:
+        path = root / f"{name}_{tag}.h5"
         # a progress bar on a terminal, none in logs
-        return collect(env_id, n, seed=s, path=path, workers=workers, progress=None, **kwargs)
+        pushes = collect(env_id, n, seed=s, path=path, workers=workers, progress=None, **kwargs)
+        return pushes, (str(path), n)
 
+    n_train, n_test = preset.size(exp)
     if exp.same_pool:
         if not isinstance(exp.train_env, str):
             raise ValueError(f"{exp.name}: the test pushes can share the pool of one env only")
-        pool = get(exp.train_env, preset.n_train + preset.n_test, seed, exp.train_kwargs, "pool")
-        return pool.split(preset.n_train)
-    if isinstance(exp.train_env, str):
-        train = get(exp.train_env, preset.n_train, seed, exp.train_kwargs, "train")
-    else:
-        share = -(-preset.n_train // len(exp.train_env))
-        train = PushDataset.concatenate(
-            get(env, share, seed + 2 + k, exp.train_kwargs, f"train{k}")
-            for k, env in enumerate(exp.train_env)
+        pool, file = get(exp.train_env, pool_size(preset, exp), seed, exp.train_kwargs, "pool")
+        if preset.folds_of(exp) > 1:
+            return _Data(pool, pool, (file,), (file,))
+        train, test = pool.split(n_train)
+        return _Data(train, test, (file,), (file,))
+    envs = (exp.train_env,) if isinstance(exp.train_env, str) else exp.train_env
+    share = -(-n_train // len(envs))
+    parts = [
+        get(env, share, seed + 2 + k, exp.train_kwargs, f"train{k}")
+        if len(envs) > 1
+        else get(env, n_train, seed, exp.train_kwargs, "train")
+        for k, env in enumerate(envs)
+    ]
+    test, test_file = get(exp.test_env, n_test, seed + 1, exp.test_kwargs, "test")
+    train = PushDataset.concatenate(p[0] for p in parts)
+    return _Data(train, test, tuple(p[1] for p in parts), (test_file,))
+
+
+# ------------------------------------------------------------------------------ the grid
+@dataclass(frozen=True)
+class _Job:
+    """One job of the grid and where its output goes."""
+
+    exp: Experiment
+    label: str
+    fold: int  # -1: the whole test set at once (no folds, or the oracle)
+    n_train: int | None  # a convergence point's training size
+    stem: str  # file stem of the row
+    spec: JobSpec
+    train: tuple[int, ...]  # indices into the block's training pool
+    test: tuple[int, ...]  # indices into the block's test set
+
+    @property
+    def name(self) -> str:
+        where = f" fold {self.fold}" if self.fold >= 0 else ""
+        size = f" n={self.n_train}" if self.n_train is not None else ""
+        return f"{self.exp.name} {self.label}{where}{size}"
+
+
+@dataclass
+class _Cell:
+    """One table cell (block x predictor): its jobs and their outputs so far."""
+
+    exp: Experiment
+    label: str
+    key: str
+    produced_by: dict[str, Any]
+    stem: str
+    n_train: int | None = None
+    jobs: list[_Job] = field(default_factory=list)
+    outputs: dict[int, JobOutput] = field(default_factory=dict)
+    row: ResultRow | None = None
+    error: str | None = None
+
+
+def _cells(exp: Experiment, preset: Preset, seed: int, workers: int, data: _Data) -> list[_Cell]:
+    """The cells of ``exp`` with the jobs each needs."""
+    labels = [*preset.models_of(exp), *(() if exp.curve else ("oracle",))]
+    folds = preset.folds_of(exp)
+    cells = []
+    for label in labels:
+        registered, params = (
+            ("", {}) if label == "oracle" else _job_params(label, preset, exp, workers)
         )
-    test = get(exp.test_env, preset.n_test, seed + 1, exp.test_kwargs, "test")
-    return train, test
+        spec = JobSpec(label, registered, params)
+        if exp.curve:
+            train, test = fold_indices(preset, exp, 0) if folds > 1 else _no_folds(data)
+            for n in sorted({*(s for s in preset.curve if s < len(train)), len(train)}):
+                key, produced_by = _key(exp, preset, seed, label, n_train=n)
+                cell = _Cell(exp, label, key, produced_by, f"{exp.name}__{label}__n{n}__{key}", n)
+                cell.jobs.append(
+                    _Job(exp, label, 0, n, cell.stem, spec, tuple(train[:n]), tuple(test))
+                )
+                cells.append(cell)
+            continue
+        key, produced_by = _key(exp, preset, seed, label)
+        cell = _Cell(exp, label, key, produced_by, f"{exp.name}__{label}__{key}")
+        if folds == 1 or label == "oracle":  # the oracle does not learn: one job
+            train, test = _no_folds(data) if folds == 1 else ([], list(range(len(data.test))))
+            cell.jobs.append(_Job(exp, label, -1, None, cell.stem, spec, tuple(train), tuple(test)))
+        else:
+            for k in range(folds):
+                train, test = fold_indices(preset, exp, k)
+                cell.jobs.append(
+                    _Job(exp, label, k, None, cell.stem, spec, tuple(train), tuple(test))
+                )
+        cells.append(cell)
+    return cells
 
 
-def _tuned_parameters(model: BaseForwardModel) -> dict[str, Any] | None:
-    """The grid-searched parameters of a tuned engine (per object if modular), else None."""
-    from forward_models import ModularPredictor, TunedPyBullet
-
-    if isinstance(model, ModularPredictor):
-        parts = {key[0]: _tuned_parameters(m) for key, m in model.predictors_.items()}
-        return parts if all(p is not None for p in parts.values()) else None
-    if isinstance(model, TunedPyBullet):
-        return {
-            "restitution": model.restitution_,
-            "friction": model.friction_,
-            "finger_friction": model.finger_friction_,
-        }
-    return None
+def _no_folds(data: _Data) -> tuple[list[int], list[int]]:
+    return list(range(len(data.train))), list(range(len(data.test)))
 
 
-def _relabel(message: str, label: str, names: Sequence[str]) -> str:
-    """``message`` with a leading ``"<name>:"`` of one of ``names`` made ``"<label>:"``.
+def _fold_paths(scores: Path, job: _Job) -> tuple[Path, Path]:
+    stem = f"{job.stem}.fold{job.fold}"
+    return scores / "folds" / f"{stem}.json", scores / "folds" / f"{stem}.npy"
 
-    A predictor's warnings begin with its paper name; the row of a variant (e.g.
-    ``KDEF-GAq-mean``) must not read as the plain predictor's.
-    """
-    for name in names:
-        if message.startswith(f"{name}:"):
-            return label + message[len(name) :]
-    return message
+
+def _save_fold(scores: Path, job: _Job, key: str, out: JobOutput) -> None:
+    """One fold's output, the array first and the JSON last (its presence means done)."""
+    meta_path, array_path = _fold_paths(scores, job)
+    meta_path.parent.mkdir(parents=True, exist_ok=True)
+    np.save(array_path, out.predicted, allow_pickle=False)
+    meta = {
+        "key": key,
+        "fold": job.fold,
+        "unsupported_steps": out.unsupported_steps.tolist(),
+        "seconds": out.seconds,
+        "warnings": list(out.warnings),
+        "tuned_parameters": out.tuned_parameters,
+        "n_train": out.n_train,
+    }
+    tmp = meta_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(meta, default=_json_value))
+    tmp.replace(meta_path)
+
+
+def _load_fold(scores: Path, job: _Job, key: str) -> JobOutput | None:
+    """A finished fold's output (``None``: not there, or of other settings)."""
+    meta_path, array_path = _fold_paths(scores, job)
+    if not (meta_path.exists() and array_path.exists()):
+        return None
+    try:
+        meta = json.loads(meta_path.read_text())
+        predicted = np.load(array_path, allow_pickle=False)
+    except ValueError as err:
+        raise ValueError(
+            f"fold file {str(meta_path)!r} or its .npy is unreadable ({err}); delete both to "
+            "recompute that fold"
+        ) from err
+    if meta.get("key") != key or meta.get("fold") != job.fold:
+        return None
+    return JobOutput(
+        predicted=predicted,
+        unsupported_steps=np.asarray(meta["unsupported_steps"], dtype=np.int64),
+        seconds=float(meta["seconds"]),
+        warnings=tuple(meta["warnings"]),
+        tuned_parameters=meta["tuned_parameters"],
+        n_train=int(meta["n_train"]),
+    )
+
+
+def _stored_row(scores: Path, stem: str, key: str) -> tuple[ResultRow, NDArray[np.float64]] | None:
+    """A finished row of these settings and its rollouts, or ``None``."""
+    path, rollout_path = scores / f"{stem}.json", scores / f"{stem}.npy"
+    if not (path.exists() and rollout_path.exists()):
+        return None
+    row, stored_key = read_score(path)
+    if stored_key != key:  # a file renamed by hand: recompute
+        return None
+    try:
+        return row, np.load(rollout_path, allow_pickle=False)
+    except ValueError as err:
+        raise ValueError(
+            f"rollout file {str(rollout_path)!r} is unreadable ({err}); delete it to recompute it"
+        ) from err
+
+
+def _merge(cell: _Cell, test: PushDataset) -> tuple[ResultRow, NDArray[np.float64]]:
+    """The row of a cell whose jobs all finished: the metric over all its test pushes."""
+    order = sorted(cell.outputs)
+    indices = [i for k in order for i in next(j.test for j in cell.jobs if j.fold == k)]
+    tested = test.subset(indices)
+    predicted = np.concatenate([cell.outputs[k].predicted for k in order])
+    unsupported = np.concatenate([cell.outputs[k].unsupported_steps for k in order])
+    finger = tested.stack("finger_poses")
+    result = normalised_error(
+        tested.stack("object_poses_true"),
+        predicted,
+        obj=tested.obj,
+        finger_poses=finger,
+        terrain=_terrain(tested),
+    )
+    outputs = [cell.outputs[k] for k in order]
+    tuned: Mapping[str, Any] | None = outputs[0].tuned_parameters
+    if len(outputs) > 1 and tuned is not None:
+        tuned = {f"fold {k}": cell.outputs[k].tuned_parameters for k in order}
+    steps = predicted.shape[0] * (predicted.shape[1] - 1)
+    row = ResultRow.from_error(
+        cell.exp.name,
+        cell.label,
+        result,
+        seconds=sum(o.seconds for o in outputs),
+        kept_still_fraction=float(unsupported.sum() / steps) if steps else 0.0,
+        n_train=outputs[0].n_train,
+        warnings=[w for o in outputs for w in o.warnings],
+        tuned_parameters=tuned,
+    )
+    # folds are consecutive, so the rollouts are in the order of the block's test set
+    return row, predicted
 
 
 def _terrain(dataset: PushDataset) -> str:
@@ -356,104 +792,232 @@ def _terrain(dataset: PushDataset) -> str:
     return terrains[0]
 
 
-def _evaluate(
-    exp: Experiment,
-    preset: Preset,
-    seed: int,
-    train: PushDataset,
-    test: PushDataset,
-    workers: int,
-    scores: Path,
-    log: Callable[[str], object],
-) -> tuple[list[ResultRow], dict[str, NDArray[np.float64]], dict[str, str]]:
-    """Every predictor of ``preset`` on ``exp`` (cached rows), and their rollouts.
+def _sources(
+    job: _Job, data: _Data, executor: LocalExecutor | RayExecutor, refs: dict[Any, Any]
+) -> tuple[Any, Any]:
+    """The job's training and test pushes as its executor takes them."""
+    if isinstance(executor, LocalExecutor) and executor.workers > 1:
+        return (
+            DataSlice(
+                tuple(f for f, _ in data.train_files), _file_counts(data.train_files), job.train
+            ),
+            DataSlice(
+                tuple(f for f, _ in data.test_files), _file_counts(data.test_files), job.test
+            ),
+        )
+    train = data.train.subset(list(job.train))
+    test = data.test.subset(list(job.test))
+    if isinstance(executor, RayExecutor):  # shared by every job of the same pushes
+        key = (job.exp.data_name, job.train, job.test)
+        if key not in refs:
+            refs[key] = (executor.put(train), executor.put(test))
+        return refs[key]
+    return train, test
 
-    A predictor that raises is recorded as failed (its traceback in
-    ``scores/<stem>.failed.txt``) and the others go on; a rerun tries it again.
+
+def _file_counts(files: Sequence[tuple[str, int]]) -> tuple[int, ...]:
+    return tuple(n for _, n in files)
+
+
+# ----------------------------------------------------------------------------- the run
+def run(
+    preset: str | Preset = "quick",
+    *,
+    experiments: Sequence[str] = DEFAULT_EXPERIMENTS,
+    models: Sequence[str] | None = None,
+    out: str | Path = "results",
+    seed: int = 0,
+    workers: int = 2,
+    executor: str = "local",
+    address: str | None = None,
+    pictures: bool = True,
+    log: Callable[[str], object] = print,
+) -> list[ResultRow]:
+    """Run the blocks of a preset; returns their table rows (also written to ``out``).
+
+    Args:
+        preset: a :data:`PRESETS` name or a :class:`Preset`.
+        experiments: block or group names (:data:`EXPERIMENTS`, :data:`GROUPS`).
+        models: only these of the preset's labels (``None``: all; the oracle always).
+        out: results directory (``out/<preset name>/``, ``out/custom/`` for a
+            :class:`Preset`).
+        seed: seed of the pushes (training ``seed``, separate test sets ``seed + 1``,
+            the ``k``-th of several training objects ``seed + 2 + k``).
+        workers: processes for collecting pushes and running jobs (the CPUs of a
+            local Ray); no result depends on it.
+        executor: ``"local"`` or ``"ray"`` (:mod:`evaluation.executors`).
+        address: a Ray cluster's address (``None``: a local Ray).
+        pictures: render the predicted-vs-actual pictures.
+        log: where progress lines go (one per finished job).
 
     Returns:
-        The rows in the order of ``preset.models`` then the oracle, each label's
-        predicted object poses ``(K, T+1, 7)`` of the ``K`` test pushes, and the failed
-        labels with their error.
+        One row per block and predictor (in the order of ``experiments``, then of the
+        preset's models, then the oracle; a convergence block's rows by size).
+
+    Raises:
+        ValueError: for an unknown preset, experiment, predictor or ``model_params``
+            predictor, or an unreadable score file (naming it).
     """
+    if isinstance(preset, str):
+        if preset not in PRESETS:
+            raise ValueError(f"unknown preset {preset!r}; valid: {list(PRESETS)}")
+        label, spec = preset, PRESETS[preset]
+    else:
+        label, spec = "custom", preset
+    blocks = expand_experiments(experiments)
+    _check_preset(spec)
+    if models is not None:
+        spec = _only(spec, models)
+    pool = make_executor(executor, workers=workers, address=address)
+    root = Path(out) / label
+    scores = root / "scores"
     scores.mkdir(parents=True, exist_ok=True)
-    pose0 = np.stack([e.object_poses[0] for e in test])
-    finger = test.stack("finger_poses")
-    truth = test.stack("object_poses_true")
-    _terrain(test)  # one terrain, checked before any fit
-    rows, rollouts = [], {}
-    failures: dict[str, str] = {}
-    for label in (*preset.models, "oracle"):
-        key, produced_by = _key(exp, preset, seed, label)
-        stem = f"{exp.name}__{label}__{key}"
-        path, rollout_path = scores / f"{stem}.json", scores / f"{stem}.npy"
-        if path.exists() and rollout_path.exists():
-            row, stored_key = read_score(path)
-            if stored_key == key:  # else: a file renamed by hand; recompute
-                rows.append(row)
-                rollouts[label] = np.load(rollout_path, allow_pickle=False)
-                continue
-        try:
-            row, pred = _score(exp, preset, label, train, test, workers, (pose0, finger, truth))
-        except Exception as err:  # a failed job is recorded; the others go on
-            trace = scores / f"{stem}.failed.txt"
-            trace.write_text(traceback.format_exc())
-            failures[label] = f"{type(err).__name__}: {err}"
-            log(f"  {exp.name} {label:13s} FAILED ({failures[label]}); traceback in {trace}")
+    inner_workers = workers if isinstance(pool, LocalExecutor) and pool.workers == 1 else 1
+
+    datas: dict[str, _Data] = {}
+    cells: list[_Cell] = []
+    for name in blocks:
+        exp = EXPERIMENTS[name]
+        n_train, n_test = spec.size(exp)
+        folds = spec.folds_of(exp)
+        log(
+            f"{exp.title}: {n_train} training, {n_test} test pushes"
+            + (f", {folds}-fold cross-validation" if folds > 1 else "")
+        )
+        data = _collect(exp, spec, root / f"seed{seed}" / "data", seed, workers)
+        datas[name] = data
+        _terrain(data.test)  # one terrain, checked before any fit
+        cells += _cells(exp, spec, seed, inner_workers, data)
+
+    rollouts: dict[tuple[str, str], NDArray[np.float64]] = {}
+    pending: list[tuple[_Cell, _Job]] = []
+    for cell in cells:
+        stored = _stored_row(scores, cell.stem, cell.key)
+        if stored is not None:
+            cell.row, rollouts[(cell.exp.name, cell.label)] = stored
             continue
-        np.save(rollout_path, pred, allow_pickle=False)
-        write_score(path, row, key=key, produced_by=produced_by)
-        (scores / f"{stem}.failed.txt").unlink(missing_ok=True)  # an earlier failure, retried
-        log(f"  {exp.name} {label:13s} E_norm {row.norm:.3f} +/- {row.norm_se:.3f}")
-        rows.append(row)
-        rollouts[label] = pred
-    return rows, rollouts, failures
+        for job in cell.jobs:
+            done = _load_fold(scores, job, cell.key) if job.fold >= 0 else None
+            if done is None:
+                pending.append((cell, job))
+            else:
+                cell.outputs[job.fold] = done
 
-
-def _score(
-    exp: Experiment,
-    preset: Preset,
-    label: str,
-    train: PushDataset,
-    test: PushDataset,
-    workers: int,
-    arrays: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]],
-) -> tuple[ResultRow, NDArray[np.float64]]:
-    """Fit ``label`` on ``train``, roll it out over ``test``; its row and its rollouts."""
-    from evaluation.oracle import oracle_rollouts
-
-    pose0, finger, truth = arrays
-    t0 = time.perf_counter()
-    names: tuple[str, ...] = ()
-    tuned = None
-    still = 0.0
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", RuntimeWarning)
-        if label == "oracle":
-            pred = oracle_rollouts(test)
-        else:
-            model, name = _build(label, preset, workers, len(train.objects))
-            model.fit(train)
-            pred, info = model.predict_rollout(
-                pose0, finger, obj=test.obj, random_state=0, return_info=True
+    refs: dict[Any, Any] = {}
+    args = [(job.spec, *_sources(job, datas[job.exp.name], pool, refs)) for _, job in pending]
+    bar = tqdm(total=len(pending), desc="jobs", unit="job", disable=None, file=sys.stderr)
+    say = tqdm.write if not bar.disable and log is print else log
+    try:
+        for outcome in pool.run(fit_and_predict, args):
+            cell, job = pending[outcome.position]
+            bar.update(1)
+            if outcome.error is not None:
+                trace = scores / f"{cell.stem}.failed.txt"
+                trace.write_text(f"{job.name}\n{outcome.trace}")
+                cell.error = str(outcome.error)
+                say(f"  {job.name}: FAILED ({cell.error}); traceback in {trace}")
+                continue
+            cell.outputs[job.fold] = outcome.value
+            if job.fold >= 0 and not job.exp.curve:
+                _save_fold(scores, job, cell.key, outcome.value)
+            if len(cell.outputs) == len(cell.jobs) and cell.error is None:
+                row, pred = _merge(cell, datas[cell.exp.name].test)
+                np.save(scores / f"{cell.stem}.npy", pred, allow_pickle=False)
+                write_score(
+                    scores / f"{cell.stem}.json", row, key=cell.key, produced_by=cell.produced_by
+                )
+                (scores / f"{cell.stem}.failed.txt").unlink(missing_ok=True)
+                cell.row, rollouts[(cell.exp.name, cell.label)] = row, pred
+                say(
+                    f"  {job.name}: E_norm {row.norm:.3f} +/- {row.norm_se:.3f} ({row.seconds:.0f} s)"
+                )
+            else:
+                say(f"  {job.name}: done in {outcome.value.seconds:.0f} s")
+    finally:
+        bar.close()
+    for cell in cells:  # a cell whose jobs were all on disk already
+        if cell.row is None and cell.error is None and len(cell.outputs) == len(cell.jobs):
+            row, pred = _merge(cell, datas[cell.exp.name].test)
+            np.save(scores / f"{cell.stem}.npy", pred, allow_pickle=False)
+            write_score(
+                scores / f"{cell.stem}.json", row, key=cell.key, produced_by=cell.produced_by
             )
-            still = kept_still_fraction(info, pred)
-            tuned = _tuned_parameters(model)
-            names = (_settings(label, preset)[0], name)
-    texts = [_relabel(str(w.message), label, names) for w in caught]
-    result = normalised_error(
-        truth, pred, obj=test.obj, finger_poses=finger, terrain=_terrain(test)
+            cell.row, rollouts[(cell.exp.name, cell.label)] = row, pred
+
+    rows = [c.row for c in cells if c.row is not None]
+    failed = {(c.exp.name, c.label): c.error for c in cells if c.error is not None}
+    # the table shows every result of these settings on disk, also of blocks not run now
+    every: list[ResultRow] = []
+    for name in EXPERIMENTS:
+        if name in blocks:
+            every += [r for r in rows if r.experiment == name]
+        else:
+            every += _stored_rows(EXPERIMENTS[name], spec, seed, scores)
+    table_rows = [r for r in every if not EXPERIMENTS[r.experiment].curve]
+    write_table(table_rows, root, failed=failed)
+    figures = _figures(every, blocks, datas, rollouts, root, pictures)
+    write_report(
+        every,
+        root,
+        title=f"Kopicki et al. reproduced: the {label} preset, seed {seed}",
+        expected_models={
+            name: (*spec.models_of(exp), "oracle")
+            for name, exp in EXPERIMENTS.items()
+            if not exp.curve
+        },
+        failed=failed,
+        figures=figures,
     )
-    row = ResultRow.from_error(
-        exp.name,
-        label,
-        result,
-        seconds=time.perf_counter() - t0,
-        kept_still_fraction=still,
-        warnings=texts,
-        tuned_parameters=tuned,
+    log(f"results in {root}/ (table.md, table.csv, REPORT.md, figures)")
+    return rows
+
+
+def _only(preset: Preset, models: Sequence[str]) -> Preset:
+    """``preset`` with only the labels ``models`` (each must be one of its labels)."""
+    from dataclasses import replace
+
+    labels = {*preset.models, *(m for ms in preset.block_models.values() for m in ms)}
+    unknown = [m for m in models if m not in labels]
+    if unknown:
+        raise ValueError(f"unknown predictors {unknown} for this preset; valid: {sorted(labels)}")
+    keep = set(models)
+    return replace(
+        preset,
+        models=tuple(m for m in preset.models if m in keep),
+        block_models={k: tuple(m for m in v if m in keep) for k, v in preset.block_models.items()},
     )
-    return row, pred
+
+
+def _figures(
+    rows: Sequence[ResultRow],
+    blocks: Sequence[str],
+    datas: Mapping[str, _Data],
+    rollouts: Mapping[tuple[str, str], NDArray[np.float64]],
+    root: Path,
+    pictures: bool,
+) -> list[Path]:
+    """Bars per block, the paper's figures and the picture strips; the paper's figures."""
+    from evaluation.figures import write_figures
+
+    for name in blocks:
+        exp = EXPERIMENTS[name]
+        block_rows = [r for r in rows if r.experiment == name]
+        if not block_rows or exp.curve:
+            continue
+        _plot(exp, block_rows, root)
+        if pictures:
+            chosen = {
+                label: rollouts[(name, label)]
+                for label in PICTURE_MODELS
+                if (name, label) in rollouts
+            }
+            if any(label != "Stationary" for label in chosen):
+                from evaluation.pictures import picture_strip
+
+                picture_strip(
+                    datas[name].test, chosen, root / f"{name}_pictures.png", title=exp.title
+                )
+    return list(write_figures(rows, root).values())
 
 
 def _plot(exp: Experiment, rows: Sequence[ResultRow], out: Path) -> None:
@@ -462,105 +1026,28 @@ def _plot(exp: Experiment, rows: Sequence[ResultRow], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.4, 3.2), layout="constrained")
+    fig, ax = plt.subplots(figsize=(max(6.4, 0.45 * len(rows)), 3.2), layout="constrained")
     names = [r.model for r in rows]
     ax.bar(names, [r.norm for r in rows], yerr=[r.norm_se for r in rows], capsize=3)
     ax.set_ylabel("normalised error $E_{av}^{norm}$")
     ax.set_title(exp.title, fontsize=10)
-    ax.tick_params(axis="x", labelrotation=30)
+    ax.tick_params(axis="x", labelrotation=45)
     fig.savefig(out / f"{exp.name}.png", dpi=120)
     plt.close(fig)
-
-
-def _pictures(
-    exp: Experiment, test: PushDataset, rollouts: Mapping[str, NDArray[np.float64]], out: Path
-) -> None:
-    """Frames of the first two test pushes: the true object and each predictor's ghost."""
-    from evaluation.pictures import picture_strip
-
-    if any(label != "Stationary" for label in rollouts):
-        picture_strip(test, rollouts, out / f"{exp.name}_pictures.png", title=exp.title)
-
-
-def run(
-    preset: str | Preset = "quick",
-    *,
-    experiments: Sequence[str] = DEFAULT_EXPERIMENTS,
-    out: str | Path = "results",
-    seed: int = 0,
-    workers: int = 2,
-    pictures: bool = True,
-    log: Callable[[str], object] = print,
-) -> list[ResultRow]:
-    """Run the experiments of a preset; returns the table rows (also written to ``out``).
-
-    Args:
-        preset: a :data:`PRESETS` name or a :class:`Preset`.
-        experiments: names from :data:`EXPERIMENTS`.
-        out: results directory (``out/<preset name>/``, ``out/custom/`` for a
-            :class:`Preset`).
-        seed: seed of the pushes (training ``seed``, separate test sets ``seed + 1``,
-            the ``k``-th of several training objects ``seed + 2 + k``).
-        workers: processes for collecting pushes and tuning the physics engine.
-        pictures: render the predicted-vs-actual pictures.
-        log: where progress lines go.
-
-    Returns:
-        One row per experiment and predictor (in the order of ``experiments``, then of
-        the preset's models, then the oracle).
-
-    Raises:
-        ValueError: for an unknown preset, experiment or ``model_params`` predictor, or an
-            unreadable score file (naming it).
-    """
-    if isinstance(preset, str):
-        if preset not in PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; valid: {list(PRESETS)}")
-        label, spec = preset, PRESETS[preset]
-    else:
-        label, spec = "custom", preset
-    unknown = [e for e in experiments if e not in EXPERIMENTS]
-    if unknown:
-        raise ValueError(f"unknown experiments {unknown}; valid: {list(EXPERIMENTS)}")
-    _check_preset(spec)
-    root = Path(out) / label
-    root.mkdir(parents=True, exist_ok=True)
-    rows: list[ResultRow] = []
-    failed: dict[tuple[str, str], str] = {}
-    for name in experiments:
-        exp = EXPERIMENTS[name]
-        log(f"{exp.title}: {spec.n_train} training, {spec.n_test} test pushes")
-        train, test = _datasets(exp, spec, root / f"seed{seed}" / "data", seed, workers)
-        exp_rows, rollouts, exp_failed = _evaluate(
-            exp, spec, seed, train, test, workers, root / "scores", log
-        )
-        rows += exp_rows
-        failed.update({(name, label): error for label, error in exp_failed.items()})
-        _plot(exp, exp_rows, root)
-        if pictures:
-            _pictures(exp, test, rollouts, root)
-    # the table shows every result of these settings on disk, also of experiments not run now
-    by_experiment = {name: [r for r in rows if r.experiment == name] for name in experiments}
-    for name in EXPERIMENTS:
-        if name not in by_experiment:
-            by_experiment[name] = _stored_rows(EXPERIMENTS[name], spec, seed, root / "scores")
-    every = [r for name in EXPERIMENTS for r in by_experiment[name]]
-    write_table(every, root, failed=failed)
-    write_report(
-        every,
-        root,
-        title=f"Kopicki et al. reproduced: the {label} preset, seed {seed}",
-        expected_models=(*spec.models, "oracle"),
-        failed=failed,
-    )
-    log(f"results in {root}/ (table.md, table.csv, REPORT.md, P*.png)")
-    return rows
 
 
 def _stored_rows(exp: Experiment, preset: Preset, seed: int, scores: Path) -> list[ResultRow]:
     """The finished rows of ``exp`` under these settings that are on disk (none: ``[]``)."""
     rows = []
-    for label in (*preset.models, "oracle"):
+    labels = [*preset.models_of(exp), *(() if exp.curve else ("oracle",))]
+    for label in labels:
+        if exp.curve:
+            for path in sorted(scores.glob(f"{exp.name}__{label}__n*__*.json")):
+                n = int(path.name.split("__")[2][1:])
+                key, _ = _key(exp, preset, seed, label, n_train=n)
+                if path.name.endswith(f"__{key}.json"):
+                    rows.append(read_score(path)[0])
+            continue
         key, _ = _key(exp, preset, seed, label)
         path = scores / f"{exp.name}__{label}__{key}.json"
         if path.exists():

@@ -43,11 +43,12 @@ TABLE_COLUMNS = (
     "finger_inside_fraction",
     "kept_still_fraction",
     "n_pushes",
+    "n_train",
     "seconds",
 )
 """The columns of ``table.csv``, in order (every :class:`ResultRow` field but the last two)."""
 
-_OPTIONAL = {"kept_still_fraction": float("nan")}
+_OPTIONAL: dict[str, Any] = {"kept_still_fraction": float("nan"), "n_train": -1}
 """Fields a score file written before they existed may lack, and what they read as."""
 
 
@@ -73,6 +74,8 @@ class ResultRow:
             support and kept the object still
             (:attr:`forward_models.RolloutInfo.unsupported_steps`; NaN: not recorded).
         n_pushes: number of test pushes scored.
+        n_train: number of training pushes the predictor was fitted on (per fold under
+            cross-validation; ``-1``: not recorded, e.g. the oracle or an old file).
         seconds: wall-clock time of fitting and predicting (or simulating), seconds.
         warnings: the distinct warning texts raised meanwhile, sorted.
         tuned_parameters: a tuned engine's grid-searched surface parameters
@@ -93,6 +96,7 @@ class ResultRow:
     kept_still_fraction: float
     n_pushes: int
     seconds: float
+    n_train: int = -1
     warnings: tuple[str, ...] = ()
     tuned_parameters: Mapping[str, Any] | None = None
 
@@ -105,6 +109,7 @@ class ResultRow:
         *,
         seconds: float,
         kept_still_fraction: float = float("nan"),
+        n_train: int = -1,
         warnings: Sequence[str] = (),
         tuned_parameters: Mapping[str, Any] | None = None,
     ) -> ResultRow:
@@ -123,6 +128,7 @@ class ResultRow:
             kept_still_fraction=float(kept_still_fraction),
             n_pushes=int(result.n_pushes),
             seconds=float(seconds),
+            n_train=int(n_train),
             warnings=tuple(sorted(set(warnings))),
             tuned_parameters=tuned_parameters,
         )
@@ -168,6 +174,7 @@ class ResultRow:
                 ),
                 n_pushes=int(data["n_pushes"]),
                 seconds=float(data["seconds"]),
+                n_train=int(data.get("n_train", _OPTIONAL["n_train"])),
                 warnings=tuple(warnings),
                 tuned_parameters=tuned,
             )

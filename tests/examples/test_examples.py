@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]  # the repository
 EXAMPLES = ROOT / "examples"
 
 # per example: its tiny arguments ("{out}": a tmp folder), a line its output must contain

@@ -1,0 +1,202 @@
+"""Where the runner's jobs run: in this process, on a local process pool, or on Ray.
+
+An executor takes one function and a list of argument tuples and yields each job's
+outcome as it finishes (in completion order, not submission order), so the runner can
+store every finished job at once and lose none to a later crash:
+
+- :class:`LocalExecutor` with ``workers=1`` runs the jobs one after the other in this
+  process; with more it runs them on a :class:`concurrent.futures.ProcessPoolExecutor`
+  of spawned processes (spawned, not forked: a fork copies numba's and PyBullet's
+  threads and clients in whatever state they are);
+- :class:`RayExecutor` runs them as Ray tasks, one CPU each, on the cluster at
+  ``address`` or on a local ``ray.init()``; the datasets are put into Ray's object store
+  once and shared by every job, so the cluster needs no shared file system.
+
+A job that raises yields its exception with the traceback text; the others go on.
+:func:`make_executor` builds one by name (``"local"`` or ``"ray"``).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import os
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, NamedTuple
+
+__all__ = [
+    "EXECUTORS",
+    "LocalExecutor",
+    "Outcome",
+    "RayExecutor",
+    "make_executor",
+    "single_thread",
+]
+
+EXECUTORS = ("local", "ray")
+"""The names :func:`make_executor` takes."""
+
+
+class Outcome(NamedTuple):
+    """One finished job.
+
+    Attributes:
+        position: the job's position in the list given to ``run``.
+        value: what the function returned (``None`` if it raised).
+        error: the exception it raised, or ``None``.
+        trace: the formatted traceback of ``error`` (``""`` without one).
+    """
+
+    position: int
+    value: Any
+    error: BaseException | None
+    trace: str
+
+
+def single_thread() -> None:
+    """One numba thread in this process: a job of a pool (the pool uses the cores)."""
+    os.environ["NUMBA_NUM_THREADS"] = "1"
+    try:
+        import numba
+
+        numba.set_num_threads(1)
+    except ImportError:  # numba is a dependency; without it there are no threads to cap
+        pass
+
+
+def _guarded(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[Any, str | None]:
+    """``fn(*args)``, or its traceback text (an exception may not survive pickling)."""
+    try:
+        return fn(*args), None
+    except Exception:
+        return None, traceback.format_exc()
+
+
+class LocalExecutor:
+    """Jobs in this process (``workers=1``) or on a pool of ``workers`` spawned processes."""
+
+    name = "local"
+
+    def __init__(self, workers: int = 1) -> None:
+        """Args: workers: processes (``1``: this process, no pool)."""
+        if int(workers) < 1:
+            raise ValueError(f"workers must be at least 1, got {workers}")
+        self.workers = int(workers)
+
+    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple[Any, ...]]) -> Iterator[Outcome]:
+        """Yield the outcome of ``fn(*job)`` for every job as it finishes.
+
+        ``fn`` must be a module-level function and the jobs' arguments picklable when
+        ``workers > 1``.
+        """
+        if self.workers == 1 or len(jobs) <= 1:
+            for index, job in enumerate(jobs):
+                yield _outcome(index, *_guarded(fn, job))
+            return
+        context = multiprocessing.get_context("spawn")
+        with concurrent.futures.ProcessPoolExecutor(
+            max_workers=min(self.workers, len(jobs)),
+            mp_context=context,
+            initializer=single_thread,
+        ) as pool:
+            futures = {pool.submit(_guarded, fn, job): i for i, job in enumerate(jobs)}
+            try:
+                for future in concurrent.futures.as_completed(futures):
+                    yield _outcome(futures[future], *future.result())
+            except BaseException:  # Ctrl-C or a broken pool: drop the queued jobs
+                for future in futures:
+                    future.cancel()
+                raise
+
+
+class RayExecutor:
+    """Jobs as Ray tasks of one CPU each, on the cluster at ``address`` or a local one."""
+
+    name = "ray"
+
+    def __init__(self, address: str | None = None, *, num_cpus: int | None = None) -> None:
+        """Connect to Ray (a cluster at ``address``, else a local ``ray.init()``).
+
+        Args:
+            address: a Ray cluster address (``"auto"``, ``"ray://host:10001"``, ...);
+                ``None`` starts a local Ray on this machine.
+            num_cpus: CPUs of a local Ray (``None``: all); ignored with ``address``.
+
+        Raises:
+            ImportError: when Ray is not installed, saying how to install it.
+        """
+        try:
+            import ray
+        except ImportError as err:
+            raise ImportError(
+                "the Ray executor needs Ray: pip install 'push-forward-models[ray]'"
+            ) from err
+        self._ray = ray
+        if not ray.is_initialized():
+            if address is None:
+                ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+            else:
+                ray.init(address=address, log_to_driver=False)
+
+    def put(self, value: Any) -> Any:
+        """``value`` in Ray's object store (a reference any job may take as an argument)."""
+        return self._ray.put(value)
+
+    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple[Any, ...]]) -> Iterator[Outcome]:
+        """Yield the outcome of ``fn(*job)`` for every job as it finishes.
+
+        An argument that is a reference from :meth:`put` reaches ``fn`` as its value.
+        """
+        ray = self._ray
+        remote = ray.remote(num_cpus=1)(_ray_job)
+        pending = {remote.remote(fn, *job): i for i, job in enumerate(jobs)}
+        try:
+            while pending:
+                done, _ = ray.wait(list(pending), num_returns=1)
+                for ref in done:
+                    index = pending.pop(ref)
+                    yield _outcome(index, *ray.get(ref))
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref)
+            raise
+
+
+def _ray_job(fn: Callable[..., Any], *args: Any) -> tuple[Any, str | None]:
+    """A Ray task: one numba thread (Ray gives each task one CPU), then ``fn(*args)``."""
+    single_thread()
+    return _guarded(fn, args)
+
+
+class _JobError(RuntimeError):
+    """A job's exception, carried as its traceback text across processes."""
+
+
+def _outcome(index: int, value: Any, trace: str | None) -> Outcome:
+    if trace is None:
+        return Outcome(index, value, None, "")
+    last = trace.strip().splitlines()[-1] if trace.strip() else "error"
+    return Outcome(index, None, _JobError(last), trace)
+
+
+def make_executor(
+    name: str = "local", *, workers: int = 1, address: str | None = None
+) -> LocalExecutor | RayExecutor:
+    """The executor ``name`` (:data:`EXECUTORS`).
+
+    Args:
+        name: ``"local"`` (a process pool of ``workers``) or ``"ray"``.
+        workers: processes of the local pool; the CPUs of a local Ray.
+        address: the Ray cluster's address (``"ray"`` only; ``None``: a local Ray).
+
+    Raises:
+        ValueError: for an unknown name, or an address given to the local executor.
+    """
+    if name == "local":
+        if address is not None:
+            raise ValueError("--address is for the Ray executor; add --executor ray")
+        return LocalExecutor(workers)
+    if name == "ray":
+        return RayExecutor(address, num_cpus=None if address else workers)
+    raise ValueError(f"unknown executor {name!r}; valid: {list(EXECUTORS)}")

@@ -1,0 +1,181 @@
+"""One job of the runner: fit one predictor on one fold's training pushes, roll it out.
+
+:func:`fit_and_predict` is what every executor (:mod:`evaluation.executors`) runs: a
+module-level function of small, picklable arguments. A :class:`JobSpec` says what to fit
+(the registered predictor and its resolved hyperparameters, or the oracle); the pushes
+come as a :class:`PushDataset`, a Ray object reference to one (resolved by Ray), or a
+:class:`DataSlice` (dataset files and indices, read once per process), which the local
+process pool sends instead of pickling the same pushes into every job.
+
+The result, :class:`JobOutput`, holds the rollouts and what explains them (kept-still
+steps, warnings, the tuned engine's parameters); the runner scores and stores it.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from push_envs.data import PushDataset
+
+__all__ = ["DataSlice", "JobOutput", "JobSpec", "fit_and_predict", "resolve"]
+
+
+@dataclass(frozen=True)
+class JobSpec:
+    """What one job fits.
+
+    Attributes:
+        label: the predictor's label in the table, or ``"oracle"``.
+        registered: the :func:`forward_models.make` name (``""`` for the oracle).
+        params: its hyperparameters (``workers`` included; JSON-ready values).
+    """
+
+    label: str
+    registered: str = ""
+    params: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class DataSlice:
+    """Pushes ``indices`` of the first ``counts[i]`` pushes of each file ``paths[i]``, joined."""
+
+    paths: tuple[str, ...]
+    counts: tuple[int, ...]
+    indices: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class JobOutput:
+    """What a job returns.
+
+    Attributes:
+        predicted: ``(K, T+1, 7)`` predicted object poses of the ``K`` test pushes.
+        unsupported_steps: ``(K,)`` steps each rollout kept still for want of support
+            (zeros for the oracle).
+        seconds: wall-clock time of fitting and predicting (or simulating), seconds.
+        warnings: the distinct warning texts raised meanwhile, relabelled to ``label``.
+        tuned_parameters: a tuned engine's grid-searched parameters, else ``None``.
+        n_train: training pushes the predictor was fitted on (``-1``: the oracle).
+    """
+
+    predicted: NDArray[np.float64]
+    unsupported_steps: NDArray[np.int64]
+    seconds: float
+    warnings: tuple[str, ...]
+    tuned_parameters: Mapping[str, Any] | None
+    n_train: int
+
+
+@functools.lru_cache(maxsize=8)
+def _read(path: str) -> PushDataset:
+    return PushDataset.load(path)
+
+
+def resolve(source: PushDataset | DataSlice) -> PushDataset:
+    """The pushes of ``source`` (a :class:`DataSlice` is read once per process)."""
+    if isinstance(source, PushDataset):
+        return source
+    pooled = PushDataset.concatenate(
+        _read(p)[:n] for p, n in zip(source.paths, source.counts, strict=True)
+    )
+    return pooled.subset(list(source.indices))
+
+
+def fit_and_predict(
+    spec: JobSpec, train: PushDataset | DataSlice, test: PushDataset | DataSlice
+) -> JobOutput:
+    """Fit ``spec``'s predictor on ``train`` and roll it out over ``test``.
+
+    Each test push is predicted from its first observed pose and its known finger
+    trajectory, with no observation after (the paper's protocol); the oracle simulates
+    it in the world's own physics (:func:`evaluation.oracle.oracle_rollouts`).
+    """
+    from evaluation.oracle import oracle_rollouts
+
+    test_set = resolve(test)
+    pose0 = np.stack([e.object_poses[0] for e in test_set])
+    finger = test_set.stack("finger_poses")
+    t0 = time.perf_counter()
+    tuned = None
+    n_train = -1
+    names: tuple[str, ...] = ()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", RuntimeWarning)
+        if spec.label == "oracle":
+            predicted = oracle_rollouts(test_set)
+            unsupported = np.zeros(len(test_set), dtype=np.int64)
+        else:
+            train_set = resolve(train)
+            model, name = build(spec, len(train_set.objects))
+            model.fit(train_set)
+            predicted, info = model.predict_rollout(
+                pose0, finger, obj=test_set.obj, random_state=0, return_info=True
+            )
+            unsupported = np.asarray(info.unsupported_steps, dtype=np.int64)
+            tuned = tuned_parameters(model)
+            n_train = len(train_set)
+            names = (spec.registered, name)
+    texts = tuple(sorted({relabel(str(w.message), spec.label, names) for w in caught}))
+    return JobOutput(
+        predicted=np.asarray(predicted, dtype=np.float64),
+        unsupported_steps=unsupported,
+        seconds=time.perf_counter() - t0,
+        warnings=texts,
+        tuned_parameters=tuned,
+        n_train=n_train,
+    )
+
+
+def build(spec: JobSpec, n_objects: int = 1) -> tuple[Any, str]:
+    """The predictor of ``spec`` for training data of ``n_objects`` objects, and its name.
+
+    The name is the registered predictor's own (it begins its warnings). A predictor
+    that cannot pool several objects runs in the paper's modular scheme
+    (:class:`forward_models.ModularPredictor`).
+    """
+    import forward_models
+
+    model = forward_models.make(spec.registered, **spec.params)
+    name = str(model.name)
+    if n_objects > 1 and not model.accepts_several_objects:
+        modular = forward_models.ModularPredictor(
+            base=spec.registered, base_params=dict(spec.params)
+        )
+        return modular, name
+    return model, name
+
+
+def tuned_parameters(model: Any) -> dict[str, Any] | None:
+    """The grid-searched parameters of a tuned engine (per object if modular), else None."""
+    from forward_models import ModularPredictor, TunedPyBullet
+
+    if isinstance(model, ModularPredictor):
+        parts = {key[0]: tuned_parameters(m) for key, m in model.predictors_.items()}
+        return parts if all(p is not None for p in parts.values()) else None
+    if isinstance(model, TunedPyBullet):
+        return {
+            "restitution": model.restitution_,
+            "friction": model.friction_,
+            "finger_friction": model.finger_friction_,
+        }
+    return None
+
+
+def relabel(message: str, label: str, names: Sequence[str]) -> str:
+    """``message`` with a leading ``"<name>:"`` of one of ``names`` made ``"<label>:"``.
+
+    A predictor's warnings begin with its paper name; the row of a variant (e.g.
+    ``KDEF-GAq-mean``) must not read as the plain predictor's.
+    """
+    for name in names:
+        if name and message.startswith(f"{name}:"):
+            return label + message[len(name) :]
+    return message

@@ -1,0 +1,193 @@
+"""How long a preset takes: time one fold of each predictor, project the whole grid.
+
+``python -m evaluation project --preset paper`` collects one sample block's pushes (the
+P1 box by default), fits and rolls out fold 0 of each of the preset's predictors on it
+in this process, one thread each (as a job of the runner's pool runs), and projects the
+wall time of the full grid on ``--workers`` processes:
+
+- a job's fitting time scales with its training pushes, its prediction time with its
+  test pushes (linear, measured from the sample's sizes); a tuned engine's fitting is
+  taken as constant (it tunes on at most ``max_tuning_pushes`` pushes);
+- a predictor a block has that the sample did not time is projected with the mean of
+  its algorithm's timed predictors (KDE, KDEF, LWPR);
+- collection is projected from the sample's measured seconds per push (0 if its
+  pushes were on disk already: then run with a fresh ``--out``);
+- the total is the sum of every job's projection divided by the workers (the jobs are
+  independent and many more than the workers).
+
+It prints one line per timed predictor and a table per block, and writes
+``projection.md`` beside the run's results.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["add_parser", "main", "project"]
+
+
+def _algorithm(label: str) -> str:
+    return label.split("-")[0]
+
+
+def project(
+    preset: str = "paper",
+    *,
+    sample: str = "P1-box",
+    out: str | Path = "results",
+    workers: int = 2,
+    models: Sequence[str] | None = None,
+    log: Callable[[str], object] = print,
+) -> dict[str, Any]:
+    """Time fold 0 of each predictor on ``sample`` and project ``preset``'s wall time.
+
+    Args:
+        preset: a :data:`evaluation.experiments.PRESETS` name.
+        sample: the block timed (a cross-validated P1 block).
+        out: the results directory (the sample's pushes go where the run puts them).
+        workers: processes of the projected run (and of the sample's collection).
+        models: time only these labels (default: every label of the sample block).
+        log: where progress lines go.
+
+    Returns:
+        ``{"fit": {label: s}, "predict": {label: s}, "collect_per_push": s,
+        "blocks": {block: s}, "collection": s, "total": s}`` (seconds; ``total`` on
+        ``workers`` processes).
+    """
+    from evaluation import experiments as ex
+    from evaluation.executors import single_thread
+    from evaluation.jobs import JobSpec, build
+
+    if preset not in ex.PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; valid: {list(ex.PRESETS)}")
+    if sample not in ex.EXPERIMENTS:
+        raise ValueError(f"unknown block {sample!r}; valid: {list(ex.EXPERIMENTS)}")
+    spec = ex.PRESETS[preset]
+    exp = ex.EXPERIMENTS[sample]
+    single_thread()  # as each job of the runner's pool runs
+    root = Path(out) / preset
+    t0 = time.perf_counter()
+    data = ex._collect(exp, spec, root / "seed0" / "data", 0, workers)
+    n_pool = ex.pool_size(spec, exp)
+    per_push = (time.perf_counter() - t0) * workers / n_pool
+    train_idx, test_idx = ex.fold_indices(spec, exp, 0)
+    train, test = data.train.subset(train_idx), data.test.subset(test_idx)
+    pose0 = np.stack([e.object_poses[0] for e in test])
+    finger = test.stack("finger_poses")
+    fit: dict[str, float] = {}
+    predict: dict[str, float] = {}
+    labels = [m for m in spec.models_of(exp) if models is None or m in models]
+    for label in labels:
+        registered, params = ex._job_params(label, spec, exp, workers=1)
+        model = build(JobSpec(label, registered, params))[0]
+        t = time.perf_counter()
+        model.fit(train)
+        fit[label] = time.perf_counter() - t
+        t = time.perf_counter()
+        model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
+        predict[label] = time.perf_counter() - t
+        log(f"  {label:12s} fit {fit[label]:7.1f} s  predict {predict[label]:6.1f} s")
+    sizes = (len(train), len(test))
+    blocks: dict[str, float] = {}
+    collection = 0.0
+    for name, block in ex.EXPERIMENTS.items():
+        n_train, n_test = spec.size(block)
+        folds = spec.folds_of(block)
+        if block.data is None:
+            collection += per_push * ex.pool_size(spec, block)
+        if folds > 1:
+            fold_train = len(ex.fold_indices(spec, block, 0)[0])
+            fold_test = ex.pool_size(spec, block) // folds
+        else:
+            fold_train, fold_test = n_train, n_test
+        seconds = 0.0
+        for label in spec.models_of(block):
+            f, p = _timed(label, fit, predict)
+            if f is None or p is None:
+                continue
+            grows = not ex._settings(label, spec)[0] == ex.ENGINE
+            job_fit = f * (fold_train / sizes[0] if grows else 1.0)
+            job_predict = p * fold_test / sizes[1]
+            if block.curve:
+                seconds += sum(
+                    f * (n / sizes[0] if grows else 1.0) + job_predict
+                    for n in (*spec.curve, fold_train)
+                )
+            else:
+                seconds += folds * (job_fit + job_predict)
+        blocks[name] = seconds
+    total = (sum(blocks.values()) + collection) / workers
+    result = {
+        "fit": fit,
+        "predict": predict,
+        "collect_per_push": per_push,
+        "blocks": blocks,
+        "collection": collection,
+        "total": total,
+    }
+    _write(root / "projection.md", preset, sample, sizes, workers, result)
+    log(f"projected wall time of the {preset} preset on {workers} workers: {total / 3600:.1f} h")
+    return result
+
+
+def _timed(
+    label: str, fit: Mapping[str, float], predict: Mapping[str, float]
+) -> tuple[float | None, float | None]:
+    """A label's sample times, or its algorithm's mean (``None``: nothing like it timed)."""
+    if label in fit:
+        return fit[label], predict[label]
+    alike = [m for m in fit if _algorithm(m) == _algorithm(label)]
+    if not alike:
+        return None, None
+    return float(np.mean([fit[m] for m in alike])), float(np.mean([predict[m] for m in alike]))
+
+
+def _write(
+    path: Path,
+    preset: str,
+    sample: str,
+    sizes: tuple[int, int],
+    workers: int,
+    result: Mapping[str, Any],
+) -> None:
+    lines = [
+        f"# Projected wall time of the {preset} preset",
+        "",
+        f"Timed: fold 0 of {sample} ({sizes[0]} training, {sizes[1]} test pushes), one "
+        "thread per job; projected linearly in each job's training and test pushes.",
+        "",
+        "| predictor | fit (s) | predict (s) |",
+        "| --- | --- | --- |",
+        *(f"| {m} | {result['fit'][m]:.1f} | {result['predict'][m]:.1f} |" for m in result["fit"]),
+        "",
+        "| block | projected job seconds |",
+        "| --- | --- |",
+        *(f"| {b} | {s:.0f} |" for b, s in result["blocks"].items()),
+        f"| collection | {result['collection']:.0f} |",
+        "",
+        f"Total on {workers} workers: {result['total'] / 3600:.2f} h.",
+    ]
+    path.write_text("\n".join(lines) + "\n")
+
+
+def add_parser(sub: Any) -> None:
+    """Add the ``project`` command to ``python -m evaluation``'s subparsers."""
+    cmd = sub.add_parser("project", help="time one fold per predictor; project a preset's time")
+    cmd.add_argument("--preset", default="paper", help="the preset to project (default: paper)")
+    cmd.add_argument("--sample", default="P1-box", help="the block timed (default: P1-box)")
+    cmd.add_argument("--out", default="results", help="results directory (default: results)")
+    cmd.add_argument(
+        "--workers", type=int, default=2, help="processes of the projected run (default: 2)"
+    )
+    cmd.add_argument("--models", nargs="+", default=None, help="time only these predictors")
+
+
+def main(args: argparse.Namespace) -> None:
+    """Run ``project`` from parsed arguments."""
+    project(args.preset, sample=args.sample, out=args.out, workers=args.workers, models=args.models)
