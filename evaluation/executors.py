@@ -21,6 +21,7 @@ from __future__ import annotations
 import concurrent.futures
 import multiprocessing
 import os
+import sys
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, NamedTuple
@@ -55,14 +56,17 @@ class Outcome(NamedTuple):
 
 
 def single_thread() -> None:
-    """One numba thread in this process: a job of a pool (the pool uses the cores)."""
-    os.environ["NUMBA_NUM_THREADS"] = "1"
-    try:
-        import numba
+    """One numba thread in this process: a job of a pool (the pool uses the cores).
 
-        numba.set_num_threads(1)
-    except ImportError:  # numba is a dependency; without it there are no threads to cap
-        pass
+    Before numba is imported this sets ``NUMBA_NUM_THREADS``; after, it calls
+    ``numba.set_num_threads`` (numba refuses a changed variable once its threads run).
+    """
+    if "numba" not in sys.modules:
+        os.environ["NUMBA_NUM_THREADS"] = "1"
+        return
+    import numba
+
+    numba.set_num_threads(1)
 
 
 def _guarded(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[Any, str | None]:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -76,7 +77,10 @@ def project(
     data = ex._collect(exp, spec, root / "seed0" / "data", 0, workers)
     n_pool = ex.pool_size(spec, exp)
     per_push = (time.perf_counter() - t0) * workers / n_pool
-    train_idx, test_idx = ex.fold_indices(spec, exp, 0)
+    if spec.folds_of(exp) > 1:
+        train_idx, test_idx = ex.fold_indices(spec, exp, 0)
+    else:  # the pool's first pushes train, the rest test
+        train_idx, test_idx = list(range(len(data.train))), list(range(len(data.test)))
     train, test = data.train.subset(train_idx), data.test.subset(test_idx)
     pose0 = np.stack([e.object_poses[0] for e in test])
     finger = test.stack("finger_poses")
@@ -86,12 +90,14 @@ def project(
     for label in labels:
         registered, params = ex._job_params(label, spec, exp, workers=1)
         model = build(JobSpec(label, registered, params))[0]
-        t = time.perf_counter()
-        model.fit(train)
-        fit[label] = time.perf_counter() - t
-        t = time.perf_counter()
-        model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
-        predict[label] = time.perf_counter() - t
+        with warnings.catch_warnings():  # kept-still counts: the run's table shows them
+            warnings.simplefilter("ignore", RuntimeWarning)
+            t = time.perf_counter()
+            model.fit(train)
+            fit[label] = time.perf_counter() - t
+            t = time.perf_counter()
+            model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
+            predict[label] = time.perf_counter() - t
         log(f"  {label:12s} fit {fit[label]:7.1f} s  predict {predict[label]:6.1f} s")
     sizes = (len(train), len(test))
     blocks: dict[str, float] = {}

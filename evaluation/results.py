@@ -57,7 +57,7 @@ class ResultRow:
     """One predictor's score on one experiment.
 
     Attributes:
-        experiment: :data:`evaluation.experiments.EXPERIMENTS` name, e.g. ``"P1"``.
+        experiment: :data:`evaluation.experiments.EXPERIMENTS` block, e.g. ``"P1-box"``.
         model: the predictor's label in the table (a registered name, a variant label or
             ``"oracle"``).
         norm: normalised error E_av^norm, mean over the test pushes (dimensionless).

@@ -1,0 +1,33 @@
+"""The wall-time projection (evaluation.projection) on the tiny preset."""
+
+from __future__ import annotations
+
+import pytest
+
+from evaluation import experiments, projection
+
+
+def test_projection_times_the_sample_and_covers_every_block(tmp_path):
+    lines: list[str] = []
+    result = projection.project("tiny", out=tmp_path, workers=1, log=lines.append)
+    assert set(result["fit"]) == {"Stationary", "KDEF-Gq"}
+    assert result["fit"]["KDEF-Gq"] > 0 and result["predict"]["KDEF-Gq"] > 0
+    assert set(result["blocks"]) == set(experiments.EXPERIMENTS)
+    assert all(seconds > 0 for seconds in result["blocks"].values())
+    assert result["total"] == pytest.approx(sum(result["blocks"].values()) + result["collection"])
+    assert "projected wall time" in lines[-1]
+    assert "Total on 1 workers" in (tmp_path / "tiny" / "projection.md").read_text()
+
+
+def test_an_untimed_predictor_takes_its_algorithms_mean():
+    fit, predict = {"KDEF-Gq": 2.0, "KDEF-GAq": 4.0}, {"KDEF-Gq": 1.0, "KDEF-GAq": 3.0}
+    assert projection._timed("KDEF-GAEq", fit, predict) == (3.0, 2.0)
+    assert projection._timed("KDEF-Gq", fit, predict) == (2.0, 1.0)
+    assert projection._timed("LWPR-G", fit, predict) == (None, None)
+
+
+def test_bad_names_are_refused(tmp_path):
+    with pytest.raises(ValueError, match="unknown preset 'huge'"):
+        projection.project("huge", out=tmp_path)
+    with pytest.raises(ValueError, match="unknown block 'P9'"):
+        projection.project("tiny", sample="P9", out=tmp_path)
