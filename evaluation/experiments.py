@@ -57,8 +57,13 @@ Cross-validation (``Preset.folds`` > 1, the blocks with ``same_pool``): the pool
 ``n_train + 2 * n_test`` pushes, cut into ``folds`` consecutive test folds; each fold
 trains on the rest, from which model selection inside ``fit`` (bandwidth scales,
 ``init_D``) holds out ``n_test`` pushes (``select_fraction``): with the paper's sizes and
-ten folds, that is its 400 training, 50 hold-out and 50 test pushes of the box. Each
-predictor selects on its own block's training pushes; no test push enters a choice.
+ten folds, that is its 400 training, 50 hold-out and 50 test pushes of the box.
+
+Model selection, as the paper did it (``Preset.reuse_selection``): fold 0 of each P1
+block chooses each predictor's hyperparameters on held-out pushes of its training set
+(:func:`evaluation.jobs.selected_params`); its other folds, and every block that names it
+(``Experiment.select_from``), fit with that choice fixed, in a second round of jobs. No
+test push enters a choice.
 """
 
 from __future__ import annotations
@@ -67,7 +72,7 @@ import hashlib
 import json
 import sys
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +87,7 @@ from evaluation.jobs import (
     JobSpec,
     build,
     fit_and_predict,
+    selectable,
 )
 from evaluation.metrics import normalised_error
 from evaluation.report import write_report
@@ -122,6 +128,8 @@ class Experiment:
         same_pool: the test pushes are folds of the training pool (cross-validated).
         data: the block whose pushes this one uses (``None``: its own).
         curve: a convergence curve over the sizes ``Preset.curve`` (fold 0 only).
+        select_from: the P1 block whose model selection this block reuses (the paper
+            chose in P1 and reused in P2/P3); ``None``: it selects on its own pushes.
     """
 
     name: str
@@ -133,6 +141,7 @@ class Experiment:
     same_pool: bool = False
     data: str | None = None
     curve: bool = False
+    select_from: str | None = None
 
     @property
     def group(self) -> str:
@@ -176,6 +185,7 @@ def _p1u(orientation: str) -> Experiment:
         kwargs,
         kwargs,
         same_pool=True,
+        select_from="P1-cylinder",
     )
 
 
@@ -185,6 +195,7 @@ def _transfer(
     train_env: str | tuple[str, ...],
     test_env: str,
     world: dict[str, Any],
+    select_from: str,
     train: Mapping[str, Any] | None = None,
     test: Mapping[str, Any] | None = None,
 ) -> Experiment:
@@ -195,6 +206,7 @@ def _transfer(
         test_env,
         {**(train or {}), **world},
         {**(test or {}), **world},
+        select_from=select_from,
     )
 
 
@@ -214,6 +226,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             "PushPolyflap-v0",
             "PushPolyflap-v0",
             _REALISTIC,
+            "P1-polyflap",
             {"push_side": "back"},
             {"push_side": "front"},
         ),
@@ -223,17 +236,19 @@ EXPERIMENTS: dict[str, Experiment] = {
             "PushPolyflap-v0",
             "PushPolyflap-v0",
             _IDEAL,
+            "P1-polyflap",
             {"push_side": "back"},
             {"push_side": "front"},
         ),
-        _transfer("P3", _P3, "PushPolyflap-v0", "PushBox-v0", _REALISTIC),
-        _transfer("P3-ideal", _P3, "PushPolyflap-v0", "PushBox-v0", _IDEAL),
+        _transfer("P3", _P3, "PushPolyflap-v0", "PushBox-v0", _REALISTIC, "P1-polyflap"),
+        _transfer("P3-ideal", _P3, "PushPolyflap-v0", "PushBox-v0", _IDEAL, "P1-polyflap"),
         _transfer(
             "P3B",
             "P3.B shape transfer: box + cylinder -> double cylinder",
             ("PushBox-v0", "PushCylinder-v0"),
             "PushDoubleCylinder-v0",
             _REALISTIC,
+            "P1-box",
         ),
         Experiment(
             "P1C-box",
@@ -245,6 +260,7 @@ EXPERIMENTS: dict[str, Experiment] = {
             same_pool=True,
             data="P1-box",
             curve=True,
+            select_from="P1-box",
         ),
     )
 }
@@ -303,6 +319,10 @@ class Preset:
         block_models: the labels per block or group name, instead of ``models``.
         curve: training sizes of the convergence block (each at most the fold's
             training pushes; the full fold is always added).
+        reuse_selection: choose hyperparameters on held-out pushes once per P1 block
+            and predictor (in fold 0) and reuse the choice in its other folds and in the
+            blocks that name it (``Experiment.select_from``), as the paper did; ``False``:
+            every job chooses on its own training pushes.
     """
 
     n_train: int
@@ -313,6 +333,7 @@ class Preset:
     folds: int = 1
     block_models: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     curve: tuple[int, ...] = ()
+    reuse_selection: bool = True
 
     def size(self, exp: Experiment) -> tuple[int, int]:
         """``(n_train, n_test)`` of ``exp`` (a convergence block: its data block's)."""
@@ -546,8 +567,31 @@ def _key(
     }
     if n_train is not None:
         produced_by["curve_n_train"] = n_train
+    produced_by["selection"] = _selection(exp, preset, seed, label)
     text = json.dumps(produced_by, sort_keys=True, default=_json_value)
     return hashlib.sha256(text.encode()).hexdigest()[:12], json.loads(text)
+
+
+def _selection(exp: Experiment, preset: Preset, seed: int, label: str) -> Any:
+    """How ``label`` chooses its hyperparameters on ``exp`` (part of its key).
+
+    ``None``: it chooses nothing; ``"own"``: every job on its own training pushes;
+    ``"fold 0"``: fold 0 chooses and the other folds reuse the choice; ``{"from": block,
+    "key": ...}``: the choice of that P1 block's cell (its fold 0) is reused.
+    """
+    if label == "oracle":
+        return None
+    registered, params = _settings(label, preset)
+    if not selectable(registered, params):
+        return None
+    if not preset.reuse_selection:
+        return "own"
+    if exp.select_from is not None:
+        source = EXPERIMENTS[exp.select_from]
+        if label in preset.models_of(source):
+            return {"from": source.name, "key": _key(source, preset, seed, label)[0]}
+        return "own"
+    return "fold 0" if preset.folds_of(exp) > 1 else "own"
 
 
 # ------------------------------------------------------------------------------ datasets
@@ -875,8 +919,9 @@ def run(
     inner_workers = workers if isinstance(pool, LocalExecutor) and pool.workers == 1 else 1
 
     datas: dict[str, _Data] = {}
-    cells: list[_Cell] = []
-    for name in blocks:
+    data_root = root / f"seed{seed}" / "data"
+
+    def block_cells(name: str) -> list[_Cell]:
         exp = EXPERIMENTS[name]
         n_train, n_test = spec.size(exp)
         folds = spec.folds_of(exp)
@@ -884,65 +929,64 @@ def run(
             f"{exp.title}: {n_train} training, {n_test} test pushes"
             + (f", {folds}-fold cross-validation" if folds > 1 else "")
         )
-        data = _collect(exp, spec, root / f"seed{seed}" / "data", seed, workers)
-        datas[name] = data
-        _terrain(data.test)  # one terrain, checked before any fit
-        cells += _cells(exp, spec, seed, inner_workers, data)
+        datas[name] = _collect(exp, spec, data_root, seed, workers)
+        _terrain(datas[name].test)  # one terrain, checked before any fit
+        return _cells(exp, spec, seed, inner_workers, datas[name])
 
+    cells = [cell for name in blocks for cell in block_cells(name)]
     rollouts: dict[tuple[str, str], NDArray[np.float64]] = {}
-    pending: list[tuple[_Cell, _Job]] = []
-    for cell in cells:
-        stored = _stored_row(scores, cell.stem, cell.key)
-        if stored is not None:
-            cell.row, rollouts[(cell.exp.name, cell.label)] = stored
-            continue
-        for job in cell.jobs:
-            done = _load_fold(scores, job, cell.key) if job.fold >= 0 else None
-            if done is None:
-                pending.append((cell, job))
-            else:
-                cell.outputs[job.fold] = done
+    pending = _pending(cells, scores, rollouts)
 
-    refs: dict[Any, Any] = {}
-    args = [(job.spec, *_sources(job, datas[job.exp.name], pool, refs)) for _, job in pending]
-    bar = tqdm(total=len(pending), desc="jobs", unit="job", disable=None, file=sys.stderr)
-    say = tqdm.write if not bar.disable and log is print else log
-    try:
-        for outcome in pool.run(fit_and_predict, args):
-            cell, job = pending[outcome.position]
-            bar.update(1)
-            if outcome.error is not None:
-                trace = scores / f"{cell.stem}.failed.txt"
-                trace.write_text(f"{job.name}\n{outcome.trace}")
-                cell.error = str(outcome.error)
-                say(f"  {job.name}: FAILED ({cell.error}); traceback in {trace}")
+    # the cells whose choice of hyperparameters others reuse (a block not run: its fold 0)
+    by_name = {(c.exp.name, c.label): c for c in cells if not c.exp.curve}
+    sources: dict[int, _Cell] = {}
+    for cell in {id(c): c for c, _ in pending}.values():
+        how = cell.produced_by["selection"]
+        if how == "fold 0":
+            sources[id(cell)] = cell
+        elif isinstance(how, dict):
+            if (how["from"], cell.label) not in by_name:
+                by_name.update({(c.exp.name, c.label): c for c in block_cells(how["from"])})
+            sources[id(cell)] = by_name[(how["from"], cell.label)]
+    selections: dict[str, Mapping[str, Any]] = {}
+    first: list[tuple[_Cell, _Job]] = []
+    for source in {id(c): c for c in sources.values()}.values():
+        chosen = _load_selection(scores, source)
+        if chosen is not None:
+            selections[source.stem] = chosen
+        else:
+            first.append((source, source.jobs[0]))
+
+    runner = _Runner(pool, datas, scores, rollouts, log)
+    # first the jobs that choose, then the others with the choice fixed
+    for cell, output in runner.run(first):
+        selections[cell.stem] = output.selected
+        _save_selection(scores, cell, output.selected)
+    rest: list[tuple[_Cell, _Job]] = []
+    for cell, job in pending:
+        if any(job is j for _, j in first) or cell.error is not None:
+            continue
+        chooser = sources.get(id(cell))
+        if chooser is not None and not (chooser is cell and job is cell.jobs[0]):
+            if chooser.stem not in selections:
+                cell.error = f"its model selection ({chooser.exp.name} {chooser.label}) failed"
                 continue
-            cell.outputs[job.fold] = outcome.value
-            if job.fold >= 0 and not job.exp.curve:
-                _save_fold(scores, job, cell.key, outcome.value)
-            if len(cell.outputs) == len(cell.jobs) and cell.error is None:
-                row, pred = _merge(cell, datas[cell.exp.name].test)
-                np.save(scores / f"{cell.stem}.npy", pred, allow_pickle=False)
-                write_score(
-                    scores / f"{cell.stem}.json", row, key=cell.key, produced_by=cell.produced_by
-                )
-                (scores / f"{cell.stem}.failed.txt").unlink(missing_ok=True)
-                cell.row, rollouts[(cell.exp.name, cell.label)] = row, pred
-                say(
-                    f"  {job.name}: E_norm {row.norm:.3f} +/- {row.norm_se:.3f} ({row.seconds:.0f} s)"
-                )
-            else:
-                say(f"  {job.name}: done in {outcome.value.seconds:.0f} s")
-    finally:
-        bar.close()
+            job = _Job(
+                job.exp,
+                job.label,
+                job.fold,
+                job.n_train,
+                job.stem,
+                replace(job.spec, params={**job.spec.params, **selections[chooser.stem]}),
+                job.train,
+                job.test,
+            )
+        rest.append((cell, job))
+    for _ in runner.run(rest):
+        pass
     for cell in cells:  # a cell whose jobs were all on disk already
         if cell.row is None and cell.error is None and len(cell.outputs) == len(cell.jobs):
-            row, pred = _merge(cell, datas[cell.exp.name].test)
-            np.save(scores / f"{cell.stem}.npy", pred, allow_pickle=False)
-            write_score(
-                scores / f"{cell.stem}.json", row, key=cell.key, produced_by=cell.produced_by
-            )
-            cell.row, rollouts[(cell.exp.name, cell.label)] = row, pred
+            runner.finish(cell)
 
     rows = [c.row for c in cells if c.row is not None]
     failed = {(c.exp.name, c.label): c.error for c in cells if c.error is not None}
@@ -972,10 +1016,121 @@ def run(
     return rows
 
 
+def _pending(
+    cells: Sequence[_Cell],
+    scores: Path,
+    rollouts: dict[tuple[str, str], NDArray[np.float64]],
+) -> list[tuple[_Cell, _Job]]:
+    """The jobs of ``cells`` not on disk; finished rows and folds are loaded."""
+    pending = []
+    for cell in cells:
+        stored = _stored_row(scores, cell.stem, cell.key)
+        if stored is not None:
+            cell.row, rollouts[(cell.exp.name, cell.label)] = stored
+            continue
+        for job in cell.jobs:
+            done = _load_fold(scores, job, cell.key) if job.fold >= 0 else None
+            if done is None:
+                pending.append((cell, job))
+            else:
+                cell.outputs[job.fold] = done
+    return pending
+
+
+def _selection_path(scores: Path, cell: _Cell) -> Path:
+    return scores / "selection" / f"{cell.stem}.json"
+
+
+def _save_selection(scores: Path, cell: _Cell, selected: Mapping[str, Any]) -> None:
+    """What ``cell``'s first job chose, for the jobs that reuse it (and a resumed run)."""
+    path = _selection_path(scores, cell)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"key": cell.key, "selected": selected}, default=_json_value))
+    tmp.replace(path)
+
+
+def _load_selection(scores: Path, cell: _Cell) -> dict[str, Any] | None:
+    """A stored choice of ``cell``'s first job (``None``: not made yet under its key)."""
+    path = _selection_path(scores, cell)
+    if not path.exists():
+        return None
+    try:
+        data = json.loads(path.read_text())
+    except ValueError as err:
+        raise ValueError(
+            f"selection file {str(path)!r} is unreadable ({err}); delete it to recompute it"
+        ) from err
+    if data.get("key") != cell.key:
+        return None
+    # JSON has lists where the parameters had tuples (one-point grids)
+    return {k: tuple(v) if isinstance(v, list) else v for k, v in data["selected"].items()}
+
+
+class _Runner:
+    """Runs jobs on an executor, storing each output as it ends and each finished row."""
+
+    def __init__(
+        self,
+        pool: LocalExecutor | RayExecutor,
+        datas: Mapping[str, _Data],
+        scores: Path,
+        rollouts: dict[tuple[str, str], NDArray[np.float64]],
+        log: Callable[[str], object],
+    ) -> None:
+        self.pool, self.datas, self.scores, self.rollouts = pool, datas, scores, rollouts
+        self.log = log
+        self.refs: dict[Any, Any] = {}
+
+    def run(self, pending: Sequence[tuple[_Cell, _Job]]) -> Iterable[tuple[_Cell, JobOutput]]:
+        """Run ``pending``; yields each finished job's cell and output (failures: none)."""
+        if not pending:
+            return
+        args = [
+            (job.spec, *_sources(job, self.datas[job.exp.name], self.pool, self.refs))
+            for _, job in pending
+        ]
+        bar = tqdm(total=len(pending), desc="jobs", unit="job", disable=None, file=sys.stderr)
+        say = tqdm.write if not bar.disable and self.log is print else self.log
+        try:
+            for outcome in self.pool.run(fit_and_predict, args):
+                cell, job = pending[outcome.position]
+                bar.update(1)
+                if outcome.error is not None:
+                    trace = self.scores / f"{cell.stem}.failed.txt"
+                    trace.write_text(f"{job.name}\n{outcome.trace}")
+                    cell.error = str(outcome.error)
+                    say(f"  {job.name}: FAILED ({cell.error}); traceback in {trace}")
+                    continue
+                cell.outputs[job.fold] = outcome.value
+                if job.fold >= 0 and not job.exp.curve:
+                    _save_fold(self.scores, job, cell.key, outcome.value)
+                if len(cell.outputs) == len(cell.jobs) and cell.error is None:
+                    row = self.finish(cell)
+                    say(
+                        f"  {job.name}: E_norm {row.norm:.3f} +/- {row.norm_se:.3f} "
+                        f"({row.seconds:.0f} s)"
+                    )
+                else:
+                    say(f"  {job.name}: done in {outcome.value.seconds:.0f} s")
+                yield cell, outcome.value
+        finally:
+            bar.close()
+
+    def finish(self, cell: _Cell) -> ResultRow:
+        """Merge, store and keep the row of a cell whose jobs all finished."""
+        row, pred = _merge(cell, self.datas[cell.exp.name].test)
+        np.save(self.scores / f"{cell.stem}.npy", pred, allow_pickle=False)
+        write_score(
+            self.scores / f"{cell.stem}.json", row, key=cell.key, produced_by=cell.produced_by
+        )
+        (self.scores / f"{cell.stem}.failed.txt").unlink(missing_ok=True)
+        cell.row, self.rollouts[(cell.exp.name, cell.label)] = row, pred
+        return row
+
+
 def _only(preset: Preset, models: Sequence[str]) -> Preset:
     """``preset`` with only the labels ``models`` (each must be one of its labels)."""
-    from dataclasses import replace
-
     labels = {*preset.models, *(m for ms in preset.block_models.values() for m in ms)}
     unknown = [m for m in models if m not in labels]
     if unknown:

@@ -25,7 +25,25 @@ from numpy.typing import NDArray
 
 from push_envs.data import PushDataset
 
-__all__ = ["DataSlice", "JobOutput", "JobSpec", "fit_and_predict", "resolve"]
+__all__ = [
+    "SELECTED",
+    "DataSlice",
+    "JobOutput",
+    "JobSpec",
+    "fit_and_predict",
+    "resolve",
+    "selectable",
+    "selected_params",
+]
+
+SELECTED = {"bandwidth_scale": "bandwidth_scale_", "init_D": "init_D_"}
+"""Hyperparameters a predictor chooses on held-out pushes when given ``"select"``, and
+the fitted attribute that holds the choice."""
+_ENGINE_GRIDS = {
+    "restitution_grid": "restitution_",
+    "friction_grid": "friction_",
+    "finger_friction_grid": "finger_friction_",
+}
 
 
 @dataclass(frozen=True)
@@ -64,6 +82,8 @@ class JobOutput:
         warnings: the distinct warning texts raised meanwhile, relabelled to ``label``.
         tuned_parameters: a tuned engine's grid-searched parameters, else ``None``.
         n_train: training pushes the predictor was fitted on (``-1``: the oracle).
+        selected: the hyperparameters it chose on held-out pushes, as the parameters
+            that fix them (:func:`selected_params`; empty if it chose none).
     """
 
     predicted: NDArray[np.float64]
@@ -72,6 +92,7 @@ class JobOutput:
     warnings: tuple[str, ...]
     tuned_parameters: Mapping[str, Any] | None
     n_train: int
+    selected: Mapping[str, Any] = field(default_factory=dict)
 
 
 @functools.lru_cache(maxsize=8)
@@ -106,6 +127,7 @@ def fit_and_predict(
     t0 = time.perf_counter()
     tuned = None
     n_train = -1
+    selected: dict[str, Any] = {}
     names: tuple[str, ...] = ()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
@@ -121,6 +143,7 @@ def fit_and_predict(
             )
             unsupported = np.asarray(info.unsupported_steps, dtype=np.int64)
             tuned = tuned_parameters(model)
+            selected = selected_params(model)
             n_train = len(train_set)
             names = (spec.registered, name)
     texts = tuple(sorted({relabel(str(w.message), spec.label, names) for w in caught}))
@@ -131,6 +154,7 @@ def fit_and_predict(
         warnings=texts,
         tuned_parameters=tuned,
         n_train=n_train,
+        selected=selected,
     )
 
 
@@ -151,6 +175,44 @@ def build(spec: JobSpec, n_objects: int = 1) -> tuple[Any, str]:
         )
         return modular, name
     return model, name
+
+
+def selectable(registered: str, params: Mapping[str, Any]) -> bool:
+    """Whether ``registered`` with ``params`` chooses anything on held-out pushes.
+
+    That is a ``"select"`` hyperparameter, or a physics grid of more than one point.
+    """
+    import forward_models
+
+    resolved = forward_models.registry.resolved_params(registered, **params)
+    if any(resolved.get(name) == "select" for name in SELECTED):
+        return True
+    if not all(name in resolved for name in _ENGINE_GRIDS):
+        return False
+    grids = [resolved[name] for name in _ENGINE_GRIDS]
+    return any(grid is None or len(grid) > 1 for grid in grids)  # None: Table 2's grid
+
+
+def selected_params(model: Any) -> dict[str, Any]:
+    """The parameters that fix what fitted ``model`` chose on held-out pushes.
+
+    ``bandwidth_scale``/``init_D`` given as ``"select"`` become the chosen value; a tuned
+    engine's grids become one-point grids of its tuned values. A modular predictor
+    chooses per object: nothing to carry over (``{}``).
+    """
+    from forward_models import TunedPyBullet
+
+    params = model.get_params()
+    chosen: dict[str, Any] = {
+        name: float(getattr(model, attr))
+        for name, attr in SELECTED.items()
+        if params.get(name) == "select"
+    }
+    if isinstance(model, TunedPyBullet):
+        chosen.update(
+            {name: (float(getattr(model, attr)),) for name, attr in _ENGINE_GRIDS.items()}
+        )
+    return chosen
 
 
 def tuned_parameters(model: Any) -> dict[str, Any] | None:

@@ -5,6 +5,9 @@ P1 box by default), fits and rolls out fold 0 of each of the preset's predictors
 in this process, one thread each (as a job of the runner's pool runs), and projects the
 wall time of the full grid on ``--workers`` processes:
 
+- each predictor is fitted twice: as configured (choosing its hyperparameters on held-out
+  pushes, as fold 0 of a P1 block does) and with that choice fixed (as the other folds
+  and the blocks that reuse it do);
 - a job's fitting time scales with its training pushes, its prediction time with its
   test pushes (linear, measured from the sample's sizes); a tuned engine's fitting is
   taken as constant (it tunes on at most ``max_tuning_pushes`` pushes);
@@ -57,13 +60,14 @@ def project(
         log: where progress lines go.
 
     Returns:
-        ``{"fit": {label: s}, "predict": {label: s}, "collect_per_push": s,
+        ``{"fit": {label: s}, "fit_reusing": {label: s}, "predict": {label: s},
+        "collect_per_push": s,
         "blocks": {block: s}, "collection": s, "total": s}`` (seconds; ``total`` on
         ``workers`` processes).
     """
     from evaluation import experiments as ex
     from evaluation.executors import single_thread
-    from evaluation.jobs import JobSpec, build
+    from evaluation.jobs import JobSpec, build, selected_params
 
     if preset not in ex.PRESETS:
         raise ValueError(f"unknown preset {preset!r}; valid: {list(ex.PRESETS)}")
@@ -85,6 +89,7 @@ def project(
     pose0 = np.stack([e.object_poses[0] for e in test])
     finger = test.stack("finger_poses")
     fit: dict[str, float] = {}
+    fixed: dict[str, float] = {}
     predict: dict[str, float] = {}
     labels = [m for m in spec.models_of(exp) if models is None or m in models]
     for label in labels:
@@ -98,7 +103,17 @@ def project(
             t = time.perf_counter()
             model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
             predict[label] = time.perf_counter() - t
-        log(f"  {label:12s} fit {fit[label]:7.1f} s  predict {predict[label]:6.1f} s")
+            chosen = selected_params(model)
+            fixed[label] = fit[label]
+            if chosen:  # the fit of a job that reuses the choice
+                reuse = build(JobSpec(label, registered, {**params, **chosen}))[0]
+                t = time.perf_counter()
+                reuse.fit(train)
+                fixed[label] = time.perf_counter() - t
+        log(
+            f"  {label:12s} fit {fit[label]:7.1f} s (reusing a choice {fixed[label]:6.1f} s)"
+            f"  predict {predict[label]:6.1f} s"
+        )
     sizes = (len(train), len(test))
     blocks: dict[str, float] = {}
     collection = 0.0
@@ -115,22 +130,30 @@ def project(
         seconds = 0.0
         for label in spec.models_of(block):
             f, p = _timed(label, fit, predict)
-            if f is None or p is None:
+            g, _ = _timed(label, fixed, predict)
+            if f is None or p is None or g is None:
                 continue
+            how = ex._key(block, spec, 0, label)[1]["selection"]
             grows = not ex._settings(label, spec)[0] == ex.ENGINE
-            job_fit = f * (fold_train / sizes[0] if grows else 1.0)
+            scale = fold_train / sizes[0] if grows else 1.0
             job_predict = p * fold_test / sizes[1]
-            if block.curve:
+            if block.curve:  # reuses the P1 box's choice at every size
+                choice = g if isinstance(how, dict) else f
                 seconds += sum(
-                    f * (n / sizes[0] if grows else 1.0) + job_predict
+                    choice * (n / sizes[0] if grows else 1.0) + job_predict
                     for n in (*spec.curve, fold_train)
                 )
+            elif how == "fold 0":
+                seconds += f * scale + (folds - 1) * g * scale + folds * job_predict
+            elif isinstance(how, dict):
+                seconds += folds * (g * scale + job_predict)
             else:
-                seconds += folds * (job_fit + job_predict)
+                seconds += folds * (f * scale + job_predict)
         blocks[name] = seconds
     total = (sum(blocks.values()) + collection) / workers
     result = {
         "fit": fit,
+        "fit_reusing": fixed,
         "predict": predict,
         "collect_per_push": per_push,
         "blocks": blocks,
@@ -168,9 +191,13 @@ def _write(
         f"Timed: fold 0 of {sample} ({sizes[0]} training, {sizes[1]} test pushes), one "
         "thread per job; projected linearly in each job's training and test pushes.",
         "",
-        "| predictor | fit (s) | predict (s) |",
-        "| --- | --- | --- |",
-        *(f"| {m} | {result['fit'][m]:.1f} | {result['predict'][m]:.1f} |" for m in result["fit"]),
+        "| predictor | fit, choosing (s) | fit, reusing a choice (s) | predict (s) |",
+        "| --- | --- | --- | --- |",
+        *(
+            f"| {m} | {result['fit'][m]:.1f} | {result['fit_reusing'][m]:.1f} | "
+            f"{result['predict'][m]:.1f} |"
+            for m in result["fit"]
+        ),
         "",
         "| block | projected job seconds |",
         "| --- | --- |",

@@ -43,9 +43,14 @@ def test_table_plots_and_pictures_are_written(tiny_run):
     assert all(abs(r.norm - 1.0) < 0.1 for r in rows if r.model == "Stationary")
     with open(root / "table.csv") as fh:
         table = list(csv.DictReader(fh))
-    assert len(table) == len(rows)
-    assert float(table[0]["norm"]) == rows[0].norm  # full precision
-    assert (root / "table.md").read_text().count("\n") == len(rows) + 2
+    # P2 reuses P1-polyflap's choice of bandwidth: that job ran too (one fold: its row)
+    source = ("P1-polyflap", "KDEF-Gq")
+    assert [(t["experiment"], t["model"]) for t in table] == [
+        source,
+        *[(r.experiment, r.model) for r in rows],
+    ]
+    assert float(table[1]["norm"]) == rows[0].norm  # full precision
+    assert (root / "table.md").read_text().count("\n") == len(rows) + 1 + 2
     for name in ("P1-box.png", "P2.png", "P1-box_pictures.png", "P2_pictures.png"):
         assert (root / name).stat().st_size > 1000
     report = (root / "REPORT.md").read_text()
@@ -58,7 +63,7 @@ def test_table_plots_and_pictures_are_written(tiny_run):
 def test_a_rerun_reuses_every_result(tiny_run, monkeypatch):
     root, rows, _ = tiny_run
     before = {p.name: p.read_text() for p in (root / "scores").glob("*.json")}
-    assert len(before) == len(rows)
+    assert len(before) == len(rows) + 1  # and P2's selection source, P1-polyflap KDEF-Gq
 
     def refuse(*args, **kwargs):
         raise AssertionError("a finished result was computed again")
@@ -86,7 +91,8 @@ def test_running_one_experiment_keeps_the_others_in_the_table(tiny_run, monkeypa
     assert {r.experiment for r in p1} == {"P1-box"}
     with open(root / "table.csv") as fh:
         table = [(row["experiment"], row["model"]) for row in csv.DictReader(fh)]
-    assert table == [(r.experiment, r.model) for r in rows]  # P2's stored rows stay
+    # P2's stored rows stay, and the P1-polyflap row P2's selection made
+    assert table == [("P1-polyflap", "KDEF-Gq"), *[(r.experiment, r.model) for r in rows]]
 
 
 def test_a_different_custom_preset_or_seed_computes_its_own(tmp_path):
@@ -535,3 +541,92 @@ def test_unknown_executor_or_predictor_is_refused(tmp_path):
         experiments.run(
             experiments.Preset(3, 1, ("Stationary",), sizes={"P9": (1, 1)}), out=tmp_path
         )
+
+
+# ---------------------------------------------------------- selection chosen once, reused
+def _spy_specs(monkeypatch):
+    real = experiments.fit_and_predict
+    specs: list = []
+
+    def spy(spec, train, test):
+        specs.append(spec)
+        return real(spec, train, test)
+
+    monkeypatch.setattr(experiments, "fit_and_predict", spy)
+    return specs
+
+
+def test_fold_0_chooses_and_the_other_folds_and_blocks_reuse_it(tmp_path, monkeypatch):
+    specs = _spy_specs(monkeypatch)
+    preset = dataclasses.replace(CV, block_models={})
+    experiments.run(
+        preset,
+        experiments=("P1-polyflap", "P2"),
+        out=tmp_path,
+        workers=1,
+        pictures=False,
+        log=quiet,
+    )
+    kdef = [s for s in specs if s.label == "KDEF-Gq"]
+    assert len(kdef) == 3 + 1  # three P1 folds, then P2
+    assert "bandwidth_scale" not in kdef[0].params  # fold 0 chooses ("select")
+    (stored,) = (tmp_path / "custom" / "scores" / "selection").glob("P1-polyflap__KDEF-Gq__*")
+    chosen = json.loads(stored.read_text())["selected"]["bandwidth_scale"]
+    assert chosen in forward_models.kde.model.BANDWIDTH_CANDIDATES
+    assert [s.params["bandwidth_scale"] for s in kdef[1:]] == [chosen] * 3
+    # Stationary chooses nothing: every job as the preset has it
+    assert all(s.params == {} for s in specs if s.label == "Stationary")
+    exp, p1 = experiments.EXPERIMENTS["P2"], experiments.EXPERIMENTS["P1-polyflap"]
+    how = experiments._key(exp, preset, 0, "KDEF-Gq")[1]["selection"]
+    assert how == {"from": "P1-polyflap", "key": experiments._key(p1, preset, 0, "KDEF-Gq")[0]}
+    assert experiments._key(p1, preset, 0, "KDEF-Gq")[1]["selection"] == "fold 0"
+    assert experiments._key(p1, preset, 0, "Stationary")[1]["selection"] is None
+    # a rerun reads the choice back and computes nothing
+    specs.clear()
+    experiments.run(preset, experiments=("P2",), out=tmp_path, workers=1, pictures=False, log=quiet)
+    assert specs == []
+
+
+def test_without_reuse_every_job_chooses_on_its_own(tmp_path, monkeypatch):
+    specs = _spy_specs(monkeypatch)
+    preset = dataclasses.replace(CV, block_models={}, reuse_selection=False)
+    experiments.run(
+        preset, experiments=("P1-box",), out=tmp_path, workers=1, pictures=False, log=quiet
+    )
+    kdef = [s for s in specs if s.label == "KDEF-Gq"]
+    assert len(kdef) == 3 and all("bandwidth_scale" not in s.params for s in kdef)
+    exp = experiments.EXPERIMENTS["P1-box"]
+    assert experiments._key(exp, preset, 0, "KDEF-Gq")[1]["selection"] == "own"
+    assert not (tmp_path / "custom" / "scores" / "selection").exists()
+
+
+def test_a_choice_reused_is_the_fit_that_chose_it(tmp_path):
+    """Fitting with the chosen value gives the model that chose it: reuse changes nothing."""
+    exp, preset = experiments.EXPERIMENTS["P1-box"], experiments.Preset(8, 3, ("KDEF-GAq",))
+    train, test = experiments._datasets(exp, preset, tmp_path, seed=0, workers=1)
+    chooser = forward_models.make("KDEF-GAq").fit(train)
+    chosen = jobs.selected_params(chooser)
+    assert set(chosen) == {"bandwidth_scale"}
+    fixed = forward_models.make("KDEF-GAq", **chosen).fit(train)
+    pose0 = np.stack([e.object_poses[0] for e in test])
+    finger = test.stack("finger_poses")
+    np.testing.assert_array_equal(
+        chooser.predict_rollout(pose0, finger, random_state=0),
+        fixed.predict_rollout(pose0, finger, random_state=0),
+    )
+
+
+def test_what_each_predictor_chooses():
+    assert jobs.selectable("KDEF-GAq", {}) and jobs.selectable("KDE-Ge", {})
+    assert not jobs.selectable("KDEF-GAq", {"bandwidth_scale": 0.5})
+    assert not jobs.selectable("LWPR-G", {}) and jobs.selectable("LWPR-G", {"init_D": "select"})
+    assert jobs.selectable("PyBullet", {}) and not jobs.selectable("Stationary", {})
+    one = {k: (0.5,) for k in ("restitution_grid", "friction_grid", "finger_friction_grid")}
+    assert not jobs.selectable("PyBullet", one)
+    engine = forward_models.TunedPyBullet()
+    engine.restitution_, engine.friction_, engine.finger_friction_ = 0.25, 0.5, 0.75
+    assert jobs.selected_params(engine) == {
+        "restitution_grid": (0.25,),
+        "friction_grid": (0.5,),
+        "finger_friction_grid": (0.75,),
+    }

@@ -10,7 +10,7 @@ from evaluation import experiments, projection
 def test_projection_times_the_sample_and_covers_every_block(tmp_path):
     lines: list[str] = []
     result = projection.project("tiny", out=tmp_path, workers=1, log=lines.append)
-    assert set(result["fit"]) == {"Stationary", "KDEF-Gq"}
+    assert set(result["fit"]) == set(result["fit_reusing"]) == {"Stationary", "KDEF-Gq"}
     assert result["fit"]["KDEF-Gq"] > 0 and result["predict"]["KDEF-Gq"] > 0
     assert set(result["blocks"]) == set(experiments.EXPERIMENTS)
     assert all(seconds > 0 for seconds in result["blocks"].values())
