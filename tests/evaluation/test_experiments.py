@@ -167,7 +167,21 @@ def test_an_unreadable_score_file_is_named(tmp_path):
     assert rows[0].model == "Stationary" and path.exists()
 
 
-def test_warnings_name_the_row_and_the_metric_gets_the_terrain(tmp_path, monkeypatch):
+@pytest.fixture
+def terrains(monkeypatch):
+    """The terrain of every metric call the runner makes (in this process)."""
+    seen: list[str] = []
+    metric = experiments.normalised_error
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs["terrain"])
+        return metric(*args, **kwargs)
+
+    monkeypatch.setattr(experiments, "normalised_error", spy)
+    return seen
+
+
+def test_warnings_name_the_row_and_the_metric_gets_the_terrain(tmp_path, monkeypatch, terrains):
     monkeypatch.setitem(experiments.VARIANTS, "Stationary-b", ("Stationary", {}))
     rollout = forward_models.Stationary._rollout
 
@@ -176,14 +190,6 @@ def test_warnings_name_the_row_and_the_metric_gets_the_terrain(tmp_path, monkeyp
         return rollout(self, *args, **kwargs)
 
     monkeypatch.setattr(forward_models.Stationary, "_rollout", still)
-    terrains = []
-    metric = experiments.normalised_error
-
-    def spy(*args, **kwargs):
-        terrains.append(kwargs["terrain"])
-        return metric(*args, **kwargs)
-
-    monkeypatch.setattr(experiments, "normalised_error", spy)
     preset = experiments.Preset(3, 1, ("Stationary", "Stationary-b"))
     rows = experiments.run(
         preset, experiments=("P1-box",), out=tmp_path, workers=1, pictures=False, log=quiet
@@ -507,15 +513,7 @@ def test_executors_give_identical_tables(tmp_path, executor):
         np.testing.assert_array_equal(np.load(a), np.load(b))
 
 
-def test_uneven_ground_block_scores_against_its_terrain(tmp_path, monkeypatch):
-    terrains = []
-    metric = experiments.normalised_error
-
-    def spy(*args, **kwargs):
-        terrains.append(kwargs["terrain"])
-        return metric(*args, **kwargs)
-
-    monkeypatch.setattr(experiments, "normalised_error", spy)
+def test_uneven_ground_block_scores_against_its_terrain(tmp_path, terrains):
     preset = experiments.Preset(3, 1, ("Stationary",))
     rows = experiments.run(
         preset, experiments=("P1U-side",), out=tmp_path, workers=1, pictures=False, log=quiet
