@@ -12,7 +12,9 @@ for a :class:`Preset`) go:
   interrupted collection resumes, a larger preset extends it);
 - ``scores/<block>__<model>__<key>.json`` and ``.npy``: one result row
   (:class:`evaluation.results.ResultRow`) and its rollouts per block and predictor;
-  ``scores/folds/...``: each cross-validation fold's rollouts as soon as it finishes.
+  ``scores/folds/...``: each cross-validation fold's rollouts as soon as it finishes;
+  ``scores/selection/...``: the hyperparameters a P1 block's fold 0 chose, for the jobs
+  that reuse them.
   ``<key>`` is a short hash of everything that produced them (the block's definition, its
   sizes and folds, the seed, the predictor's registered name and resolved
   hyperparameters, also stored in the file): a rerun skips what is done, a killed run
