@@ -93,7 +93,14 @@ from evaluation.jobs import (
 )
 from evaluation.metrics import normalised_error
 from evaluation.report import write_report
-from evaluation.results import ResultRow, read_score, write_score, write_table
+from evaluation.results import (
+    ResultRow,
+    kept_still_fraction,
+    read_score,
+    write_score,
+    write_table,
+)
+from forward_models.base import RolloutInfo
 from push_envs.data import PushDataset, collect
 
 __all__ = [
@@ -494,11 +501,12 @@ def fold_indices(preset: Preset, exp: Experiment, fold: int) -> tuple[list[int],
 
 
 def _job_params(
-    label: str, preset: Preset, exp: Experiment, workers: int
+    label: str, preset: Preset, exp: Experiment | None, workers: int
 ) -> tuple[str, dict[str, Any]]:
     """The registered name and the hyperparameters of ``label``'s jobs on ``exp``.
 
-    Under cross-validation a predictor that selects on held-out pushes holds out the
+    ``exp=None``: the preset's own settings, as on a block without folds. Under
+    cross-validation a predictor that selects on held-out pushes holds out the
     size of the test set (``select_fraction``); the runner's ``workers`` go to a
     predictor that takes them (processes, no part of any result).
     """
@@ -506,11 +514,15 @@ def _job_params(
 
     registered, params = _settings(label, preset)
     defaults = forward_models.registry.resolved_params(registered, **params)
-    if preset.folds_of(exp) > 1 and "select_fraction" in defaults and not exp.curve:
-        if "select_fraction" not in params:
-            n_test = preset.size(exp)[1]
-            n_fold_train = len(fold_indices(preset, exp, 0)[0])
-            params["select_fraction"] = n_test / n_fold_train
+    if (
+        exp is not None
+        and preset.folds_of(exp) > 1
+        and not exp.curve
+        and "select_fraction" in defaults
+        and "select_fraction" not in params
+    ):
+        n_fold_train = len(fold_indices(preset, exp, 0)[0])
+        params["select_fraction"] = preset.size(exp)[1] / n_fold_train
     if "workers" in defaults and "workers" not in params:
         params["workers"] = workers
     return registered, params
@@ -523,8 +535,10 @@ def _model(
     n_objects: int = 1,
     exp: Experiment | None = None,
 ) -> Any:
-    """The predictor ``label`` of ``preset`` on ``exp``, for ``n_objects`` objects."""
-    exp = exp or EXPERIMENTS["P3"]  # a block without folds: the preset's own settings
+    """The predictor ``label`` of ``preset`` on ``exp``, for ``n_objects`` objects.
+
+    ``exp=None``: the preset's own settings, as on a block without folds.
+    """
     registered, params = _job_params(label, preset, exp, workers)
     return build(JobSpec(label, registered, params), n_objects)[0]
 
@@ -815,13 +829,12 @@ def _merge(cell: _Cell, test: PushDataset) -> tuple[ResultRow, NDArray[np.float6
     tuned: Mapping[str, Any] | None = outputs[0].tuned_parameters
     if len(outputs) > 1 and tuned is not None:
         tuned = {f"fold {k}": cell.outputs[k].tuned_parameters for k in order}
-    steps = predicted.shape[0] * (predicted.shape[1] - 1)
     row = ResultRow.from_error(
         cell.exp.name,
         cell.label,
         result,
         seconds=sum(o.seconds for o in outputs),
-        kept_still_fraction=float(unsupported.sum() / steps) if steps else 0.0,
+        kept_still_fraction=kept_still_fraction(RolloutInfo(unsupported), predicted),
         n_train=outputs[0].n_train,
         warnings=[w for o in outputs for w in o.warnings],
         tuned_parameters=tuned,
@@ -973,16 +986,8 @@ def run(
             if chooser.stem not in selections:
                 cell.error = f"its model selection ({chooser.exp.name} {chooser.label}) failed"
                 continue
-            job = _Job(
-                job.exp,
-                job.label,
-                job.fold,
-                job.n_train,
-                job.stem,
-                replace(job.spec, params={**job.spec.params, **selections[chooser.stem]}),
-                job.train,
-                job.test,
-            )
+            fixed = {**job.spec.params, **selections[chooser.stem]}
+            job = replace(job, spec=replace(job.spec, params=fixed))
         rest.append((cell, job))
     for _ in runner.run(rest):
         pass
