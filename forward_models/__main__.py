@@ -22,9 +22,10 @@ def main(argv: list[str] | None = None) -> int:
 
         bench_features(n_pushes=args.pushes)
     if args.what in ("all", "lwpr"):
-        from forward_models.lwpr.bench import bench_lwpr
+        from forward_models.lwpr.bench import bench_lwpr, bench_push_fits
 
         bench_lwpr()
+        bench_push_fits()
     if args.what in ("all", "kdef"):
         from forward_models.kde.bench import bench_kdef
 

@@ -78,6 +78,19 @@ def _activation(srow, xn, n, diag):
 
 
 @njit(cache=True, inline="always", fastmath=_FAST)
+def _partial_activation(nrow, xn, m):
+    """Q of a diagonal metric summed over the first ``m`` inputs only: a lower bound of Q.
+
+    From a ``near`` row ``[c[:m], diag(D)[:m]]``; every term of Q is non-negative.
+    """
+    q = 0.0
+    for i in range(m):
+        d = xn[i] - nrow[i]
+        q += nrow[m + i] * d * d
+    return q
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
 def _kernel(q, kernel):
     """(w, dw/dq, d2w/dq2); kernel 0 = Gaussian, 1 = bisquare."""
     if kernel == 0:
@@ -416,8 +429,8 @@ def _update_rf(
 
 @njit(cache=True, fastmath=_FAST)
 def update_model(
-    table, scan, count, xn, yn, off, n, rcap, diag, update_D, meta, meta_rate, penalty,
-    init_lambda, final_lambda, tau_lambda, add_threshold, kernel,
+    table, scan, near, count, xn, yn, off, n, rcap, diag, update_D, meta, meta_rate, penalty,
+    init_lambda, final_lambda, tau_lambda, add_threshold, kernel, q_far,
     y_pred, w_top, i_top,
 ):  # fmt: skip
     """One LWPR update of every output's RFs, in place.
@@ -429,6 +442,9 @@ def update_model(
         scan: ``(n_out, k_cap, n + msize)`` contiguous copy of each RF's ``c`` and
             ``diag(D)`` (``diag``) or ``M`` (full), which every update reads for every RF;
             kept in sync.
+        near: ``(n_out, k_cap, 2 m)`` copy of ``c`` and ``diag(D)`` of the first ``m``
+            inputs (``m = 0``: none), kept in sync; an RF whose partial distance over them
+            reaches ``q_far`` is far without its whole scan row being read.
         count: ``(n_out,)`` RFs per output.
         xn: ``(n,)`` normalised input.
         yn: ``(n_out,)`` normalised target.
@@ -446,9 +462,10 @@ def update_model(
         tau_lambda: rate of the forgetting-factor schedule.
         add_threshold: leave-one-out error ratio below which a PLS direction is added.
         kernel: activation profile, 0 Gaussian, 1 bisquare.
+        q_far: ``receptive_field.far_distance``: an RF at least this far plays no part.
         y_pred: ``(n_out,)`` output, the prediction (normalised units).
-        w_top: ``(n_out, 2)`` output, the two largest activations per output, taken
-            before the update.
+        w_top: ``(n_out, 2)`` output, the two largest activations per output among the
+            RFs nearer than ``q_far`` (0 where fewer), taken before the update.
         i_top: ``(n_out, 2)`` output, their RF indices (-1 if absent).
 
     Returns:
@@ -462,6 +479,7 @@ def update_model(
     # activation > W_UPDATE_MIN  <=>  q < q_active (slightly larger bound, rechecked)
     q_active = -2.0 * math.log(W_UPDATE_MIN) * 1.0001 if kernel == 0 else 4.0
     r_max = 0
+    m = near.shape[2] // 2
     for k in range(n_out):
         # pass 1: distances of all RFs (a tight loop over the contiguous scan table); the
         # activation decreases with q, so the two most active RFs have the smallest q
@@ -470,8 +488,15 @@ def update_model(
         i1 = -1
         i2 = -1
         for i in range(count[k]):
+            if m > 0:
+                q = _partial_activation(near[k, i], xn, m)
+                if q >= q_far:
+                    q_all[i] = q
+                    continue
             q = _activation(scan[k, i], xn, n, diag)
             q_all[i] = q
+            if q >= q_far:
+                continue
             if q < q1:
                 q2, i2 = q1, i1
                 q1, i1 = q, i
@@ -487,7 +512,7 @@ def update_model(
         sw = 0.0
         swy = 0.0
         for i in range(count[k]):
-            if not q_all[i] < q_active:
+            if not (q_all[i] < q_active and q_all[i] < q_far):  # inactive or far
                 continue
             w, dwdq, d2wdq2 = _kernel(q_all[i], kernel)
             if not w > W_UPDATE_MIN:
@@ -508,6 +533,8 @@ def update_model(
             om = off[F_D] if diag else off[F_M]
             for t in range(srow.shape[0] - n):
                 srow[n + t] = row[om + t]
+            for t in range(m):
+                near[k, i, m + t] = row[off[F_D] + t]
             r_max = max(r_max, int(row[off[F_NPROJ]]))
             if trust:
                 sw += w

@@ -2,6 +2,10 @@
 
 Run ``python -m forward_models bench lwpr``.
 
+:func:`bench_push_fits` times what the experiments run, LWPR-G/GA/GAE fitted on pushes
+of the box, with the compiled update's screen of far RFs (``LWPR._near``) and without it
+(the baseline), in the same run, and checks that both learn bitwise the same model.
+
 The synthetic task: inputs lie near a 4-dimensional manifold embedded in ``n_in``
 dimensions (``x = tanh(A z) + 0.01 noise``, ``z ~ U[-1, 1]^4``), as the poses and
 velocities of a pushed object do, and the outputs are smooth functions of ``z``
@@ -12,15 +16,18 @@ final number of RFs is printed beside the rates.
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
+from . import core
 from .core import LWPR
 
-__all__ = ["BenchResult", "bench_lwpr", "make_task"]
+__all__ = ["BenchResult", "bench_lwpr", "bench_push_fits", "make_task"]
 
 
 class BenchResult(NamedTuple):
@@ -129,3 +136,53 @@ def bench_lwpr(n_updates: int = 10_000, backend: str = "auto") -> list[BenchResu
             flush=True,
         )
     return rows
+
+
+@contextlib.contextmanager
+def _screen_off() -> Iterator[None]:
+    """LWPR models built and trained inside have no screen of far RFs (the baseline)."""
+    saved = core._NEAR_DIMS
+    core._NEAR_DIMS = 1 << 30  # more inputs than any model has: no partial-distance table
+    try:
+        yield
+    finally:
+        core._NEAR_DIMS = saved
+
+
+def bench_push_fits(n_pushes: int = 100, epochs: int = 1) -> dict[str, tuple[float, float]]:
+    """Seconds to fit LWPR-G/GA/GAE on ``n_pushes`` box pushes, screened and not.
+
+    The pushes are ``PushBox-v0`` in the realistic world (seed 0), as the P1 box has them.
+    Each variant is fitted twice in this process (the kernels are serial), with the default
+    hyperparameters and ``epochs`` passes; the two fits must give bitwise the same model
+    (the screen skips only RFs that play no part).
+
+    Returns:
+        ``{variant: (seconds without the screen, seconds with it)}``.
+    """
+    from forward_models.lwpr.model import LWPRModel
+    from push_envs.data import collect
+
+    data = collect("PushBox-v0", n_pushes, seed=0, progress=False, reality="realistic")
+    print(f"LWPR fits on {n_pushes} realistic box pushes, {epochs} epoch(s), one process")
+    print(f"{'variant':>9} {'RFs':>6} {'no screen s':>11} {'screen s':>9} {'speed-up':>8}")
+    figures = {}
+    for info in ("G", "GA", "GAE"):
+        LWPRModel(info=info, epochs=1).fit(data.subset(range(2)))  # compile outside the timing
+        with _screen_off():
+            t0 = time.perf_counter()
+            base = LWPRModel(info=info, epochs=epochs).fit(data)
+            t_base = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        fast = LWPRModel(info=info, epochs=epochs).fit(data)
+        t_fast = time.perf_counter() - t0
+        a, b = base.lwpr_.to_arrays(), fast.lwpr_.to_arrays()
+        if not all(np.array_equal(a[key], b[key]) for key in a):
+            raise AssertionError(f"LWPR-{info}: the screened fit learnt another model")
+        figures[f"LWPR-{info}"] = (t_base, t_fast)
+        print(
+            f"{'LWPR-' + info:>9} {int(fast.lwpr_.num_rfs.sum()):>6} {t_base:>11.1f} "
+            f"{t_fast:>9.1f} {t_base / t_fast:>7.2f}x",
+            flush=True,
+        )
+    return figures

@@ -36,6 +36,7 @@ from .receptive_field import (
     LocalParams,
     RFLayout,
     activation_q,
+    far_distance,
     init_rf_rows,
     kernel_weights,
     project,
@@ -52,6 +53,8 @@ __all__ = ["FORMAT", "LWPR"]
 #: Format tag written into :meth:`LWPR.to_arrays` output.
 FORMAT = "lwpr-arrays-v1"
 _KERNELS = ("gaussian", "bisquare")
+_NEAR_DIMS = 16
+"""Inputs whose partial distance screens out far RFs in an update (``LWPR._near``)."""
 #: Confidence reported where no RF is active (the reference library's value).
 NO_CONFIDENCE = 1e20
 #: Elements of the largest temporary array of one predict chunk.
@@ -196,6 +199,7 @@ class LWPR:
         self._layout = RFLayout(n, min(n, 3), self.diag_only)
         self._table = np.zeros((self.n_out, 8, self._layout.width))
         self._scan = np.zeros((self.n_out, 8, n + self._init_Dm.size))
+        self._near = np.zeros((self.n_out, 8, 2 * self._near_dims))
         self._count = np.zeros(self.n_out, dtype=np.intp)
         self._n_data = 0
         self._mean_x = np.zeros(n)
@@ -309,7 +313,9 @@ class LWPR:
         sub = self._table[:, :kmax]
         q = activation_q(xn - lay.view(sub, "c"), self._metric(sub), self.diag_only)
         w_all, dwdq, d2wdq2 = kernel_weights(q, self.kernel)
-        w_all[np.arange(kmax) >= self._count[:, None]] = 0.0
+        # a far RF plays no part (far_distance); the kernel does not sum its whole distance
+        far = q >= far_distance(self.kernel, self.w_gen, self.w_prune)
+        w_all[(np.arange(kmax) >= self._count[:, None]) | far] = 0.0
         order = np.argsort(-w_all, axis=1, kind="stable")[:, :2]
         n_top = min(2, kmax)
         i_top[:, :n_top] = order
@@ -344,10 +350,11 @@ class LWPR:
         i_top = np.full((self.n_out, 2), -1, dtype=np.intp)
         lay = self._layout
         r_max = self._jit.update_model(
-            self._table, self._scan, self._count, xn, yn, lay.offsets_for(self._jit.FIELDS), self.n_in, lay.r_cap,
+            self._table, self._scan, self._near, self._count, xn, yn, lay.offsets_for(self._jit.FIELDS), self.n_in, lay.r_cap,
             self.diag_only, self.update_D, self.meta, self.meta_rate, self.penalty,
             self.init_lambda, self.final_lambda, self.tau_lambda, self.add_threshold,
-            _KERNELS.index(self.kernel), y_pred, w_top, i_top,
+            _KERNELS.index(self.kernel), far_distance(self.kernel, self.w_gen, self.w_prune),
+            y_pred, w_top, i_top,
         )  # fmt: skip
         return y_pred, w_top, i_top, int(r_max)
 
@@ -360,12 +367,24 @@ class LWPR:
 
         ``_scan`` (n_out, k_cap, n_in + metric size) holds what the activation of every RF
         needs, contiguously; the compiled update reads it (the rows of ``_table`` are too
-        far apart in memory for a fast scan) and keeps it in sync itself.
+        far apart in memory for a fast scan) and keeps it in sync itself. ``_near``
+        (n_out, k_cap, 2 m) holds ``c`` and ``diag(D)`` of the first ``m = _near_dims``
+        inputs only: a partial distance small enough to stay in cache, from which the
+        compiled update tells most far RFs without reading their whole scan row.
         """
         rows = self._table[o, k]
         n = self.n_in
         self._scan[o, k, :n] = self._layout.view(rows, "c")
         self._scan[o, k, n:] = self._metric(rows).reshape((*rows.shape[:-1], -1))
+        m = self._near_dims
+        if m:
+            self._near[o, k, :m] = self._layout.view(rows, "c")[..., :m]
+            self._near[o, k, m:] = self._layout.view(rows, "D")[..., :m]
+
+    @property
+    def _near_dims(self) -> int:
+        """Inputs of ``_near``: 16 with a diagonal metric and more inputs, else none."""
+        return _NEAR_DIMS if self.diag_only and self.n_in > _NEAR_DIMS else 0
 
     def _keep_free_column(self, r_max: int) -> None:
         """Keep one free PLS column (``r_cap > max R`` unless ``max R = n_in``)."""
@@ -386,6 +405,9 @@ class LWPR:
             scan = np.zeros((self.n_out, 2 * count, self._scan.shape[2]))
             scan[:, :count] = self._scan
             self._scan = scan
+            near = np.zeros((self.n_out, 2 * count, self._near.shape[2]))
+            near[:, :count] = self._near
+            self._near = near
         tab = self._table
         if i_max >= 0 and lay.view(tab[k, i_max], "trust") > 0.5 and w_max > 0.1 * self.w_gen:
             tmpl = tab[k, i_max]
@@ -415,6 +437,8 @@ class LWPR:
         self._table[k, last] = 0.0
         self._scan[k, victim] = self._scan[k, last]
         self._scan[k, last] = 0.0
+        self._near[k, victim] = self._near[k, last]
+        self._near[k, last] = 0.0
         self._count[k] = last
 
     # ------------------------------------------------------------------ prediction
@@ -649,6 +673,7 @@ class LWPR:
             start += c
         model._count = count.astype(np.intp)
         model._scan = np.zeros((*model._table.shape[:2], n + model._init_Dm.size))
+        model._near = np.zeros((*model._table.shape[:2], 2 * model._near_dims))
         model._sync_scan(slice(None), slice(None))
         model._n_data = int(n_data)
         model._mean_x = mean_x.astype(np.float64)

@@ -125,9 +125,11 @@ class LWPRModel(BaseForwardModel):
         info: information set, ``"G"``, ``"GA"`` or ``"GAE"``.
         init_D: distance metric of a new receptive field, ``init_D * I`` in normalised
             input units (larger is narrower); or ``"select"``: choose it from
-            :data:`INIT_D_CANDIDATES` by :func:`select_init_D` with a seeded random
+            ``init_D_candidates`` by :func:`select_init_D` with a seeded random
             ``select_fraction`` of the training pushes held out, then fit on all of them
             (costs one fit and hold-out rollouts per candidate).
+        init_D_candidates: the values ``init_D="select"`` chooses from (positive, tried
+            in order, ties to the first); ``None``: :data:`INIT_D_CANDIDATES`.
         init_alpha: learning rate of the distance metric (LWPR's ``init_alpha``).
         epochs: passes over the training transitions.
         n_env_points: number N of environment contact points (``GAE`` only).
@@ -170,6 +172,7 @@ class LWPRModel(BaseForwardModel):
         *,
         info: str = "G",
         init_D: float | str = 0.5,
+        init_D_candidates: Sequence[float] | None = None,
         init_alpha: float = 50.0,
         epochs: int = 5,
         n_env_points: int = 8,
@@ -183,6 +186,7 @@ class LWPRModel(BaseForwardModel):
     ) -> None:
         self.info = info
         self.init_D = init_D
+        self.init_D_candidates = init_D_candidates
         self.init_alpha = init_alpha
         self.epochs = epochs
         self.n_env_points = n_env_points
@@ -214,6 +218,7 @@ class LWPRModel(BaseForwardModel):
     def _validate(self) -> None:
         check_choice(self.info, "info", INFO_SETS)
         check_selectable(self.init_D, "init_D", self.select_fraction)
+        _candidates(self.init_D_candidates)
         check_scalar(
             self.init_alpha, "init_alpha", float, min_val=0.0, include_boundaries="neither"
         )
@@ -305,7 +310,7 @@ class LWPRModel(BaseForwardModel):
             select_within(
                 self,
                 "init_D",
-                INIT_D_CANDIDATES,
+                _candidates(self.init_D_candidates),
                 dataset,
                 fraction=self.select_fraction,
                 random_state=self.random_state,
@@ -403,6 +408,28 @@ def _scales(values: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.maximum(shared, _MIN_SPREAD)
 
 
+def _candidates(
+    values: Sequence[float] | None, name: str = "init_D_candidates"
+) -> tuple[float, ...]:
+    """The ``init_D`` grid: ``values`` as floats (``None``: :data:`INIT_D_CANDIDATES`).
+
+    Raises:
+        ValueError: ``values`` is empty, not a sequence, or holds a non-positive or
+            non-finite number.
+    """
+    if values is None:
+        return INIT_D_CANDIDATES
+    try:
+        if isinstance(values, str):
+            raise TypeError
+        grid = tuple(float(v) for v in values)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a sequence of positive numbers, got {values!r}") from None
+    if not grid or not all(np.isfinite(v) and v > 0 for v in grid):
+        raise ValueError(f"{name} must be a non-empty sequence of positive numbers, got {values!r}")
+    return grid
+
+
 def select_init_D(
     dataset: PushDataset,
     holdout: PushDataset,
@@ -431,8 +458,6 @@ def select_init_D(
     """
     if "init_D" in kwargs:
         raise ValueError("select_init_D chooses init_D: pass the values as candidates=")
-    values = [float(c) for c in candidates]
-    if not values or not all(c > 0 for c in values):
-        raise ValueError(f"candidates must be positive numbers, got {list(candidates)}")
+    values = list(_candidates(candidates, "candidates"))
     proto = LWPRModel(info=info, **kwargs)
     return select_hyperparameter(proto, "init_D", values, dataset, holdout)

@@ -48,6 +48,7 @@ triangular).  Columns ``j >= R`` of the per-projection fields are zero and are i
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +62,7 @@ __all__ = [
     "RFLayout",
     "activation_q",
     "append_projection",
+    "far_distance",
     "init_rf_rows",
     "kernel_weights",
     "project",
@@ -191,6 +193,31 @@ def kernel_weights(
     inside = e > 0.0
     w = np.where(inside, e * e, 0.0)
     return w, np.where(inside, -0.5 * e, 0.0), np.where(inside, 0.125, 0.0)
+
+
+def far_distance(kernel: str, w_gen: float, w_prune: float) -> float:
+    """The squared distance ``q`` from which on an RF plays no part in an update.
+
+    An RF activated at most ``w_floor = min(W_UPDATE_MIN, 0.1 w_gen, w_prune)`` is not
+    updated (that needs ``w > W_UPDATE_MIN``), does not stop a new RF being added
+    (``w > w_gen``), is not a new RF's template (``w > 0.1 w_gen``) and is not pruned
+    (``w > w_prune``). The activation falls with ``q``, so an RF with
+    ``q >= far_distance(...)`` has ``w <= w_floor``: an update may treat it as inactive
+    without summing its whole distance, and learns the same model.
+
+    Returns:
+        ``q`` where the kernel's activation is ``w_floor``, enlarged by a relative 1e-9
+        so that rounding never makes an RF above ``w_floor`` count as far (``inf`` if
+        ``w_floor <= 0``).
+    """
+    w_floor = min(W_UPDATE_MIN, 0.1 * w_gen, w_prune)
+    if not w_floor > 0.0:
+        return math.inf
+    if kernel == "gaussian":
+        q = -2.0 * math.log(min(w_floor, 1.0))
+    else:  # bisquare: w = (1 - q / 4)^2 inside q < 4
+        q = 4.0 * (1.0 - math.sqrt(min(w_floor, 1.0)))
+    return q * (1.0 + 1e-9)
 
 
 def activation_q(

@@ -9,6 +9,7 @@ import pytest
 
 from forward_models.lwpr import LWPR
 from forward_models.lwpr import core as lwpr_core
+from forward_models.lwpr.bench import _screen_off
 
 HAVE_NUMBA = lwpr_core._jit is not None
 BACKENDS = [
@@ -168,6 +169,73 @@ def test_numba_kernels_match_numpy_reference(kw):
     np.testing.assert_allclose(a.predict(X), b.predict(X), rtol=1e-9, atol=1e-10)
     for u, v in zip(a.predict_conf(X), b.predict_conf(X), strict=True):
         np.testing.assert_allclose(u, v, rtol=1e-9, atol=1e-10)
+
+
+def near_screened_model(backend: str) -> LWPR:
+    """An LWPR with 20 inputs (more than the 16 the screen sums), narrow RFs and pruning.
+
+    Most RFs are far from a sample, and rows are moved by pruning and by table growth.
+    """
+    return small_model(backend, n_in=20, n=400, init_D=2.0, w_gen=0.3, w_prune=0.6)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_screened_update_matches_numpy_reference():
+    """With the partial-distance screen of far RFs the kernels still follow numpy."""
+    a, b = near_screened_model("numpy"), near_screened_model("numba")
+    assert b._near.shape[2] == 2 * lwpr_core._NEAR_DIMS  # the screen is in use
+    # most RFs are far from a sample by their first 16 inputs alone (what the screen skips)
+    x = np.random.default_rng(3).uniform(-1.0, 1.0, 20)
+    m = lwpr_core._NEAR_DIMS
+    for k in range(b.n_out):
+        near = b._near[k, : b.num_rfs[k]]
+        partial = (near[:, m:] * (x[:m] - near[:, :m]) ** 2).sum(axis=1)
+        q_far = lwpr_core.far_distance(b.kernel, b.w_gen, b.w_prune)
+        assert np.mean(partial >= q_far) > 0.5
+    np.testing.assert_array_equal(a.num_rfs, b.num_rfs)
+    sa, sb = a.to_arrays(), b.to_arrays()
+    for key in sa:
+        if key != "lwpr.params":
+            np.testing.assert_allclose(sa[key], sb[key], rtol=1e-8, atol=1e-10, err_msg=key)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_screen_learns_bitwise_the_same_model():
+    """The screen skips only RFs that play no part: without it the model is the same."""
+    with _screen_off():
+        plain = near_screened_model("numba")
+    assert plain._near.shape[2] == 0
+    screened = near_screened_model("numba")
+    assert_same_state(plain.to_arrays(), screened.to_arrays())
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_near_table_in_sync(backend):
+    """``_near`` holds c and diag(D) of the first 16 inputs of every RF.
+
+    After training (adds, prunes, growth) and after loading.
+    """
+    model = near_screened_model(backend)
+    loaded = LWPR.from_arrays(model.to_arrays(), backend=backend)
+    m = lwpr_core._NEAR_DIMS
+    for mdl in (model, loaded):
+        for k in range(mdl.n_out):
+            rows = mdl.rf_params(k)
+            count = mdl.num_rfs[k]
+            np.testing.assert_array_equal(mdl._near[k, :count, :m], rows["c"][:, :m])
+            np.testing.assert_array_equal(mdl._near[k, :count, m:], rows["D"][:, :m])
+            assert not mdl._near[k, count:].any()
+
+
+def test_far_distance_bounds_every_threshold():
+    """An RF at far_distance is activated no more than any threshold an update tests."""
+    for kernel in ("gaussian", "bisquare"):
+        for w_gen, w_prune in ((0.1, 1.0), (0.005, 1.0), (0.1, 0.0005)):
+            q = lwpr_core.far_distance(kernel, w_gen, w_prune)
+            e = 1.0 - 0.25 * q
+            w = np.exp(-0.5 * q) if kernel == "gaussian" else (e * e if e > 0 else 0.0)
+            assert w <= min(lwpr_core.W_UPDATE_MIN, 0.1 * w_gen, w_prune)
+            assert w > 0.999 * min(lwpr_core.W_UPDATE_MIN, 0.1 * w_gen, w_prune)
 
 
 def test_numpy_prediction_matches_pls_recursion():

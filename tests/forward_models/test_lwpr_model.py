@@ -220,6 +220,10 @@ def test_bad_hyperparameters_raise_in_fit(box_pushes):
         ({"info": "GX"}, "info"),
         ({"init_D": 0.0}, "init_D"),
         ({"init_D": "best"}, "init_D"),
+        ({"init_D_candidates": ()}, "init_D_candidates"),
+        ({"init_D_candidates": (0.5, -1.0)}, "init_D_candidates"),
+        ({"init_D_candidates": (0.5, float("nan"))}, "init_D_candidates"),
+        ({"init_D_candidates": "0.5"}, "init_D_candidates"),
         ({"epochs": 0}, "epochs"),
         ({"n_env_points": 0}, "n_env_points"),
         ({"confidence_limit": 0.0}, "confidence_limit"),
@@ -259,6 +263,23 @@ def test_select_init_D_scores_every_candidate(box_pushes, monkeypatch):
     assert model.get_params()["init_D"] == "select"
     with pytest.raises(ValueError, match="hold out"):
         LWPRModel(init_D="select", epochs=1, select_fraction=0.1).fit(box_pushes[:2])
+
+
+def test_init_D_candidates_are_the_grid_selected_from(box_pushes, monkeypatch):
+    tried = []
+    real_fit = LWPRModel.fit
+
+    def spy(self, dataset):
+        tried.append(self.init_D)
+        return real_fit(self, dataset)
+
+    monkeypatch.setattr(LWPRModel, "fit", spy)
+    model = LWPRModel(init_D="select", init_D_candidates=[2.0, 0.3], epochs=1, select_fraction=0.34)
+    model.fit(box_pushes)
+    # the outer fit (which then goes on with the choice), and one per candidate in order
+    assert tried == ["select", 2.0, 0.3]
+    assert model.init_D_ in (2.0, 0.3)
+    assert model.get_params()["init_D_candidates"] == [2.0, 0.3]
 
 
 # --------------------------------------------------------------------------- quality
