@@ -1,9 +1,11 @@
 """How long a preset takes: time one fold of each predictor, project the whole grid.
 
 ``python -m evaluation project --preset paper`` collects one sample block's pushes (the
-P1 box by default), fits and rolls out fold 0 of each of the preset's predictors on it
-in this process, one thread each (as a job of the runner's pool runs), and projects the
-wall time of the full grid on ``--workers`` processes:
+P1 box by default), fits and rolls out fold 0 of each of the preset's predictors on it,
+and projects the wall time of the full grid on ``--workers`` processes. The predictors
+are timed as the runner's jobs run: on ``--workers`` processes at once, one thread each,
+so that every time includes what sharing the machine costs (the workers share its
+memory bandwidth, and a large LWPR table does not fit in a core's cache):
 
 - each predictor is fitted twice: as configured (choosing its hyperparameters on held-out
   pushes, as fold 0 of a P1 block does) and with that choice fixed (as the other folds
@@ -66,8 +68,7 @@ def project(
         ``workers`` processes).
     """
     from evaluation import experiments as ex
-    from evaluation.executors import single_thread
-    from evaluation.jobs import JobSpec, build, selected_params
+    from evaluation.executors import LocalExecutor, single_thread
 
     if preset not in ex.PRESETS:
         raise ValueError(f"unknown preset {preset!r}; valid: {list(ex.PRESETS)}")
@@ -75,46 +76,33 @@ def project(
         raise ValueError(f"unknown block {sample!r}; valid: {list(ex.EXPERIMENTS)}")
     spec = ex.PRESETS[preset]
     exp = ex.EXPERIMENTS[sample]
-    single_thread()  # as each job of the runner's pool runs
     root = Path(out) / preset
+    data_dir = root / "seed0" / "data"
     t0 = time.perf_counter()
-    data = ex._collect(exp, spec, root / "seed0" / "data", 0, workers)
+    data = ex._collect(exp, spec, data_dir, 0, workers)
     n_pool = ex.pool_size(spec, exp)
     per_push = (time.perf_counter() - t0) * workers / n_pool
-    if spec.folds_of(exp) > 1:
-        train_idx, test_idx = ex.fold_indices(spec, exp, 0)
-    else:  # the pool's first pushes train, the rest test
-        train_idx, test_idx = list(range(len(data.train))), list(range(len(data.test)))
-    train, test = data.train.subset(train_idx), data.test.subset(test_idx)
-    pose0 = np.stack([e.object_poses[0] for e in test])
-    finger = test.stack("finger_poses")
+    fold_train, fold_test = _fold0(spec, exp, data)
+    sizes = (len(fold_train), len(fold_test))
     fit: dict[str, float] = {}
     fixed: dict[str, float] = {}
     predict: dict[str, float] = {}
     labels = [m for m in spec.models_of(exp) if models is None or m in models]
-    for label in labels:
-        registered, params = ex._job_params(label, spec, exp, workers=1)
-        model = build(JobSpec(label, registered, params))[0]
-        with warnings.catch_warnings():  # kept-still counts: the run's table shows them
-            warnings.simplefilter("ignore", RuntimeWarning)
-            t = time.perf_counter()
-            model.fit(train)
-            fit[label] = time.perf_counter() - t
-            t = time.perf_counter()
-            model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
-            predict[label] = time.perf_counter() - t
-            chosen = selected_params(model)
-            fixed[label] = fit[label]
-            if chosen:  # the fit of a job that reuses the choice
-                reuse = build(JobSpec(label, registered, {**params, **chosen}))[0]
-                t = time.perf_counter()
-                reuse.fit(train)
-                fixed[label] = time.perf_counter() - t
+    if workers == 1:
+        single_thread()  # as each job of the runner's pool runs
+    # the slowest first, so that no long job starts last
+    order = sorted(labels, key=lambda m: _algorithm(m) not in ("LWPR", ex.ENGINE))
+    jobs = [(label, preset, sample, str(data_dir)) for label in order]
+    for outcome in LocalExecutor(workers).run(time_predictor, jobs):
+        label = order[outcome.position]
+        if outcome.error is not None:
+            raise RuntimeError(f"timing {label} failed:\n{outcome.trace}") from outcome.error
+        fit[label], fixed[label], predict[label] = outcome.value
         log(
             f"  {label:12s} fit {fit[label]:7.1f} s (reusing a choice {fixed[label]:6.1f} s)"
             f"  predict {predict[label]:6.1f} s"
         )
-    sizes = (len(train), len(test))
+    fit, fixed, predict = ({m: d[m] for m in labels} for d in (fit, fixed, predict))
     blocks: dict[str, float] = {}
     collection = 0.0
     for name, block in ex.EXPERIMENTS.items():
@@ -165,6 +153,53 @@ def project(
     return result
 
 
+def _fold0(spec: Any, exp: Any, data: Any) -> tuple[Any, Any]:
+    """Fold 0's training and test pushes of a collected block."""
+    from evaluation import experiments as ex
+
+    if spec.folds_of(exp) > 1:
+        train_idx, test_idx = ex.fold_indices(spec, exp, 0)
+    else:  # the pool's first pushes train, the rest test
+        train_idx, test_idx = list(range(len(data.train))), list(range(len(data.test)))
+    return data.train.subset(train_idx), data.test.subset(test_idx)
+
+
+def time_predictor(
+    label: str, preset: str, sample: str, data_dir: str
+) -> tuple[float, float, float]:
+    """Seconds of one predictor's fold 0 of ``sample``: ``(fit, fit_reusing, predict)``.
+
+    ``fit`` chooses the hyperparameters on held-out pushes as configured, ``fit_reusing``
+    fits with that choice fixed, ``predict`` rolls out the fold's test pushes. The
+    block's pushes are read from ``data_dir``, where :func:`project` collected them.
+    """
+    from evaluation import experiments as ex
+    from evaluation.jobs import JobSpec, build, selected_params
+
+    spec, exp = ex.PRESETS[preset], ex.EXPERIMENTS[sample]
+    train, test = _fold0(spec, exp, ex._collect(exp, spec, Path(data_dir), 0, 1))
+    pose0 = np.stack([e.object_poses[0] for e in test])
+    finger = test.stack("finger_poses")
+    registered, params = ex._job_params(label, spec, exp, workers=1)
+    model = build(JobSpec(label, registered, params))[0]
+    with warnings.catch_warnings():  # kept-still counts: the run's table shows them
+        warnings.simplefilter("ignore", RuntimeWarning)
+        t = time.perf_counter()
+        model.fit(train)
+        fit = time.perf_counter() - t
+        t = time.perf_counter()
+        model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
+        predict = time.perf_counter() - t
+        chosen = selected_params(model)
+        fixed = fit
+        if chosen:  # the fit of a job that reuses the choice
+            reuse = build(JobSpec(label, registered, {**params, **chosen}))[0]
+            t = time.perf_counter()
+            reuse.fit(train)
+            fixed = time.perf_counter() - t
+    return fit, fixed, predict
+
+
 def _timed(
     label: str, fit: Mapping[str, float], predict: Mapping[str, float]
 ) -> tuple[float | None, float | None]:
@@ -188,8 +223,9 @@ def _write(
     lines = [
         f"# Projected wall time of the {preset} preset",
         "",
-        f"Timed: fold 0 of {sample} ({sizes[0]} training, {sizes[1]} test pushes), one "
-        "thread per job; projected linearly in each job's training and test pushes.",
+        f"Timed: fold 0 of {sample} ({sizes[0]} training, {sizes[1]} test pushes), on "
+        f"{workers} processes at once, one thread per job; projected linearly in each "
+        "job's training and test pushes.",
         "",
         "| predictor | fit, choosing (s) | fit, reusing a choice (s) | predict (s) |",
         "| --- | --- | --- | --- |",

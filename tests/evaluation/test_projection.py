@@ -7,16 +7,19 @@ import pytest
 from evaluation import experiments, projection
 
 
-def test_projection_times_the_sample_and_covers_every_block(tmp_path):
+@pytest.mark.parametrize("workers", [1, 2])  # 2: timed on a pool, as the run's jobs run
+def test_projection_times_the_sample_and_covers_every_block(tmp_path, workers):
     lines: list[str] = []
-    result = projection.project("tiny", out=tmp_path, workers=1, log=lines.append)
+    result = projection.project("tiny", out=tmp_path, workers=workers, log=lines.append)
     assert set(result["fit"]) == set(result["fit_reusing"]) == {"Stationary", "KDEF-Gq"}
     assert result["fit"]["KDEF-Gq"] > 0 and result["predict"]["KDEF-Gq"] > 0
     assert set(result["blocks"]) == set(experiments.EXPERIMENTS)
     assert all(seconds > 0 for seconds in result["blocks"].values())
-    assert result["total"] == pytest.approx(sum(result["blocks"].values()) + result["collection"])
+    total = (sum(result["blocks"].values()) + result["collection"]) / workers
+    assert result["total"] == pytest.approx(total)
     assert "projected wall time" in lines[-1]
-    assert "Total on 1 workers" in (tmp_path / "tiny" / "projection.md").read_text()
+    assert sum("KDEF-Gq" in line for line in lines) == 1  # one line per timed predictor
+    assert f"Total on {workers} workers" in (tmp_path / "tiny" / "projection.md").read_text()
 
 
 def test_an_untimed_predictor_takes_its_algorithms_mean():
