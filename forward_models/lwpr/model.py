@@ -38,6 +38,10 @@ brackets):
 - ``init_D=0.5`` and ``epochs=5`` were chosen that way on hold-out pushes of the P1 box
   (realistic profile); fewer epochs leave whether a fed-back rollout topples the box to
   the presentation order ["LWPR init_D and epochs"];
+- :data:`INIT_D_CANDIDATES`, the grid ``init_D="select"`` searches, is three values around
+  that default, as KDE's three bandwidth scales: on hold-out pushes a wider grid's
+  differences were noise, and its larger values cost up to 1.7 times the fit
+  ["LWPR init_D grid"];
 - ``confidence_limit=2``: a step whose confidence bound exceeds two training spreads keeps
   the object still, since there the local linear models extrapolate a rollout that has
   left the data through the table ["LWPR confidence limit"].
@@ -79,7 +83,7 @@ from push_envs.validation import check_choice, check_scalar
 
 __all__ = ["INIT_D_CANDIDATES", "LWPRModel", "input_dim", "lwpr_inputs", "select_init_D"]
 
-INIT_D_CANDIDATES: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
+INIT_D_CANDIDATES: tuple[float, ...] = (0.25, 0.5, 1.0)
 """Default grid of :func:`select_init_D` (normalised units: ``D = init_D * I``)."""
 
 _MIN_SPREAD = 1e-4
