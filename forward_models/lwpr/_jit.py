@@ -427,6 +427,21 @@ def _update_rf(
     return y_local, trust
 
 
+@njit(cache=True)
+def _all_finite(row, value):
+    """Whether ``value`` and every entry of ``row`` are finite.
+
+    Compiled without fast-math on purpose: inside the fast-math update a sum of the row
+    tested with ``math.isfinite`` let an RF keep an infinite input variance. ``x * 0 == 0``
+    holds exactly for finite ``x``, and the AND over the row vectorises without
+    reassociation.
+    """
+    ok = value * 0.0 == 0.0
+    for t in range(row.shape[0]):
+        ok &= row[t] * 0.0 == 0.0
+    return ok
+
+
 @njit(cache=True, fastmath=_FAST)
 def update_model(
     table, scan, near, count, xn, yn, off, n, rcap, diag, update_D, meta, meta_rate, penalty,
@@ -523,10 +538,7 @@ def update_model(
                 row, xn, yn[k], w, dwdq, d2wdq2, off, n, rcap, diag, update_D, meta,
                 meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, work,
             )  # fmt: skip
-            total = y_local
-            for t in range(width):
-                total += row[t]
-            if not math.isfinite(total):  # the RF keeps its previous state
+            if not _all_finite(row, y_local):  # the RF keeps its previous state
                 row[:] = backup
                 continue
             srow = scan[k, i]

@@ -210,6 +210,21 @@ def test_screen_learns_bitwise_the_same_model():
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
+def test_update_that_overflows_leaves_the_rf_as_it_was(backend):
+    """An RF whose update is not finite keeps its previous state; the others go on."""
+    model = near_screened_model(backend)
+    lay = model._layout
+    row = model._table[0, 0]
+    lay.view(row, "mean_x")[...] = 1e300  # its input variance overflows
+    before = model._table[0, : model.num_rfs[0]].copy()
+    x = lay.view(row, "c") + 0.01  # inside RF 0 of output 0
+    model.update(x, [0.5, 0.5])
+    np.testing.assert_array_equal(model._table[0, 0], before[0])
+    changed = ~np.all(model._table[0, 1 : len(before)] == before[1:], axis=1)
+    assert changed.any()  # RFs near it were updated
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
 def test_near_table_in_sync(backend):
     """``_near`` holds c and diag(D) of the first 16 inputs of every RF.
 
