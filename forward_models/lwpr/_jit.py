@@ -493,6 +493,7 @@ def update_model(
     q_all = np.empty(table.shape[1])
     # activation > W_UPDATE_MIN  <=>  q < q_active (slightly larger bound, rechecked)
     q_active = -2.0 * math.log(W_UPDATE_MIN) * 1.0001 if kernel == 0 else 4.0
+    q_update = min(q_active, q_far)  # nearer than both: possibly active, and not far
     r_max = 0
     m = near.shape[2] // 2
     for k in range(n_out):
@@ -527,7 +528,7 @@ def update_model(
         sw = 0.0
         swy = 0.0
         for i in range(count[k]):
-            if not (q_all[i] < q_active and q_all[i] < q_far):  # inactive or far
+            if not q_all[i] < q_update:
                 continue
             w, dwdq, d2wdq2 = _kernel(q_all[i], kernel)
             if not w > W_UPDATE_MIN:

@@ -399,15 +399,9 @@ class LWPR:
         lay = self._layout
         count = int(self._count[k])
         if count == self._table.shape[1]:
-            grown = np.zeros((self.n_out, 2 * count, lay.width))
-            grown[:, :count] = self._table
-            self._table = grown
-            scan = np.zeros((self.n_out, 2 * count, self._scan.shape[2]))
-            scan[:, :count] = self._scan
-            self._scan = scan
-            near = np.zeros((self.n_out, 2 * count, self._near.shape[2]))
-            near[:, :count] = self._near
-            self._near = near
+            self._table, self._scan, self._near = (
+                _doubled(a) for a in (self._table, self._scan, self._near)
+            )
         tab = self._table
         if i_max >= 0 and lay.view(tab[k, i_max], "trust") > 0.5 and w_max > 0.1 * self.w_gen:
             tmpl = tab[k, i_max]
@@ -764,6 +758,13 @@ class _PredictCache:
 
 
 # ---------------------------------------------------------------------- validation
+def _doubled(table: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``table`` ``(n_out, k_cap, ...)`` with room for ``2 k_cap`` RFs (the new ones zero)."""
+    grown = np.zeros((table.shape[0], 2 * table.shape[1], *table.shape[2:]))
+    grown[:, : table.shape[1]] = table
+    return grown
+
+
 def _check_vector(v: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
     arr = np.array(v, dtype=np.float64)  # a copy: the caller may change v later
     if arr.shape != (n,):

@@ -423,14 +423,15 @@ def _candidates(
     """
     if values is None:
         return INIT_D_CANDIDATES
+    problem = f"{name} must be a non-empty sequence of positive numbers, got {values!r}"
+    if isinstance(values, str):
+        raise ValueError(problem)
     try:
-        if isinstance(values, str):
-            raise TypeError
         grid = tuple(float(v) for v in values)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a sequence of positive numbers, got {values!r}") from None
+        raise ValueError(problem) from None
     if not grid or not all(np.isfinite(v) and v > 0 for v in grid):
-        raise ValueError(f"{name} must be a non-empty sequence of positive numbers, got {values!r}")
+        raise ValueError(problem)
     return grid
 
 

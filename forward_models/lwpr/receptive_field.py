@@ -214,9 +214,9 @@ def far_distance(kernel: str, w_gen: float, w_prune: float) -> float:
     if not w_floor > 0.0:
         return math.inf
     if kernel == "gaussian":
-        q = -2.0 * math.log(min(w_floor, 1.0))
+        q = -2.0 * math.log(w_floor)
     else:  # bisquare: w = (1 - q / 4)^2 inside q < 4
-        q = 4.0 * (1.0 - math.sqrt(min(w_floor, 1.0)))
+        q = 4.0 * (1.0 - math.sqrt(w_floor))
     return q * (1.0 + 1e-9)
 
 

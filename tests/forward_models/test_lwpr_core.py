@@ -10,6 +10,7 @@ import pytest
 from forward_models.lwpr import LWPR
 from forward_models.lwpr import core as lwpr_core
 from forward_models.lwpr.bench import _screen_off
+from forward_models.lwpr.receptive_field import kernel_weights
 
 HAVE_NUMBA = lwpr_core._jit is not None
 BACKENDS = [
@@ -247,8 +248,7 @@ def test_far_distance_bounds_every_threshold():
     for kernel in ("gaussian", "bisquare"):
         for w_gen, w_prune in ((0.1, 1.0), (0.005, 1.0), (0.1, 0.0005)):
             q = lwpr_core.far_distance(kernel, w_gen, w_prune)
-            e = 1.0 - 0.25 * q
-            w = np.exp(-0.5 * q) if kernel == "gaussian" else (e * e if e > 0 else 0.0)
+            w = float(kernel_weights(np.array(q), kernel)[0])
             assert w <= min(lwpr_core.W_UPDATE_MIN, 0.1 * w_gen, w_prune)
             assert w > 0.999 * min(lwpr_core.W_UPDATE_MIN, 0.1 * w_gen, w_prune)
 
