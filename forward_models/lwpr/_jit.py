@@ -116,6 +116,12 @@ def _update_rf(
     """Update one RF row in place; returns (y_local, trustworthy).
 
     ``work`` is a scratch buffer of :func:`work_size` floats (no allocation per RF).
+
+    No loop here both stores to memory and sums: LLVM vectorises such a loop behind a
+    run-time check that its stores cannot overlap its loads, and runs it scalar (another
+    order of summation, another rounding) when two arrays merely lie close together in
+    the heap; the model learnt then depended on where the tables were allocated. A loop
+    that only loads and sums is vectorised the same way at every address.
     """
     R = int(row[off[F_NPROJ]])
     lam = work[0:rcap]
@@ -176,9 +182,9 @@ def _update_rf(
     # projections with the old U, P
     z[:] = dxm
     for j in range(R):
+        xres[j] = z
         acc = 0.0
         for i in range(n):
-            xres[j, i] = z[i]
             acc += row[oU + j * n + i] * z[i]
         s[j] = acc
         if j + 1 < R:
@@ -196,11 +202,11 @@ def _update_rf(
         lj = lam[j]
         row[oSW + j] = lj * row[oSW + j] + w
         ls = 0.9 + 0.1 * lj
+        for i in range(n):
+            row[oSXY + j * n + i] = ls * row[oSXY + j * n + i] + w * yt * xres[j, i]
         nrm2 = 0.0
         for i in range(n):
-            v = ls * row[oSXY + j * n + i] + w * yt * xres[j, i]
-            row[oSXY + j * n + i] = v
-            nrm2 += v * v
+            nrm2 += row[oSXY + j * n + i] * row[oSXY + j * n + i]
         if nrm2 > 1e-24:
             inv_nrm = 1.0 / math.sqrt(nrm2)
             for i in range(n):
@@ -318,11 +324,13 @@ def _update_rf(
                     M_new[i] = m - dM
         else:
             for a in range(n):
-                mdx[a] = 0.0
-                rowsq[a] = 0.0
+                acc = 0.0
+                acc2 = 0.0
                 for b in range(a, n):
-                    mdx[a] += row[oM + a * n + b] * dx[b]
-                    rowsq[a] += row[oM + a * n + b] ** 2
+                    acc += row[oM + a * n + b] * dx[b]
+                    acc2 += row[oM + a * n + b] ** 2
+                mdx[a] = acc
+                rowsq[a] = acc2
             for a in range(n):
                 for b in range(n):
                     t = a * n + b
@@ -431,10 +439,11 @@ def _update_rf(
 def _all_finite(row, value):
     """Whether ``value`` and every entry of ``row`` are finite.
 
-    Compiled without fast-math on purpose: inside the fast-math update a sum of the row
-    tested with ``math.isfinite`` let an RF keep an infinite input variance. ``x * 0 == 0``
-    holds exactly for finite ``x``, and the AND over the row vectorises without
-    reassociation.
+    A test of each entry, not of a sum: with reassociation (the update's fast-math flags,
+    which numba gives the functions a fast-math function calls), a sum of the row tested
+    with ``math.isfinite`` let an RF keep an infinite input variance. ``x * 0 == 0`` holds
+    exactly for finite ``x`` and cannot be folded without the flags that assume finite
+    values (``nnan``, ``ninf``: :data:`_FAST` has neither), and the AND has no rounding.
     """
     ok = value * 0.0 == 0.0
     for t in range(row.shape[0]):
@@ -443,10 +452,10 @@ def _all_finite(row, value):
 
 
 @njit(cache=True, fastmath=_FAST)
-def update_model(
+def _update_outputs(
     table, scan, near, count, xn, yn, off, n, rcap, diag, update_D, meta, meta_rate, penalty,
     init_lambda, final_lambda, tau_lambda, add_threshold, kernel, q_far,
-    y_pred, w_top, i_top,
+    y_pred, w_top, i_top, backup, work, q_all,
 ):  # fmt: skip
     """One LWPR update of every output's RFs, in place.
 
@@ -482,15 +491,14 @@ def update_model(
         w_top: ``(n_out, 2)`` output, the two largest activations per output among the
             RFs nearer than ``q_far`` (0 where fewer), taken before the update.
         i_top: ``(n_out, 2)`` output, their RF indices (-1 if absent).
+        backup: ``(width,)`` scratch row.
+        work: ``(work_size(n, rcap),)`` scratch buffer of :func:`_update_rf`.
+        q_all: ``(k_cap,)`` scratch distances.
 
     Returns:
         The largest R of the updated RFs.
     """
     n_out = table.shape[0]
-    width = table.shape[2]
-    backup = np.empty(width)
-    work = np.empty(work_size(n, rcap))
-    q_all = np.empty(table.shape[1])
     # activation > W_UPDATE_MIN  <=>  q < q_active (slightly larger bound, rechecked)
     q_active = -2.0 * math.log(W_UPDATE_MIN) * 1.0001 if kernel == 0 else 4.0
     q_update = min(q_active, q_far)  # nearer than both: possibly active, and not far
@@ -558,6 +566,50 @@ def update_model(
         i_top[k, 0] = i1
         i_top[k, 1] = i2
     return r_max
+
+
+@njit(cache=True, fastmath=_FAST)
+def update_sequence(
+    table, scan, near, count, Xn, Yn, start, off, n, rcap, diag, update_D, meta, meta_rate,
+    penalty, init_lambda, final_lambda, tau_lambda, add_threshold, kernel, q_far, w_gen,
+    w_prune, y_pred, w_top, i_top,
+):  # fmt: skip
+    """:func:`_update_outputs` on rows ``start, start + 1, ...`` in turn, until a structure change.
+
+    A sample whose update leaves the model's structure as it is (no RF to add or prune, no
+    PLS column to widen the table by) is finished here; the loop stops at the first sample
+    that needs such a change, after its RF updates, and leaves the change to the caller
+    (:meth:`.core.LWPR.update_many`), as it leaves the running moments of the inputs.
+
+    ``Xn`` ``(T, n)`` and ``Yn`` ``(T, n_out)`` are the normalised samples, ``start`` the
+    first row to learn; ``w_gen`` and ``w_prune`` the activations below which an RF is
+    added and above which the second of two overlapping RFs is pruned. The other arguments
+    are those of :func:`_update_outputs`; ``y_pred``, ``w_top`` and ``i_top`` hold the
+    outputs of the last sample learnt. The only entry point of the update: a single
+    update is a sequence of one row, so that both run the same machine code (with
+    fast-math, the same source inlined into two callers may round differently).
+
+    Returns:
+        ``(t, r_max)``: the row the loop stopped at (``T`` if none needs a structure
+        change) and the largest R of its updated RFs.
+    """
+    n_out = table.shape[0]
+    backup = np.empty(table.shape[2])
+    work = np.empty(work_size(n, rcap))
+    q_all = np.empty(table.shape[1])
+    for t in range(start, Xn.shape[0]):
+        r_max = _update_outputs(
+            table, scan, near, count, Xn[t], Yn[t], off, n, rcap, diag, update_D, meta,
+            meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, kernel,
+            q_far, y_pred, w_top, i_top, backup, work, q_all,
+        )  # fmt: skip
+        change = r_max >= rcap and rcap < n
+        for k in range(n_out):
+            if w_top[k, 0] <= w_gen or w_top[k, 1] > w_prune:
+                change = True
+        if change:
+            return t, r_max
+    return Xn.shape[0], 0
 
 
 @njit(cache=True, fastmath=_FAST)

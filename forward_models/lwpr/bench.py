@@ -3,8 +3,10 @@
 Run ``python -m forward_models bench lwpr``.
 
 :func:`bench_push_fits` times what the experiments run, LWPR-G/GA/GAE fitted on pushes
-of the box, with the compiled update's screen of far RFs (``LWPR._near``) and without it
-(the baseline), in the same run, and checks that both learn bitwise the same model.
+of the box: without the compiled update's screen of far RFs (``LWPR._near``) and one
+``update`` call per sample (the baseline), with the screen, and with the screen and whole
+epochs in one ``update_many`` call, in the same run; it checks that all three learn
+bitwise the same model.
 
 The synthetic task: inputs lie near a 4-dimensional manifold embedded in ``n_in``
 dimensions (``x = tanh(A z) + 0.01 noise``, ``z ~ U[-1, 1]^4``), as the poses and
@@ -22,7 +24,7 @@ from collections.abc import Iterator
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from . import core
 from .core import LWPR
@@ -149,40 +151,72 @@ def _screen_off() -> Iterator[None]:
         core._NEAR_DIMS = saved
 
 
-def bench_push_fits(n_pushes: int = 100, epochs: int = 1) -> dict[str, tuple[float, float]]:
-    """Seconds to fit LWPR-G/GA/GAE on ``n_pushes`` box pushes, screened and not.
+@contextlib.contextmanager
+def _per_sample_updates() -> Iterator[None]:
+    """Inside, ``LWPR.update_many`` calls ``update`` row by row (the baseline of the loop)."""
+    saved = LWPR.update_many
+
+    def loop(model: LWPR, X: ArrayLike, Y: ArrayLike) -> None:
+        for x, y in zip(np.asarray(X), np.asarray(Y), strict=True):
+            model.update(x, y)
+
+    setattr(LWPR, "update_many", loop)  # noqa: B010 (a method swapped in, not data)
+    try:
+        yield
+    finally:
+        setattr(LWPR, "update_many", saved)  # noqa: B010
+
+
+def bench_push_fits(n_pushes: int = 100, epochs: int = 1) -> dict[str, tuple[float, ...]]:
+    """Seconds to fit LWPR-G/GA/GAE on ``n_pushes`` box pushes, three ways.
 
     The pushes are ``PushBox-v0`` in the realistic world (seed 0), as the P1 box has them.
-    Each variant is fitted twice in this process (the kernels are serial), with the default
-    hyperparameters and ``epochs`` passes; the two fits must give bitwise the same model
-    (the screen skips only RFs that play no part).
+    Each variant is fitted, with the default hyperparameters and ``epochs`` passes, in
+    this process (the kernels are serial):
+
+    1. without the compiled update's screen of far RFs, one ``update`` call per sample
+       (the baseline);
+    2. with the screen, one ``update`` call per sample;
+    3. with the screen, every epoch in one ``update_many`` call (what ``LWPRModel`` does).
+
+    The three must learn bitwise the same model.
 
     Returns:
-        ``{variant: (seconds without the screen, seconds with it)}``.
+        ``{variant: (seconds of 1, of 2, of 3)}``.
     """
     from forward_models.lwpr.model import LWPRModel
     from push_envs.data import collect
 
     data = collect("PushBox-v0", n_pushes, seed=0, progress=False, reality="realistic")
     print(f"LWPR fits on {n_pushes} realistic box pushes, {epochs} epoch(s), one process")
-    print(f"{'variant':>9} {'RFs':>6} {'no screen s':>11} {'screen s':>9} {'speed-up':>8}")
+    print(
+        f"{'variant':>9} {'RFs':>6} {'1: no screen, update s':>22} {'2: screen s':>11} "
+        f"{'3: + update_many s':>18} {'1/3':>6} {'2/3':>6}"
+    )
     figures = {}
     for info in ("G", "GA", "GAE"):
-        LWPRModel(info=info, epochs=1).fit(data.subset(range(2)))  # compile outside the timing
-        with _screen_off():
-            t0 = time.perf_counter()
-            base = LWPRModel(info=info, epochs=epochs).fit(data)
-            t_base = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        fast = LWPRModel(info=info, epochs=epochs).fit(data)
-        t_fast = time.perf_counter() - t0
-        a, b = base.lwpr_.to_arrays(), fast.lwpr_.to_arrays()
-        if not all(np.array_equal(a[key], b[key]) for key in a):
-            raise AssertionError(f"LWPR-{info}: the screened fit learnt another model")
-        figures[f"LWPR-{info}"] = (t_base, t_fast)
+        for warm_up in (_per_sample_updates(), contextlib.nullcontext()):
+            with warm_up:  # compile or load the kernels outside the timing
+                LWPRModel(info=info, epochs=1).fit(data.subset(range(2)))
+        models, seconds = [], []
+        for screen, loop in ((False, True), (True, True), (True, False)):
+            with (
+                contextlib.nullcontext() if screen else _screen_off(),
+                _per_sample_updates() if loop else contextlib.nullcontext(),
+            ):
+                t0 = time.perf_counter()
+                models.append(LWPRModel(info=info, epochs=epochs).fit(data))
+                seconds.append(time.perf_counter() - t0)
+        first = models[0].lwpr_.to_arrays()
+        for other in models[1:]:
+            arrays = other.lwpr_.to_arrays()
+            if not all(np.array_equal(first[key], arrays[key]) for key in first):
+                raise AssertionError(f"LWPR-{info}: the fits learnt different models")
+        figures[f"LWPR-{info}"] = tuple(seconds)
+        base, screened, fast = seconds
         print(
-            f"{'LWPR-' + info:>9} {int(fast.lwpr_.num_rfs.sum()):>6} {t_base:>11.1f} "
-            f"{t_fast:>9.1f} {t_base / t_fast:>7.2f}x",
+            f"{'LWPR-' + info:>9} {int(models[-1].lwpr_.num_rfs.sum()):>6} {base:>22.1f} "
+            f"{screened:>11.1f} {fast:>18.1f} {base / fast:>5.2f}x {screened / fast:>5.2f}x",
             flush=True,
         )
     return figures

@@ -274,6 +274,71 @@ class LWPR:
             y_pred, w_top, i_top, r_max = self._update_jit(xn, yn)
         else:
             y_pred, w_top, i_top, r_max = self._update_numpy(xn, yn)
+        self._finish_update(x, xn, yn, w_top, i_top, r_max)
+        return y_pred * self.norm_out
+
+    def update_many(self, X: ArrayLike, Y: ArrayLike) -> None:
+        """Train on the rows of ``X`` and ``Y`` in turn: :meth:`update` on each pair.
+
+        The model learnt is bitwise the one of the loop ``for x, y in zip(X, Y):
+        model.update(x, y)``; with the compiled backend, the samples that leave the
+        model's structure as it is (nearly all, once RFs cover the data) are learnt
+        without a return to Python.
+
+        Args:
+            X: ``(T, n_in)`` inputs, in input units.
+            Y: ``(T, n_out)`` targets, in output units.
+
+        Raises:
+            ValueError: if ``X`` or ``Y`` has the wrong shape, a non-finite entry, or
+                they differ in length; the model is then unchanged.
+        """
+        X = _check_rows(X, self.n_in, "X")
+        Y = _check_rows(Y, self.n_out, "Y")
+        if len(X) != len(Y):
+            raise ValueError(f"X has {len(X)} rows but Y has {len(Y)}")
+        if self._jit is None:
+            for x, y in zip(X, Y, strict=True):
+                self.update(x, y)
+            return
+        self._cache = None
+        Xn = X / self.norm_in
+        Yn = Y / self.norm_out
+        y_pred = np.zeros(self.n_out)
+        w_top = np.zeros((self.n_out, 2))
+        i_top = np.full((self.n_out, 2), -1, dtype=np.intp)
+        t = 0
+        while t < len(X):
+            start = t
+            t, r_max = self._update_sequence(Xn, Yn, start, y_pred, w_top, i_top)
+            # in Python: numba compiles a callee with its caller's fast-math flags, which
+            # would round these sums otherwise than update() does
+            for x in X[start:t]:
+                self._track_input_moments(x)
+            if t < len(X):  # row t's RFs are updated; its structure change is left here
+                self._finish_update(X[t], Xn[t], Yn[t], w_top, i_top, r_max)
+                t += 1
+
+    def _finish_update(
+        self,
+        x: NDArray[np.float64],
+        xn: NDArray[np.float64],
+        yn: NDArray[np.float64],
+        w_top: NDArray[np.float64],
+        i_top: NDArray[np.intp],
+        r_max: int,
+    ) -> None:
+        """What follows the RF updates of a sample: structure changes, input moments.
+
+        Args:
+            x: ``(n_in,)`` the input, in input units.
+            xn: ``(n_in,)`` the input normalised.
+            yn: ``(n_out,)`` the target normalised.
+            w_top: ``(n_out, 2)`` the two largest activations of each output before the
+                update.
+            i_top: ``(n_out, 2)`` their RF indices (-1 where absent).
+            r_max: the largest R of the updated RFs.
+        """
         self._keep_free_column(r_max)
 
         # structure: add an RF where none is active enough, or prune one of two overlapping
@@ -283,11 +348,14 @@ class LWPR:
             elif w_top[k, 1] > self.w_prune:
                 self._prune_one(k, int(i_top[k, 0]), int(i_top[k, 1]))
 
+        self._track_input_moments(x)
+
+    def _track_input_moments(self, x: NDArray[np.float64]) -> None:
+        """Count ``x`` (``(n_in,)``, input units) into the running mean and variance."""
         self._n_data += 1
         delta = x - self._mean_x
         self._mean_x += delta / self._n_data
         self._m2_x += delta * (x - self._mean_x)
-        return y_pred * self.norm_out
 
     def _update_numpy(self, xn: NDArray, yn: NDArray) -> tuple[NDArray, NDArray, NDArray, int]:
         """Update all active RFs with numpy; the reference for :meth:`_update_jit`.
@@ -343,20 +411,44 @@ class LWPR:
         return y_pred, w_top, i_top, r_max
 
     def _update_jit(self, xn: NDArray, yn: NDArray) -> tuple[NDArray, NDArray, NDArray, int]:
-        """As :meth:`_update_numpy`, with the compiled kernel."""
-        assert self._jit is not None
+        """As :meth:`_update_numpy`, with the compiled kernel (a sequence of one sample)."""
         y_pred = np.zeros(self.n_out)
         w_top = np.zeros((self.n_out, 2))
         i_top = np.full((self.n_out, 2), -1, dtype=np.intp)
+        _, r_max = self._update_sequence(xn[None], yn[None], 0, y_pred, w_top, i_top)
+        return y_pred, w_top, i_top, r_max
+
+    def _update_sequence(
+        self,
+        Xn: NDArray[np.float64],
+        Yn: NDArray[np.float64],
+        start: int,
+        y_pred: NDArray[np.float64],
+        w_top: NDArray[np.float64],
+        i_top: NDArray[np.intp],
+    ) -> tuple[int, int]:
+        """Compiled RF updates of rows ``start, ...`` of ``Xn``, ``Yn`` (normalised).
+
+        Up to and including the first row that needs a structure change (an RF to add or
+        prune, a PLS column to widen the table by), which is left to the caller; that
+        row's (or else the last row's) outputs are written to ``y_pred``, ``w_top`` and
+        ``i_top``.
+
+        Returns:
+            ``(t, r_max)``: the row that needs the change (``len(Xn)`` if none) and the
+            largest R of its updated RFs (0 if none).
+        """
+        assert self._jit is not None
         lay = self._layout
-        r_max = self._jit.update_model(
-            self._table, self._scan, self._near, self._count, xn, yn, lay.offsets_for(self._jit.FIELDS), self.n_in, lay.r_cap,
-            self.diag_only, self.update_D, self.meta, self.meta_rate, self.penalty,
-            self.init_lambda, self.final_lambda, self.tau_lambda, self.add_threshold,
+        t, r_max = self._jit.update_sequence(
+            self._table, self._scan, self._near, self._count, Xn, Yn, start,
+            lay.offsets_for(self._jit.FIELDS), self.n_in, lay.r_cap, self.diag_only,
+            self.update_D, self.meta, self.meta_rate, self.penalty, self.init_lambda,
+            self.final_lambda, self.tau_lambda, self.add_threshold,
             _KERNELS.index(self.kernel), far_distance(self.kernel, self.w_gen, self.w_prune),
-            y_pred, w_top, i_top,
+            self.w_gen, self.w_prune, y_pred, w_top, i_top,
         )  # fmt: skip
-        return y_pred, w_top, i_top, int(r_max)
+        return int(t), int(r_max)
 
     def _metric(self, rows: NDArray[np.float64]) -> NDArray[np.float64]:
         """What :func:`activation_q` needs: diag(D) if ``diag_only`` else M."""
@@ -772,6 +864,20 @@ def _check_vector(v: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
         raise ValueError(f"{name} must have shape ({n},), got {arr.shape} (wrong {dim} dimension)")
     if not np.isfinite(arr).all():
         raise ValueError(f"{name} contains NaN or inf")
+    return arr
+
+
+def _check_rows(v: ArrayLike, n: int, name: str) -> NDArray[np.float64]:
+    """``v`` as a C-contiguous ``(T, n)`` float array, checked like :func:`_check_vector`."""
+    arr = np.array(v, dtype=np.float64, order="C")  # a copy: the caller may change v later
+    if arr.ndim != 2 or arr.shape[1] != n:
+        dim = "input" if name == "X" else "output"
+        raise ValueError(
+            f"{name} must have shape (T, {n}), got {arr.shape} (wrong {dim} dimension)"
+        )
+    if not np.isfinite(arr).all():
+        bad = int(np.flatnonzero(~np.isfinite(arr).all(axis=1))[0])
+        raise ValueError(f"{name} contains NaN or inf (first in row {bad})")
     return arr
 
 

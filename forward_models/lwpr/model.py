@@ -302,8 +302,8 @@ class LWPRModel(BaseForwardModel):
         )
         rng = np.random.default_rng(self.random_state)
         for _ in range(self.epochs):
-            for i in rng.permutation(len(X)):
-                model.update(X[i], Y[i])
+            order = rng.permutation(len(X))
+            model.update_many(X[order], Y[order])
         self.lwpr_ = model
         self.init_D_ = float(init_D)
         self.n_transitions_ = len(X)

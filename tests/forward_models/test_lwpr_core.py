@@ -243,6 +243,100 @@ def test_near_table_in_sync(backend):
             assert not mdl._near[k, count:].any()
 
 
+def structured_stream(n: int = 1500, n_in: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Inputs near a 3-D manifold in ``n_in`` dimensions of unequal scales, two targets."""
+    rng = np.random.default_rng(3)
+    Z = rng.uniform(-1.0, 1.0, (n, 3))
+    A = rng.standard_normal((n_in, 3))
+    X = Z @ A.T * np.linspace(0.5, 3.0, n_in) + 0.01 * rng.standard_normal((n, n_in))
+    Y = np.stack([X[:, :3] @ [1.0, 2.0, -1.5] + np.sin(2.0 * Z[:, 0]), np.cos(3.0 * Z[:, 1])], 1)
+    return X, Y
+
+
+# numpy: update_many loops over update, once is enough; numba: its own compiled loop
+@pytest.mark.parametrize(
+    ("backend", "kw"),
+    [
+        ("numpy", {}),
+        *(
+            pytest.param("numba", kw, marks=pytest.mark.skipif(not HAVE_NUMBA, reason="no numba"))
+            for kw in ({}, {"w_gen": 0.5, "w_prune": 0.7}, {"diag_only": False}, {"meta": True})
+        ),
+    ],
+    ids=["numpy", "numba", "numba-prunes", "numba-full-metric", "numba-meta"],
+)
+def test_update_many_learns_bitwise_what_update_learns(backend, kw, monkeypatch):
+    """update_many is update on each row in turn, across adds, prunes and table growth."""
+    X, Y = structured_stream()
+    one = LWPR(20, 2, init_D=1.0, norm_in=X.std(axis=0), backend=backend, **kw)
+    for x, y in zip(X, Y, strict=True):
+        one.update(x, y)
+    prunes = []
+    prune = LWPR._prune_one
+    monkeypatch.setattr(LWPR, "_prune_one", lambda m, *a: prunes.append(a) or prune(m, *a))
+    many = LWPR(20, 2, init_D=1.0, norm_in=X.std(axis=0), backend=backend, **kw)
+    many.update_many(X[:400], Y[:400])
+    many.update_many(X[400:], Y[400:])
+    assert_same_state(one.to_arrays(), many.to_arrays())
+    assert many.n_data == len(X)
+    assert many._table.shape[1] > 8  # the RF table grew
+    assert bool(prunes) == ("w_prune" in kw)
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_update_many_widens_the_table_as_update_does():
+    """A PLS direction added inside update_many widens the RF rows, as in update."""
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-1.0, 1.0, (3000, 5))
+    Y = (X @ [1.0, 2.0, -1.5, 0.7, 0.0])[:, None] + 0.01 * rng.standard_normal((3000, 1))
+    many = LWPR(5, 1, init_D=1.0, backend="numba")
+    many.update_many(X, Y)
+    assert many._layout.r_cap > 3
+    assert_same_state(linear_model("numba").to_arrays(), many.to_arrays())
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
+def test_model_does_not_depend_on_where_the_heap_puts_the_tables():
+    """The same data learnt with the tables elsewhere in memory: bitwise the same model.
+
+    The compiled update once summed in an order that depended on whether two of its arrays
+    lay close together in the heap (a vectorised loop's overlap check), and so learnt
+    another model in about one fit of five; the allocations between fits move the tables.
+    """
+    rng = np.random.default_rng(1)
+    X = rng.uniform(-1.0, 1.0, (3000, 5))
+    Y = (X @ [1.0, 2.0, -1.5, 0.7, 0.0])[:, None] + 0.01 * rng.standard_normal((3000, 1))
+    first = None
+    spacers = []
+    for size in rng.integers(10, 100_000, 10):
+        spacers.append(np.empty(size))
+        model = LWPR(5, 1, init_D=1.0, backend="numba")
+        model.update_many(X, Y)
+        if first is None:
+            first = model.to_arrays()
+        else:
+            assert_same_state(first, model.to_arrays())
+
+
+@pytest.mark.parametrize(
+    ("X", "Y", "match"),
+    [
+        (np.zeros((4, 3)), np.zeros((3, 2)), "X has 4 rows but Y has 3"),
+        (np.zeros((4, 2)), np.zeros((4, 2)), r"X must have shape \(T, 3\)"),
+        (np.zeros(3), np.zeros(2), r"X must have shape \(T, 3\)"),
+        (np.zeros((4, 3)), np.zeros((4, 3)), r"Y must have shape \(T, 2\)"),
+        ([[0.0, 0.0, 0.0], [0.0, np.nan, 0.0]], np.zeros((2, 2)), "NaN or inf .*row 1"),
+        (np.zeros((2, 3)), [[0.0, 0.0], [np.inf, 0.0]], "Y contains NaN or inf"),
+    ],
+)
+def test_bad_update_many_leaves_model_unchanged(X, Y, match):
+    model = small_model()
+    before = model.to_arrays()
+    with pytest.raises(ValueError, match=match):
+        model.update_many(X, Y)
+    assert_same_state(before, model.to_arrays())
+
+
 def test_far_distance_bounds_every_threshold():
     """An RF at far_distance is activated no more than any threshold an update tests."""
     for kernel in ("gaussian", "bisquare"):
