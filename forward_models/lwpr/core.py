@@ -311,8 +311,8 @@ class LWPR:
         while t < len(X):
             start = t
             t, r_max = self._update_sequence(Xn, Yn, start, y_pred, w_top, i_top)
-            # in Python: numba compiles a callee with its caller's fast-math flags, which
-            # would round these sums otherwise than update() does
+            # in numpy, as update() and the numpy backend count them: compiled inside the
+            # fast-math kernel (whose flags numba gives its callees) they would round otherwise
             for x in X[start:t]:
                 self._track_input_moments(x)
             if t < len(X):  # row t's RFs are updated; its structure change is left here
