@@ -586,8 +586,8 @@ def update_sequence(
     added and above which the second of two overlapping RFs is pruned. The other arguments
     are those of :func:`_update_outputs`; ``y_pred``, ``w_top`` and ``i_top`` hold the
     outputs of the last sample learnt. The only entry point of the update: a single
-    update is a sequence of one row, so that both run the same machine code (with
-    fast-math, the same source inlined into two callers may round differently).
+    update is a sequence of one row, so that both run the same machine code (nothing
+    guarantees that LLVM optimises two inlined copies of fast-math code alike).
 
     Returns:
         ``(t, r_max)``: the row the loop stopped at (``T`` if none needs a structure
