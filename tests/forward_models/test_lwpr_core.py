@@ -62,11 +62,17 @@ def small_model(backend: str = "auto", n_in: int = 3, n_out: int = 2, n: int = 3
     return model
 
 
-def linear_model(backend: str = "auto", n: int = 3000) -> LWPR:
-    """A 5-D linear target: the PLS regression needs a third direction."""
+def linear_task(n: int = 3000) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` samples of a 5-D linear target: the PLS regression needs a third direction."""
     rng = np.random.default_rng(1)
     X = rng.uniform(-1.0, 1.0, (n, 5))
     Y = (X @ [1.0, 2.0, -1.5, 0.7, 0.0])[:, None] + 0.01 * rng.standard_normal((n, 1))
+    return X, Y
+
+
+def linear_model(backend: str = "auto", n: int = 3000) -> LWPR:
+    """LWPR learnt on :func:`linear_task` one ``update`` at a time."""
+    X, Y = linear_task(n)
     model = LWPR(5, 1, init_D=1.0, backend=backend)
     for x, y in zip(X, Y, strict=True):
         model.update(x, y)
@@ -286,9 +292,7 @@ def test_update_many_learns_bitwise_what_update_learns(backend, kw, monkeypatch)
 @pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
 def test_update_many_widens_the_table_as_update_does():
     """A PLS direction added inside update_many widens the RF rows, as in update."""
-    rng = np.random.default_rng(1)
-    X = rng.uniform(-1.0, 1.0, (3000, 5))
-    Y = (X @ [1.0, 2.0, -1.5, 0.7, 0.0])[:, None] + 0.01 * rng.standard_normal((3000, 1))
+    X, Y = linear_task()
     many = LWPR(5, 1, init_D=1.0, backend="numba")
     many.update_many(X, Y)
     assert many._layout.r_cap > 3
@@ -303,9 +307,8 @@ def test_model_does_not_depend_on_where_the_heap_puts_the_tables():
     lay close together in the heap (a vectorised loop's overlap check), and so learnt
     another model in about one fit of five; the allocations between fits move the tables.
     """
+    X, Y = linear_task()
     rng = np.random.default_rng(1)
-    X = rng.uniform(-1.0, 1.0, (3000, 5))
-    Y = (X @ [1.0, 2.0, -1.5, 0.7, 0.0])[:, None] + 0.01 * rng.standard_normal((3000, 1))
     first = None
     spacers = []
     for size in rng.integers(10, 100_000, 10):
