@@ -12,7 +12,9 @@ store every finished job at once and lose none to a later crash:
   ``address`` or on a local ``ray.init()``; the datasets are put into Ray's object store
   once and shared by every job, so the cluster needs no shared file system.
 
-A job that raises yields its exception with the traceback text; the others go on.
+A job that raises yields its exception with the traceback text; the others go on. Given
+``on_phase``, ``run`` also passes on what each running job says it is doing
+(:func:`evaluation.progress.phase`), in this process, as it happens.
 :func:`make_executor` builds one by name (``"local"`` or ``"ray"``).
 """
 
@@ -25,6 +27,8 @@ import sys
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any, NamedTuple
+
+from evaluation import progress
 
 __all__ = [
     "EXECUTORS",
@@ -69,12 +73,39 @@ def single_thread() -> None:
     numba.set_num_threads(1)
 
 
-def _guarded(fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[Any, str | None]:
+#: Seconds between looks at the phase queue while jobs run.
+_POLL = 0.5
+
+# A pool worker's end of the queue its phases go to (set by ``_pool_worker_init``).
+_phase_queue: Any = None
+
+
+def _guarded(
+    fn: Callable[..., Any],
+    args: tuple[Any, ...],
+    position: int = -1,
+    sink: progress.Sink | None = None,
+) -> tuple[Any, str | None]:
     """``fn(*args)``, or its traceback text (an exception may not survive pickling)."""
-    try:
-        return fn(*args), None
-    except Exception:
-        return None, traceback.format_exc()
+    with progress.reporting(position, sink):
+        try:
+            return fn(*args), None
+        except Exception:
+            return None, traceback.format_exc()
+
+
+def _pool_worker_init(queue: Any) -> None:
+    """A pool worker starts: one numba thread, and the queue its jobs' phases go to."""
+    global _phase_queue
+    single_thread()
+    _phase_queue = queue
+
+
+def _pooled(position: int, fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[Any, str | None]:
+    """A pool worker's job: its phases go to the parent through the pool's queue."""
+    queue = _phase_queue
+    sink = None if queue is None else lambda pos, name: queue.put((pos, name))
+    return _guarded(fn, args, position, sink)
 
 
 class LocalExecutor:
@@ -88,26 +119,45 @@ class LocalExecutor:
             raise ValueError(f"workers must be at least 1, got {workers}")
         self.workers = int(workers)
 
-    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple[Any, ...]]) -> Iterator[Outcome]:
+    def run(
+        self,
+        fn: Callable[..., Any],
+        jobs: Sequence[tuple[Any, ...]],
+        on_phase: progress.Sink | None = None,
+    ) -> Iterator[Outcome]:
         """Yield the outcome of ``fn(*job)`` for every job as it finishes.
 
         ``fn`` must be a module-level function and the jobs' arguments picklable when
-        ``workers > 1``.
+        ``workers > 1``. ``on_phase(position, name)`` is called here for every phase a
+        job begins, before that job's outcome is yielded.
         """
         if self.workers == 1 or len(jobs) <= 1:
             for index, job in enumerate(jobs):
-                yield _outcome(index, *_guarded(fn, job))
+                yield _outcome(index, *_guarded(fn, job, index, on_phase))
             return
         context = multiprocessing.get_context("spawn")
+        queue = None if on_phase is None else context.SimpleQueue()
+
+        def drain() -> None:
+            while queue is not None and on_phase is not None and not queue.empty():
+                on_phase(*queue.get())
+
         with concurrent.futures.ProcessPoolExecutor(
             max_workers=min(self.workers, len(jobs)),
             mp_context=context,
-            initializer=single_thread,
+            initializer=_pool_worker_init,
+            initargs=(queue,),
         ) as pool:
-            futures = {pool.submit(_guarded, fn, job): i for i, job in enumerate(jobs)}
+            futures = {pool.submit(_pooled, i, fn, job): i for i, job in enumerate(jobs)}
+            waiting = set(futures)
             try:
-                for future in concurrent.futures.as_completed(futures):
-                    yield _outcome(futures[future], *future.result())
+                while waiting:
+                    done, waiting = concurrent.futures.wait(
+                        waiting, timeout=_POLL, return_when=concurrent.futures.FIRST_COMPLETED
+                    )
+                    drain()  # a job's phases are in the queue before its result is back
+                    for future in done:
+                        yield _outcome(futures[future], *future.result())
             except BaseException:  # Ctrl-C or a broken pool: drop the queued jobs
                 for future in futures:
                     future.cancel()
@@ -147,17 +197,34 @@ class RayExecutor:
         """``value`` in Ray's object store (a reference any job may take as an argument)."""
         return self._ray.put(value)
 
-    def run(self, fn: Callable[..., Any], jobs: Sequence[tuple[Any, ...]]) -> Iterator[Outcome]:
+    def run(
+        self,
+        fn: Callable[..., Any],
+        jobs: Sequence[tuple[Any, ...]],
+        on_phase: progress.Sink | None = None,
+    ) -> Iterator[Outcome]:
         """Yield the outcome of ``fn(*job)`` for every job as it finishes.
 
         An argument that is a reference from :meth:`put` reaches ``fn`` as its value.
+        ``on_phase`` as for :meth:`LocalExecutor.run` (the phases travel through a Ray
+        queue, so they reach this process from any node of the cluster).
         """
         ray = self._ray
+        from ray.util.queue import Queue
+
+        queue = None if on_phase is None else Queue(actor_options={"num_cpus": 0})
+
+        def drain() -> None:
+            if queue is not None and on_phase is not None and queue.qsize():
+                for item in queue.get_nowait_batch(queue.qsize()):
+                    on_phase(*item)
+
         remote = ray.remote(num_cpus=1)(_ray_job)
-        pending = {remote.remote(fn, *job): i for i, job in enumerate(jobs)}
+        pending = {remote.remote(i, queue, fn, *job): i for i, job in enumerate(jobs)}
         try:
             while pending:
-                done, _ = ray.wait(list(pending), num_returns=1)
+                done, _ = ray.wait(list(pending), num_returns=1, timeout=_POLL)
+                drain()  # a task's phases are in the queue before it returns
                 for ref in done:
                     index = pending.pop(ref)
                     yield _outcome(index, *ray.get(ref))
@@ -165,12 +232,18 @@ class RayExecutor:
             for ref in pending:
                 ray.cancel(ref)
             raise
+        finally:
+            if queue is not None:
+                queue.shutdown()
 
 
-def _ray_job(fn: Callable[..., Any], *args: Any) -> tuple[Any, str | None]:
+def _ray_job(
+    position: int, queue: Any, fn: Callable[..., Any], *args: Any
+) -> tuple[Any, str | None]:
     """A Ray task: one numba thread (Ray gives each task one CPU), then ``fn(*args)``."""
     single_thread()
-    return _guarded(fn, args)
+    sink = None if queue is None else lambda pos, name: queue.put_nowait((pos, name))
+    return _guarded(fn, args, position, sink)
 
 
 class _JobError(RuntimeError):

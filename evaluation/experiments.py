@@ -73,6 +73,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -1097,12 +1098,12 @@ class _Runner:
             (job.spec, *_sources(job, self.datas[job.exp.name], self.pool, self.refs))
             for _, job in pending
         ]
-        bar = tqdm(total=len(pending), desc="jobs", unit="job", disable=None, file=sys.stderr)
-        say = tqdm.write if not bar.disable and self.log is print else self.log
+        board = _JobBoard([job.name for _, job in pending], self.log)
+        say = board.say
         try:
-            for outcome in self.pool.run(fit_and_predict, args):
+            for outcome in self.pool.run(fit_and_predict, args, on_phase=board.begin):
                 cell, job = pending[outcome.position]
-                bar.update(1)
+                phases = board.end(outcome.position)
                 if outcome.error is not None:
                     trace = self.scores / f"{cell.stem}.failed.txt"
                     trace.write_text(f"{job.name}\n{outcome.trace}")
@@ -1112,17 +1113,17 @@ class _Runner:
                 cell.outputs[job.fold] = outcome.value
                 if job.fold >= 0 and not job.exp.curve:
                     _save_fold(self.scores, job, cell.key, outcome.value)
+                line = f"  {job.name}: done in {outcome.value.seconds:.0f} s"
+                line += f" ({phases})" if phases else ""
                 if len(cell.outputs) == len(cell.jobs) and cell.error is None:
                     row = self.finish(cell)
-                    say(
-                        f"  {job.name}: E_norm {row.norm:.3f} +/- {row.norm_se:.3f} "
-                        f"({row.seconds:.0f} s)"
-                    )
-                else:
-                    say(f"  {job.name}: done in {outcome.value.seconds:.0f} s")
+                    line += f"; E_norm {row.norm:.3f} +/- {row.norm_se:.3f}"
+                    if len(cell.jobs) > 1:
+                        line += f" over its {len(cell.jobs)} jobs ({row.seconds:.0f} s)"
+                say(line)
                 yield cell, outcome.value
         finally:
-            bar.close()
+            board.close()
 
     def finish(self, cell: _Cell) -> ResultRow:
         """Merge, store and keep the row of a cell whose jobs all finished."""
@@ -1134,6 +1135,54 @@ class _Runner:
         (self.scores / f"{cell.stem}.failed.txt").unlink(missing_ok=True)
         cell.row, self.rollouts[(cell.exp.name, cell.label)] = row, pred
         return row
+
+
+class _JobBoard:
+    """The jobs' progress bar: jobs finished, and what each running job does since when.
+
+    On a terminal the bar's text lists the running jobs and their phases ("fitting",
+    "predicting"); in a log (no terminal) it shows nothing and the runner writes one line
+    per finished job, with the seconds of each of its phases as seen here (the last ends
+    when the executor hands the outcome over, within its half-second poll).
+    """
+
+    def __init__(self, names: Sequence[str], log: Callable[[str], object]) -> None:
+        self.names = names
+        self.bar = tqdm(total=len(names), desc="jobs", unit="job", disable=None, file=sys.stderr)
+        #: Where the runner's lines go (above the bar on a terminal).
+        self.say = tqdm.write if not self.bar.disable and log is print else log
+        self._phases: dict[int, list[tuple[str, float, str]]] = {}  # name, monotonic, clock
+
+    def begin(self, position: int, phase: str) -> None:
+        """Job ``position`` begins ``phase``."""
+        self._phases.setdefault(position, []).append(
+            (phase, time.monotonic(), time.strftime("%H:%M:%S"))
+        )
+        self._show()
+
+    def end(self, position: int) -> str:
+        """Count job ``position`` as finished; its phases' seconds ("fitting 12 s, ...")."""
+        steps = self._phases.pop(position, [])
+        self._show(refresh=False)
+        self.bar.update(1)  # draws the bar with the new text
+        if not steps:
+            return ""
+        ends = [t for _, t, _ in steps[1:]] + [time.monotonic()]
+        seconds = (f"{name} {end - t:.0f} s" for (name, t, _), end in zip(steps, ends, strict=True))
+        return ", ".join(seconds)
+
+    def close(self) -> None:
+        """Close the bar."""
+        self.bar.close()
+
+    def _show(self, refresh: bool = True) -> None:
+        if self.bar.disable:
+            return
+        text = "; ".join(
+            f"{self.names[k]} {steps[-1][0]} since {steps[-1][2]}"
+            for k, steps in sorted(self._phases.items())
+        )
+        self.bar.set_postfix_str(text, refresh=refresh)
 
 
 def _only(preset: Preset, models: Sequence[str]) -> Preset:

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from evaluation import progress
 from push_envs.data import PushDataset
 
 __all__ = [
@@ -132,12 +133,15 @@ def fit_and_predict(
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         if spec.label == "oracle":
+            progress.phase("simulating")
             predicted = oracle_rollouts(test_set)
             unsupported = np.zeros(len(test_set), dtype=np.int64)
         else:
             train_set = resolve(train)
             model, name = build(spec, len(train_set.objects))
+            progress.phase("fitting")
             model.fit(train_set)
+            progress.phase("predicting")
             predicted, info = model.predict_rollout(
                 pose0, finger, obj=test_set.obj, random_state=0, return_info=True
             )

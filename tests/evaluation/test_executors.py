@@ -1,4 +1,4 @@
-"""The executors (evaluation.executors): outcomes, errors, one numba thread per job."""
+"""The executors (evaluation.executors): outcomes, errors, phases, one numba thread per job."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import sys
 
 import pytest
 
+from evaluation import progress
 from evaluation.executors import LocalExecutor, make_executor
 
 
@@ -46,3 +47,39 @@ def test_one_numba_thread_whether_numba_is_imported_or_not(numba_first):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "1"
+
+
+def square_in_two_phases(x: int) -> int:
+    progress.phase("first")
+    progress.phase("second")
+    return square_or_fail(x)
+
+
+# Ray's workers import installed modules only, not this file: the runner's test of the
+# executors ("executors give identical tables") checks Ray's phases with the real job.
+@pytest.mark.parametrize("workers", [1, 2])
+def test_each_job_tells_its_phases_before_its_outcome(workers):
+    told: list[tuple[int, str]] = []
+    finished = []
+    jobs = [(k,) for k in range(5)]
+    runner = LocalExecutor(workers)
+    for outcome in runner.run(square_in_two_phases, jobs, on_phase=lambda *e: told.append(e)):
+        # the failing job too: its phases came before it raised
+        assert [name for k, name in told if k == outcome.position] == ["first", "second"]
+        finished.append(outcome.position)
+    assert sorted(finished) == [0, 1, 2, 3, 4] and len(told) == 10
+
+
+def test_phases_outside_an_executor_or_lost_change_nothing():
+    progress.phase("alone")  # no executor: nothing to tell, nothing raised
+
+    def broken(position: int, name: str) -> None:
+        raise OSError("queue gone")
+
+    with progress.reporting(7, broken):
+        assert square_in_two_phases(4) == 16  # a lost message does not fail the job
+    told: list[tuple[int, str]] = []
+    with progress.reporting(7, lambda *e: told.append(e)):
+        progress.phase("inner")
+    progress.phase("after")  # the block ended: told nobody
+    assert told == [(7, "inner")]

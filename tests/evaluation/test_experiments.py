@@ -6,6 +6,7 @@ import csv
 import dataclasses
 import inspect
 import json
+import re
 
 import numpy as np
 import pytest
@@ -416,17 +417,23 @@ def test_paper_preset_has_every_table3_predictor_in_p1():
     assert paper.folds == 10
 
 
-def _cv_run(tmp_path, workers=1, **kwargs):
+def _cv_run(tmp_path, workers=1, log=quiet, **kwargs):
     # one worker unless told: the jobs run in this process, where a test's spies are
     return experiments.run(
         CV,
         experiments=("P1-box", "P1C-box"),
         out=tmp_path,
         pictures=False,
-        log=quiet,
+        log=log,
         workers=workers,
         **kwargs,
     )
+
+
+def _job_lines(lines):
+    """The log's per-job lines, seconds left out, by job (a cell's last fold gives its row)."""
+    jobs = [re.sub(r"\d+ s\b", "_ s", line) for line in lines if line.startswith("  ")]
+    return {line.split(":")[0].strip(): line for line in jobs}
 
 
 def test_cross_validation_scores_every_pool_push_once(tmp_path):
@@ -491,17 +498,27 @@ def test_a_killed_run_recomputes_nothing_that_finished(tmp_path, monkeypatch):
 
 @pytest.mark.parametrize("executor", ["pool", "ray"])
 def test_executors_give_identical_tables(tmp_path, executor):
-    sequential = _cv_run(tmp_path / "one")
+    lines: dict[str, list[str]] = {"one": [], "two": []}
+    sequential = _cv_run(tmp_path / "one", log=lines["one"].append)
     if executor == "pool":
-        other = _cv_run(tmp_path / "two", workers=2)
+        other = _cv_run(tmp_path / "two", workers=2, log=lines["two"].append)
     else:
         pytest.importorskip("ray")
         import ray
 
         try:
-            other = _cv_run(tmp_path / "two", workers=2, executor="ray")
+            other = _cv_run(tmp_path / "two", workers=2, executor="ray", log=lines["two"].append)
         finally:
             ray.shutdown()
+    # every executor tells the runner what its jobs do: a fold's line has its phases
+    one, two = _job_lines(lines["one"]), _job_lines(lines["two"])
+    assert one.keys() == two.keys()
+    for line in two.values():
+        phases = "(simulating _ s)" if " oracle" in line else "(fitting _ s, predicting _ s)"
+        assert f": done in _ s {phases}" in line, line
+    # the cell's last job also gives the row (sequentially: fold 2, after 0 chose and 1)
+    assert one["P1-box KDEF-Gq fold 2"].endswith(" over its 3 jobs (_ s)")
+    assert "; E_norm " in one["P1-box KDEF-Gq fold 2"]
 
     def cells(rows):
         return [(r.experiment, r.model, r.n_train, r.norm, r.norm_se, r.avg_mm) for r in rows]

@@ -81,7 +81,8 @@ def test_bad_input_names_the_problem(ideal_pushes):
 @pytest.mark.slow
 def test_p1_box_realistic_predictability_floor():
     """P1 box, realistic, 400/50: the world's own physics from a predictor's information."""
-    cache = Path(tempfile.gettempdir()) / "push_forward_models" / "box_realistic_2024.h5"
+    # not the LWPR quality test's file of the same pushes: the two may run at once
+    cache = Path(tempfile.gettempdir()) / "push_forward_models" / "oracle" / "box_realistic_2024.h5"
     cache.parent.mkdir(parents=True, exist_ok=True)
     data = collect(
         "PushBox-v0", 450, seed=2024, path=cache, workers=2, progress=False, reality="realistic"
