@@ -79,9 +79,10 @@ def _activation(srow, xn, n, diag):
 
 @njit(cache=True, inline="always", fastmath=_FAST)
 def _partial_activation(nrow, xn, m):
-    """Q of a diagonal metric summed over the first ``m`` inputs only: a lower bound of Q.
+    """Q of a diagonal metric summed over ``m`` of the inputs only: a lower bound of Q.
 
-    From a ``near`` row ``[c[:m], diag(D)[:m]]``; every term of Q is non-negative.
+    From a ``near`` row ``[c[S], diag(D)[S]]`` and the sample's ``x[S]`` for the screened
+    inputs ``S``; every term of Q is non-negative.
     """
     q = 0.0
     for i in range(m):
@@ -453,9 +454,9 @@ def _all_finite(row, value):
 
 @njit(cache=True, fastmath=_FAST)
 def _update_outputs(
-    table, scan, near, count, xn, yn, off, n, rcap, diag, update_D, meta, meta_rate, penalty,
-    init_lambda, final_lambda, tau_lambda, add_threshold, kernel, q_far,
-    y_pred, w_top, i_top, backup, work, q_all,
+    table, scan, near, near_inputs, count, xn, yn, off, n, rcap, diag, update_D, meta,
+    meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, kernel, q_far,
+    y_pred, w_top, i_top, backup, work, q_all, x_near,
 ):  # fmt: skip
     """One LWPR update of every output's RFs, in place.
 
@@ -466,9 +467,10 @@ def _update_outputs(
         scan: ``(n_out, k_cap, n + msize)`` contiguous copy of each RF's ``c`` and
             ``diag(D)`` (``diag``) or ``M`` (full), which every update reads for every RF;
             kept in sync.
-        near: ``(n_out, k_cap, 2 m)`` copy of ``c`` and ``diag(D)`` of the first ``m``
-            inputs (``m = 0``: none), kept in sync; an RF whose partial distance over them
-            reaches ``q_far`` is far without its whole scan row being read.
+        near: ``(n_out, k_cap, 2 m)`` copy of ``c`` and ``diag(D)`` of the ``m`` inputs
+            ``near_inputs`` (``m = 0``: none), kept in sync; an RF whose partial distance
+            over them reaches ``q_far`` is far without its whole scan row being read.
+        near_inputs: ``(m,)`` int indices of those inputs.
         count: ``(n_out,)`` RFs per output.
         xn: ``(n,)`` normalised input.
         yn: ``(n_out,)`` normalised target.
@@ -494,6 +496,7 @@ def _update_outputs(
         backup: ``(width,)`` scratch row.
         work: ``(work_size(n, rcap),)`` scratch buffer of :func:`_update_rf`.
         q_all: ``(k_cap,)`` scratch distances.
+        x_near: ``(m,)`` scratch, the sample's inputs ``near_inputs``.
 
     Returns:
         The largest R of the updated RFs.
@@ -504,6 +507,8 @@ def _update_outputs(
     q_update = min(q_active, q_far)  # nearer than both: possibly active, and not far
     r_max = 0
     m = near.shape[2] // 2
+    for t in range(m):
+        x_near[t] = xn[near_inputs[t]]
     for k in range(n_out):
         # pass 1: distances of all RFs (a tight loop over the contiguous scan table); the
         # activation decreases with q, so the two most active RFs have the smallest q
@@ -513,7 +518,7 @@ def _update_outputs(
         i2 = -1
         for i in range(count[k]):
             if m > 0:
-                q = _partial_activation(near[k, i], xn, m)
+                q = _partial_activation(near[k, i], x_near, m)
                 if q >= q_far:
                     q_all[i] = q
                     continue
@@ -555,7 +560,7 @@ def _update_outputs(
             for t in range(srow.shape[0] - n):
                 srow[n + t] = row[om + t]
             for t in range(m):
-                near[k, i, m + t] = row[off[F_D] + t]
+                near[k, i, m + t] = row[off[F_D] + near_inputs[t]]
             r_max = max(r_max, int(row[off[F_NPROJ]]))
             if trust:
                 sw += w
@@ -570,9 +575,9 @@ def _update_outputs(
 
 @njit(cache=True, fastmath=_FAST)
 def update_sequence(
-    table, scan, near, count, Xn, Yn, start, off, n, rcap, diag, update_D, meta, meta_rate,
-    penalty, init_lambda, final_lambda, tau_lambda, add_threshold, kernel, q_far, w_gen,
-    w_prune, y_pred, w_top, i_top,
+    table, scan, near, near_inputs, count, Xn, Yn, start, off, n, rcap, diag, update_D, meta,
+    meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, kernel, q_far,
+    w_gen, w_prune, y_pred, w_top, i_top,
 ):  # fmt: skip
     """:func:`_update_outputs` on rows ``start, start + 1, ...`` in turn, until a structure change.
 
@@ -597,11 +602,12 @@ def update_sequence(
     backup = np.empty(table.shape[2])
     work = np.empty(work_size(n, rcap))
     q_all = np.empty(table.shape[1])
+    x_near = np.empty(near.shape[2] // 2)
     for t in range(start, Xn.shape[0]):
         r_max = _update_outputs(
-            table, scan, near, count, Xn[t], Yn[t], off, n, rcap, diag, update_D, meta,
-            meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, kernel,
-            q_far, y_pred, w_top, i_top, backup, work, q_all,
+            table, scan, near, near_inputs, count, Xn[t], Yn[t], off, n, rcap, diag, update_D,
+            meta, meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold,
+            kernel, q_far, y_pred, w_top, i_top, backup, work, q_all, x_near,
         )  # fmt: skip
         change = r_max >= rcap and rcap < n
         for k in range(n_out):

@@ -3,10 +3,11 @@
 Run ``python -m forward_models bench lwpr``.
 
 :func:`bench_push_fits` times what the experiments run, LWPR-G/GA/GAE fitted on pushes
-of the box: without the compiled update's screen of far RFs (``LWPR._near``) and one
-``update`` call per sample (the baseline), with the screen, and with the screen and whole
-epochs in one ``update_many`` call, in the same run; it checks that all three learn
-bitwise the same model.
+of the box, four ways in the same run: without the compiled update's screen of far RFs
+(``LWPR._near``) and one ``update`` call per sample (the baseline); with a screen by the
+first 16 inputs, one ``update`` call per sample; the same with whole epochs in one
+``update_many`` call; and with the screen by the inputs the model chooses. It checks that
+all four learn bitwise the same model.
 
 The synthetic task: inputs lie near a 4-dimensional manifold embedded in ``n_in``
 dimensions (``x = tanh(A z) + 0.01 noise``, ``z ~ U[-1, 1]^4``), as the poses and
@@ -21,13 +22,14 @@ from __future__ import annotations
 import contextlib
 import time
 from collections.abc import Iterator
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from . import core
 from .core import LWPR
+from .receptive_field import far_distance
 
 __all__ = ["BenchResult", "bench_lwpr", "bench_push_fits", "make_task"]
 
@@ -152,6 +154,21 @@ def _screen_off() -> Iterator[None]:
 
 
 @contextlib.contextmanager
+def _first_inputs_screened() -> Iterator[None]:
+    """LWPR models inside screen far RFs by their first 16 inputs, not by chosen ones."""
+    saved = LWPR._choose_near_inputs
+
+    def keep(model: LWPR) -> None:
+        pass
+
+    setattr(LWPR, "_choose_near_inputs", keep)  # noqa: B010 (a method swapped in, not data)
+    try:
+        yield
+    finally:
+        setattr(LWPR, "_choose_near_inputs", saved)  # noqa: B010
+
+
+@contextlib.contextmanager
 def _per_sample_updates() -> Iterator[None]:
     """Inside, ``LWPR.update_many`` calls ``update`` row by row (the baseline of the loop)."""
     saved = LWPR.update_many
@@ -167,8 +184,26 @@ def _per_sample_updates() -> Iterator[None]:
         setattr(LWPR, "update_many", saved)  # noqa: B010
 
 
+def screened_in(model: LWPR, Xn: NDArray[np.float64], inputs: NDArray[np.int64]) -> float:
+    """Mean RFs (all outputs) per sample of ``Xn`` that a screen by ``inputs`` lets through.
+
+    Those are the RFs whose partial distance over ``inputs`` is below ``far_distance``:
+    the ones the update measures in full. ``Xn`` ``(T, n_in)`` are normalised inputs.
+    """
+    q_far = far_distance(model.kernel, model.w_gen, model.w_prune)
+    lay = model._layout
+    total = 0
+    for k in range(model.n_out):
+        rows = model._table[k, : model.num_rfs[k]]
+        c = lay.view(rows, "c")[:, inputs]
+        D = lay.view(rows, "D")[:, inputs]
+        for x in Xn[:, inputs]:
+            total += int(np.count_nonzero((D * (x - c) ** 2).sum(axis=1) < q_far))
+    return total / len(Xn)
+
+
 def bench_push_fits(n_pushes: int = 100, epochs: int = 1) -> dict[str, tuple[float, ...]]:
-    """Seconds to fit LWPR-G/GA/GAE on ``n_pushes`` box pushes, three ways.
+    """Seconds to fit LWPR-G/GA/GAE on ``n_pushes`` box pushes, four ways.
 
     The pushes are ``PushBox-v0`` in the realistic world (seed 0), as the P1 box has them.
     Each variant is fitted, with the default hyperparameters and ``epochs`` passes, in
@@ -176,13 +211,15 @@ def bench_push_fits(n_pushes: int = 100, epochs: int = 1) -> dict[str, tuple[flo
 
     1. without the compiled update's screen of far RFs, one ``update`` call per sample
        (the baseline);
-    2. with the screen, one ``update`` call per sample;
-    3. with the screen, every epoch in one ``update_many`` call (what ``LWPRModel`` does).
+    2. with the screen by the first 16 inputs, one ``update`` call per sample;
+    3. the same, every epoch in one ``update_many`` call;
+    4. with the screen by the inputs the model chooses, every epoch in one ``update_many``
+       call (what ``LWPRModel`` does).
 
-    The three must learn bitwise the same model.
+    The four must learn bitwise the same model.
 
     Returns:
-        ``{variant: (seconds of 1, of 2, of 3)}``.
+        ``{variant: (seconds of 1, of 2, of 3, of 4)}``.
     """
     from forward_models.lwpr.model import LWPRModel
     from push_envs.data import collect
@@ -190,33 +227,71 @@ def bench_push_fits(n_pushes: int = 100, epochs: int = 1) -> dict[str, tuple[flo
     data = collect("PushBox-v0", n_pushes, seed=0, progress=False, reality="realistic")
     print(f"LWPR fits on {n_pushes} realistic box pushes, {epochs} epoch(s), one process")
     print(
-        f"{'variant':>9} {'RFs':>6} {'1: no screen, update s':>22} {'2: screen s':>11} "
-        f"{'3: + update_many s':>18} {'1/3':>6} {'2/3':>6}"
+        f"{'variant':>9} {'RFs':>6} {'1: no screen, update':>20} {'2: first 16':>11} "
+        f"{'3: + update_many':>16} {'4: chosen 16':>12} {'1/4':>6} {'2/3':>6} {'3/4':>6}"
+    )
+    null = contextlib.nullcontext
+    ways = (  # (screen, first inputs only, one update call per sample)
+        (False, False, True),
+        (True, True, True),
+        (True, True, False),
+        (True, False, False),
     )
     figures = {}
+    screens = {}
     for info in ("G", "GA", "GAE"):
-        for warm_up in (_per_sample_updates(), contextlib.nullcontext()):
+        for warm_up in (_per_sample_updates(), null()):
             with warm_up:  # compile or load the kernels outside the timing
                 LWPRModel(info=info, epochs=1).fit(data.subset(range(2)))
         models, seconds = [], []
-        for screen, loop in ((False, True), (True, True), (True, False)):
+        for screen, first, loop in ways:
             with (
-                contextlib.nullcontext() if screen else _screen_off(),
-                _per_sample_updates() if loop else contextlib.nullcontext(),
+                null() if screen else _screen_off(),
+                _first_inputs_screened() if first else null(),
+                _per_sample_updates() if loop else null(),
             ):
                 t0 = time.perf_counter()
                 models.append(LWPRModel(info=info, epochs=epochs).fit(data))
                 seconds.append(time.perf_counter() - t0)
-        first = models[0].lwpr_.to_arrays()
+        reference = models[0].lwpr_.to_arrays()
         for other in models[1:]:
             arrays = other.lwpr_.to_arrays()
-            if not all(np.array_equal(first[key], arrays[key]) for key in first):
+            if not all(np.array_equal(reference[key], arrays[key]) for key in reference):
                 raise AssertionError(f"LWPR-{info}: the fits learnt different models")
         figures[f"LWPR-{info}"] = tuple(seconds)
-        base, screened, fast = seconds
+        s1, s2, s3, s4 = seconds
         print(
-            f"{'LWPR-' + info:>9} {int(models[-1].lwpr_.num_rfs.sum()):>6} {base:>22.1f} "
-            f"{screened:>11.1f} {fast:>18.1f} {base / fast:>5.2f}x {screened / fast:>5.2f}x",
+            f"{'LWPR-' + info:>9} {int(models[-1].lwpr_.num_rfs.sum()):>6} {s1:>20.1f} "
+            f"{s2:>11.1f} {s3:>16.1f} {s4:>12.1f} {s1 / s4:>5.2f}x {s2 / s3:>5.2f}x "
+            f"{s3 / s4:>5.2f}x",
             flush=True,
         )
+        screens[f"LWPR-{info}"] = _screen_counts(models[-1], data)
+    print("RFs measured in full per update (200 of the training samples, after fit 4):")
+    for name, (by_first, by_chosen, near) in screens.items():
+        print(f"{name:>9}: screen by the first 16 inputs {by_first:.0f}, by the chosen 16 "
+              f"{by_chosen:.0f}; nearer than far_distance {near:.0f}")  # fmt: skip
     return figures
+
+
+def _screen_counts(fitted: Any, data: Any) -> tuple[float, float, float]:
+    """RFs let through by the first-16 and the chosen screen, and RFs not far, per sample."""
+    from forward_models.features import training_transitions
+    from forward_models.lwpr.model import lwpr_inputs
+
+    model = fitted.lwpr_
+    tr = training_transitions(
+        data, info=fitted.info, config=fitted._config, smoothing=fitted.smoothing_window_
+    )
+    X = lwpr_inputs(tr.info, fitted.info)
+    X = X[np.isfinite(X).all(axis=1)]
+    Xn = X[np.random.default_rng(0).choice(len(X), min(200, len(X)), replace=False)]
+    Xn = Xn / model.norm_in
+    m = len(model._near_inputs)
+    first = np.arange(m, dtype=np.int64)
+    every = np.arange(model.n_in, dtype=np.int64)
+    return (
+        screened_in(model, Xn, first),
+        screened_in(model, Xn, model._near_inputs),
+        screened_in(model, Xn, every),
+    )

@@ -200,6 +200,7 @@ class LWPR:
         self._table = np.zeros((self.n_out, 8, self._layout.width))
         self._scan = np.zeros((self.n_out, 8, n + self._init_Dm.size))
         self._near = np.zeros((self.n_out, 8, 2 * self._near_dims))
+        self._near_inputs = np.arange(self._near_dims, dtype=np.int64)
         self._count = np.zeros(self.n_out, dtype=np.intp)
         self._n_data = 0
         self._mean_x = np.zeros(n)
@@ -441,7 +442,7 @@ class LWPR:
         assert self._jit is not None
         lay = self._layout
         t, r_max = self._jit.update_sequence(
-            self._table, self._scan, self._near, self._count, Xn, Yn, start,
+            self._table, self._scan, self._near, self._near_inputs, self._count, Xn, Yn, start,
             lay.offsets_for(self._jit.FIELDS), self.n_in, lay.r_cap, self.diag_only,
             self.update_D, self.meta, self.meta_rate, self.penalty, self.init_lambda,
             self.final_lambda, self.tau_lambda, self.add_threshold,
@@ -460,9 +461,9 @@ class LWPR:
         ``_scan`` (n_out, k_cap, n_in + metric size) holds what the activation of every RF
         needs, contiguously; the compiled update reads it (the rows of ``_table`` are too
         far apart in memory for a fast scan) and keeps it in sync itself. ``_near``
-        (n_out, k_cap, 2 m) holds ``c`` and ``diag(D)`` of the first ``m = _near_dims``
-        inputs only: a partial distance small enough to stay in cache, from which the
-        compiled update tells most far RFs without reading their whole scan row.
+        (n_out, k_cap, 2 m) holds ``c`` and ``diag(D)`` of the ``m = _near_dims`` inputs
+        ``_near_inputs`` only: a partial distance small enough to stay in cache, from which
+        the compiled update tells most far RFs without reading their whole scan row.
         """
         rows = self._table[o, k]
         n = self.n_in
@@ -470,8 +471,31 @@ class LWPR:
         self._scan[o, k, n:] = self._metric(rows).reshape((*rows.shape[:-1], -1))
         m = self._near_dims
         if m:
-            self._near[o, k, :m] = self._layout.view(rows, "c")[..., :m]
-            self._near[o, k, m:] = self._layout.view(rows, "D")[..., :m]
+            self._near[o, k, :m] = self._layout.view(rows, "c")[..., self._near_inputs]
+            self._near[o, k, m:] = self._layout.view(rows, "D")[..., self._near_inputs]
+
+    def _choose_near_inputs(self) -> None:
+        """Screen by the inputs that tell RFs apart most; refill ``_near`` with them.
+
+        Any ``m`` inputs give a lower bound of an RF's distance, so the choice changes no
+        model, only how many RFs the update must measure in full. An input's share of the
+        distance between a sample and an RF is about ``D_jj (x_j - c_j)^2``; its score is
+        the RFs' mean ``D_jj`` times the variance of their centres ``c_j`` (the centres are
+        samples). Inputs that never vary score 0 and come last; ties keep input order.
+        """
+        m = self._near_dims
+        if not m:
+            return
+        lay = self._layout
+        live = [self._table[k, : self._count[k]] for k in range(self.n_out)]
+        rows = np.concatenate(live) if live else np.zeros((0, lay.width))
+        if len(rows) < 2:
+            return
+        score = lay.view(rows, "D").mean(axis=0) * lay.view(rows, "c").var(axis=0)
+        self._near_inputs = np.sort(np.argsort(-score, kind="stable")[:m]).astype(np.int64)
+        self._near[...] = 0.0
+        for k in range(self.n_out):
+            self._sync_scan(k, slice(0, int(self._count[k])))
 
     @property
     def _near_dims(self) -> int:
@@ -494,6 +518,7 @@ class LWPR:
             self._table, self._scan, self._near = (
                 _doubled(a) for a in (self._table, self._scan, self._near)
             )
+            self._choose_near_inputs()  # the RFs are twice as many as at the last choice
         tab = self._table
         if i_max >= 0 and lay.view(tab[k, i_max], "trust") > 0.5 and w_max > 0.1 * self.w_gen:
             tmpl = tab[k, i_max]
@@ -760,7 +785,9 @@ class LWPR:
         model._count = count.astype(np.intp)
         model._scan = np.zeros((*model._table.shape[:2], n + model._init_Dm.size))
         model._near = np.zeros((*model._table.shape[:2], 2 * model._near_dims))
+        model._near_inputs = np.arange(model._near_dims, dtype=np.int64)
         model._sync_scan(slice(None), slice(None))
+        model._choose_near_inputs()
         model._n_data = int(n_data)
         model._mean_x = mean_x.astype(np.float64)
         model._m2_x = m2_x.astype(np.float64)

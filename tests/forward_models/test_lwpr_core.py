@@ -191,12 +191,12 @@ def test_screened_update_matches_numpy_reference():
     """With the partial-distance screen of far RFs the kernels still follow numpy."""
     a, b = near_screened_model("numpy"), near_screened_model("numba")
     assert b._near.shape[2] == 2 * lwpr_core._NEAR_DIMS  # the screen is in use
-    # most RFs are far from a sample by their first 16 inputs alone (what the screen skips)
-    x = np.random.default_rng(3).uniform(-1.0, 1.0, 20)
+    # most RFs are far from a sample by 16 inputs alone (what the screen skips)
+    x = np.random.default_rng(3).uniform(-1.0, 1.0, 20)[b._near_inputs]
     m = lwpr_core._NEAR_DIMS
     for k in range(b.n_out):
         near = b._near[k, : b.num_rfs[k]]
-        partial = (near[:, m:] * (x[:m] - near[:, :m]) ** 2).sum(axis=1)
+        partial = (near[:, m:] * (x - near[:, :m]) ** 2).sum(axis=1)
         q_far = lwpr_core.far_distance(b.kernel, b.w_gen, b.w_prune)
         assert np.mean(partial >= q_far) > 0.5
     np.testing.assert_array_equal(a.num_rfs, b.num_rfs)
@@ -233,20 +233,59 @@ def test_update_that_overflows_leaves_the_rf_as_it_was(backend):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_near_table_in_sync(backend):
-    """``_near`` holds c and diag(D) of the first 16 inputs of every RF.
+    """``_near`` holds c and diag(D) of the 16 screened inputs of every RF.
 
-    After training (adds, prunes, growth) and after loading.
+    After training (adds, prunes, growth, new choices of the inputs) and after loading.
     """
     model = near_screened_model(backend)
     loaded = LWPR.from_arrays(model.to_arrays(), backend=backend)
     m = lwpr_core._NEAR_DIMS
     for mdl in (model, loaded):
+        inputs = mdl._near_inputs
+        assert len(inputs) == m and len(set(inputs.tolist())) == m
         for k in range(mdl.n_out):
             rows = mdl.rf_params(k)
             count = mdl.num_rfs[k]
-            np.testing.assert_array_equal(mdl._near[k, :count, :m], rows["c"][:, :m])
-            np.testing.assert_array_equal(mdl._near[k, :count, m:], rows["D"][:, :m])
+            np.testing.assert_array_equal(mdl._near[k, :count, :m], rows["c"][:, inputs])
+            np.testing.assert_array_equal(mdl._near[k, :count, m:], rows["D"][:, inputs])
             assert not mdl._near[k, count:].any()
+
+
+def test_screen_sums_the_inputs_that_tell_rfs_apart(monkeypatch):
+    """The screen takes the inputs that vary, not the first ones, and skips more RFs so.
+
+    Twenty inputs of which the first eight never change: the first 16 would screen by 8
+    varying inputs, the chosen 16 by 12. The model learnt is the same either way.
+    """
+    rng = np.random.default_rng(5)
+    Z = rng.uniform(-1.0, 1.0, (600, 12))
+    X = np.concatenate([np.full((600, 8), 0.3), Z], axis=1)
+    Y = np.stack([np.sin(2.0 * Z[:, 0]) + Z[:, 1], Z[:, 2] * Z[:, 3]], axis=1)
+
+    def fit() -> LWPR:
+        model = LWPR(20, 2, init_D=4.0, diag_only=True, w_gen=0.2)
+        model.update_many(X, Y)
+        return model
+
+    chosen = fit()
+    np.testing.assert_array_equal(chosen._near_inputs, [0, 1, 2, 3, *range(8, 20)])
+    with monkeypatch.context() as patch:
+        patch.setattr(LWPR, "_choose_near_inputs", lambda self: None)  # the first 16, always
+        first = fit()
+    np.testing.assert_array_equal(first._near_inputs, range(16))
+    assert_same_state(first.to_arrays(), chosen.to_arrays())
+
+    def passed(model: LWPR) -> int:  # RFs the screen leaves to be measured in full
+        q_far = lwpr_core.far_distance(model.kernel, model.w_gen, model.w_prune)
+        x = X[::50] / model.norm_in
+        total = 0
+        for k in range(model.n_out):
+            near = model._near[k, : model.num_rfs[k]]
+            part = near[None, :, 16:] * (x[:, None, model._near_inputs] - near[None, :, :16]) ** 2
+            total += int((part.sum(axis=2) < q_far).sum())
+        return total
+
+    assert passed(chosen) < 0.5 * passed(first)
 
 
 def structured_stream(n: int = 1500, n_in: int = 20) -> tuple[np.ndarray, np.ndarray]:
