@@ -1108,13 +1108,15 @@ class _Runner:
                     trace = self.scores / f"{cell.stem}.failed.txt"
                     trace.write_text(f"{job.name}\n{outcome.trace}")
                     cell.error = str(outcome.error)
-                    say(f"  {job.name}: FAILED ({cell.error}); traceback in {trace}")
+                    where = f" while {phases[-1][0]}" if phases else ""
+                    say(f"  {job.name}: FAILED{where} ({cell.error}); traceback in {trace}")
                     continue
                 cell.outputs[job.fold] = outcome.value
                 if job.fold >= 0 and not job.exp.curve:
                     _save_fold(self.scores, job, cell.key, outcome.value)
                 line = f"  {job.name}: done in {outcome.value.seconds:.0f} s"
-                line += f" ({phases})" if phases else ""
+                if phases:
+                    line += f" ({', '.join(f'{name} {t:.0f} s' for name, t in phases)})"
                 if len(cell.outputs) == len(cell.jobs) and cell.error is None:
                     row = self.finish(cell)
                     line += f"; E_norm {row.norm:.3f} +/- {row.norm_se:.3f}"
@@ -1160,16 +1162,13 @@ class _JobBoard:
         )
         self._show()
 
-    def end(self, position: int) -> str:
-        """Count job ``position`` as finished; its phases' seconds ("fitting 12 s, ...")."""
+    def end(self, position: int) -> list[tuple[str, float]]:
+        """Count job ``position`` as finished; its phases, each with its seconds, in order."""
         steps = self._phases.pop(position, [])
         self._show(refresh=False)
         self.bar.update(1)  # draws the bar with the new text
-        if not steps:
-            return ""
         ends = [t for _, t, _ in steps[1:]] + [time.monotonic()]
-        seconds = (f"{name} {end - t:.0f} s" for (name, t, _), end in zip(steps, ends, strict=True))
-        return ", ".join(seconds)
+        return [(name, end - t) for (name, t, _), end in zip(steps, ends, strict=False)]
 
     def close(self) -> None:
         """Close the bar."""

@@ -320,13 +320,21 @@ def test_a_failing_predictor_is_recorded_and_the_others_go_on(tmp_path, monkeypa
     def boom(self, dataset):
         raise ValueError("boom")
 
+    lines: list[str] = []
     with monkeypatch.context() as patch:
         patch.setattr(forward_models.KDEF, "_fit", boom)
         rows = experiments.run(
-            preset, experiments=("P1-box",), out=tmp_path, workers=1, pictures=False, log=quiet
+            preset,
+            experiments=("P1-box",),
+            out=tmp_path,
+            workers=1,
+            pictures=False,
+            log=lines.append,
         )  # one worker: the jobs run in this process, where the patch is
     assert [r.model for r in rows] == ["Stationary", "oracle"]
     root = tmp_path / "custom"
+    (failed,) = [line for line in lines if "FAILED" in line]
+    assert failed.startswith("  P1-box KDEF-Gq: FAILED while fitting (ValueError: boom)")
     assert "- P1-box KDEF-Gq: ValueError: boom" in (root / "table.md").read_text()
     (trace,) = (root / "scores").glob("P1-box__KDEF-Gq__*.failed.txt")
     assert "Traceback" in trace.read_text() and "boom" in trace.read_text()
