@@ -1167,8 +1167,10 @@ class _JobBoard:
         steps = self._phases.pop(position, [])
         self._show(refresh=False)
         self.bar.update(1)  # draws the bar with the new text
-        ends = [t for _, t, _ in steps[1:]] + [time.monotonic()]
-        return [(name, end - t) for (name, t, _), end in zip(steps, ends, strict=False)]
+        if not steps:
+            return []
+        ends = [t for _, t, _ in steps[1:]] + [time.monotonic()]  # each ends as the next begins
+        return [(name, end - t) for (name, t, _), end in zip(steps, ends, strict=True)]
 
     def close(self) -> None:
         """Close the bar."""

@@ -154,34 +154,33 @@ def _screen_off() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def _first_inputs_screened() -> Iterator[None]:
+def _swapped(name: str, method: Any) -> Iterator[None]:
+    """Inside, ``LWPR.<name>`` is ``method``."""
+    saved = getattr(LWPR, name)
+    setattr(LWPR, name, method)
+    try:
+        yield
+    finally:
+        setattr(LWPR, name, saved)
+
+
+def _first_inputs_screened() -> contextlib.AbstractContextManager[None]:
     """LWPR models inside screen far RFs by their first 16 inputs, not by chosen ones."""
-    saved = LWPR._choose_near_inputs
 
     def keep(model: LWPR) -> None:
         pass
 
-    setattr(LWPR, "_choose_near_inputs", keep)  # noqa: B010 (a method swapped in, not data)
-    try:
-        yield
-    finally:
-        setattr(LWPR, "_choose_near_inputs", saved)  # noqa: B010
+    return _swapped("_choose_near_inputs", keep)
 
 
-@contextlib.contextmanager
-def _per_sample_updates() -> Iterator[None]:
+def _per_sample_updates() -> contextlib.AbstractContextManager[None]:
     """Inside, ``LWPR.update_many`` calls ``update`` row by row (the baseline of the loop)."""
-    saved = LWPR.update_many
 
     def loop(model: LWPR, X: ArrayLike, Y: ArrayLike) -> None:
         for x, y in zip(np.asarray(X), np.asarray(Y), strict=True):
             model.update(x, y)
 
-    setattr(LWPR, "update_many", loop)  # noqa: B010 (a method swapped in, not data)
-    try:
-        yield
-    finally:
-        setattr(LWPR, "update_many", saved)  # noqa: B010
+    return _swapped("update_many", loop)
 
 
 def screened_in(model: LWPR, Xn: NDArray[np.float64], inputs: NDArray[np.int64]) -> float:

@@ -469,8 +469,13 @@ class LWPR:
         n = self.n_in
         self._scan[o, k, :n] = self._layout.view(rows, "c")
         self._scan[o, k, n:] = self._metric(rows).reshape((*rows.shape[:-1], -1))
+        self._fill_near(o, k)
+
+    def _fill_near(self, o: Any, k: Any) -> None:
+        """Copy ``c`` and ``diag(D)`` of the inputs ``_near_inputs`` of RFs ``table[o, k]``."""
         m = self._near_dims
         if m:
+            rows = self._table[o, k]
             self._near[o, k, :m] = self._layout.view(rows, "c")[..., self._near_inputs]
             self._near[o, k, m:] = self._layout.view(rows, "D")[..., self._near_inputs]
 
@@ -487,15 +492,13 @@ class LWPR:
         if not m:
             return
         lay = self._layout
-        live = [self._table[k, : self._count[k]] for k in range(self.n_out)]
-        rows = np.concatenate(live) if live else np.zeros((0, lay.width))
+        rows = np.concatenate([self._table[k, : self._count[k]] for k in range(self.n_out)])
         if len(rows) < 2:
             return
         score = lay.view(rows, "D").mean(axis=0) * lay.view(rows, "c").var(axis=0)
         self._near_inputs = np.sort(np.argsort(-score, kind="stable")[:m]).astype(np.int64)
-        self._near[...] = 0.0
-        for k in range(self.n_out):
-            self._sync_scan(k, slice(0, int(self._count[k])))
+        for k in range(self.n_out):  # rows past an output's count stay zero
+            self._fill_near(k, slice(0, int(self._count[k])))
 
     @property
     def _near_dims(self) -> int:

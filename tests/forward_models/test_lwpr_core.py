@@ -9,7 +9,7 @@ import pytest
 
 from forward_models.lwpr import LWPR
 from forward_models.lwpr import core as lwpr_core
-from forward_models.lwpr.bench import _screen_off
+from forward_models.lwpr.bench import _first_inputs_screened, _screen_off, screened_in
 from forward_models.lwpr.receptive_field import kernel_weights
 
 HAVE_NUMBA = lwpr_core._jit is not None
@@ -251,7 +251,7 @@ def test_near_table_in_sync(backend):
             assert not mdl._near[k, count:].any()
 
 
-def test_screen_sums_the_inputs_that_tell_rfs_apart(monkeypatch):
+def test_screen_sums_the_inputs_that_tell_rfs_apart():
     """The screen takes the inputs that vary, not the first ones, and skips more RFs so.
 
     Twenty inputs of which the first eight never change: the first 16 would screen by 8
@@ -269,23 +269,15 @@ def test_screen_sums_the_inputs_that_tell_rfs_apart(monkeypatch):
 
     chosen = fit()
     np.testing.assert_array_equal(chosen._near_inputs, [0, 1, 2, 3, *range(8, 20)])
-    with monkeypatch.context() as patch:
-        patch.setattr(LWPR, "_choose_near_inputs", lambda self: None)  # the first 16, always
+    with _first_inputs_screened():
         first = fit()
     np.testing.assert_array_equal(first._near_inputs, range(16))
     assert_same_state(first.to_arrays(), chosen.to_arrays())
-
-    def passed(model: LWPR) -> int:  # RFs the screen leaves to be measured in full
-        q_far = lwpr_core.far_distance(model.kernel, model.w_gen, model.w_prune)
-        x = X[::50] / model.norm_in
-        total = 0
-        for k in range(model.n_out):
-            near = model._near[k, : model.num_rfs[k]]
-            part = near[None, :, 16:] * (x[:, None, model._near_inputs] - near[None, :, :16]) ** 2
-            total += int((part.sum(axis=2) < q_far).sum())
-        return total
-
-    assert passed(chosen) < 0.5 * passed(first)
+    # the RFs each screen leaves to be measured in full, on the same model
+    x = X[::50] / chosen.norm_in
+    by_chosen = screened_in(chosen, x, chosen._near_inputs)
+    assert by_chosen < 0.5 * screened_in(chosen, x, np.arange(16))
+    assert by_chosen >= screened_in(chosen, x, np.arange(20))  # a screen lets every near RF by
 
 
 def structured_stream(n: int = 1500, n_in: int = 20) -> tuple[np.ndarray, np.ndarray]:
