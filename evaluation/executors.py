@@ -6,11 +6,14 @@ store every finished job at once and lose none to a later crash:
 
 - :class:`LocalExecutor` with ``workers=1`` runs the jobs one after the other in this
   process; with more it runs them on a :class:`concurrent.futures.ProcessPoolExecutor`
-  of spawned processes (spawned, not forked: a fork copies numba's and PyBullet's
-  threads and clients in whatever state they are);
+  of spawned processes (the project's one pool policy, :func:`push_envs.processes.pool_context`);
 - :class:`RayExecutor` runs them as Ray tasks, one CPU each, on the cluster at
   ``address`` or on a local ``ray.init()``; the datasets are put into Ray's object store
   once and shared by every job, so the cluster needs no shared file system.
+
+Each also moves a job's pushes to where it runs (:meth:`Executor.ship`): the datasets
+themselves in this process, their files and indices to a pool worker (read once per
+process, :class:`evaluation.jobs.DataSlice`), object-store references to a Ray task.
 
 A job that raises yields its exception with the traceback text; the others go on. Given
 ``on_phase``, ``run`` also passes on what each running job says it is doing
@@ -21,17 +24,20 @@ A job that raises yields its exception with the traceback text; the others go on
 from __future__ import annotations
 
 import concurrent.futures
-import multiprocessing
 import os
 import sys
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 from evaluation import progress
+from evaluation.data import BlockData
+from evaluation.jobs import DataSlice
+from push_envs.processes import pool_context
 
 __all__ = [
     "EXECUTORS",
+    "Executor",
     "LocalExecutor",
     "Outcome",
     "RayExecutor",
@@ -57,6 +63,27 @@ class Outcome(NamedTuple):
     value: Any
     error: BaseException | None
     trace: str
+
+
+class Executor(Protocol):
+    """What the runner needs of an executor."""
+
+    name: str
+
+    def ship(
+        self, data: BlockData, train: tuple[int, ...], test: tuple[int, ...]
+    ) -> tuple[Any, Any]:
+        """Pushes ``train`` of ``data.train`` and ``test`` of ``data.test``, as jobs take them."""
+        ...
+
+    def run(
+        self,
+        fn: Callable[..., Any],
+        jobs: Sequence[tuple[Any, ...]],
+        on_phase: progress.Sink | None = None,
+    ) -> Iterator[Outcome]:
+        """Yield the outcome of ``fn(*job)`` for every job as it finishes."""
+        ...
 
 
 def single_thread() -> None:
@@ -119,6 +146,14 @@ class LocalExecutor:
             raise ValueError(f"workers must be at least 1, got {workers}")
         self.workers = int(workers)
 
+    def ship(
+        self, data: BlockData, train: tuple[int, ...], test: tuple[int, ...]
+    ) -> tuple[Any, Any]:
+        """The datasets in this process; their files and indices for a pool worker."""
+        if self.workers == 1:
+            return data.train.subset(list(train)), data.test.subset(list(test))
+        return _slice(data.train_files, train), _slice(data.test_files, test)
+
     def run(
         self,
         fn: Callable[..., Any],
@@ -135,7 +170,7 @@ class LocalExecutor:
             for index, job in enumerate(jobs):
                 yield _outcome(index, *_guarded(fn, job, index, on_phase))
             return
-        context = multiprocessing.get_context("spawn")
+        context = pool_context()
         queue = None if on_phase is None else context.SimpleQueue()
 
         def drain() -> None:
@@ -187,6 +222,7 @@ class RayExecutor:
                 "the Ray executor needs Ray: pip install 'push-forward-models[ray]'"
             ) from err
         self._ray = ray
+        self._refs: dict[tuple[Any, ...], tuple[Any, Any]] = {}
         if not ray.is_initialized():
             if address is None:
                 ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
@@ -196,6 +232,18 @@ class RayExecutor:
     def put(self, value: Any) -> Any:
         """``value`` in Ray's object store (a reference any job may take as an argument)."""
         return self._ray.put(value)
+
+    def ship(
+        self, data: BlockData, train: tuple[int, ...], test: tuple[int, ...]
+    ) -> tuple[Any, Any]:
+        """References into the object store, put once and shared by every job of the same pushes."""
+        key = (data.train_files, data.test_files, train, test)
+        if key not in self._refs:
+            self._refs[key] = (
+                self.put(data.train.subset(list(train))),
+                self.put(data.test.subset(list(test))),
+            )
+        return self._refs[key]
 
     def run(
         self,
@@ -257,9 +305,12 @@ def _outcome(index: int, value: Any, trace: str | None) -> Outcome:
     return Outcome(index, None, _JobError(last), trace)
 
 
-def make_executor(
-    name: str = "local", *, workers: int = 1, address: str | None = None
-) -> LocalExecutor | RayExecutor:
+def _slice(files: Sequence[tuple[str, int]], indices: tuple[int, ...]) -> DataSlice:
+    """Pushes ``indices`` of the files ``(path, pushes taken from its start)``, joined."""
+    return DataSlice(tuple(f for f, _ in files), tuple(n for _, n in files), indices)
+
+
+def make_executor(name: str = "local", *, workers: int = 1, address: str | None = None) -> Executor:
     """The executor ``name`` (:data:`EXECUTORS`).
 
     Args:

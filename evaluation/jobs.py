@@ -2,7 +2,7 @@
 
 :func:`fit_and_predict` is what every executor (:mod:`evaluation.executors`) runs: a
 module-level function of small, picklable arguments. A :class:`JobSpec` says what to fit
-(the registered predictor and its resolved hyperparameters, or the oracle); the pushes
+(the registered predictor and its resolved hyperparameters); the pushes
 come as a :class:`PushDataset`, a Ray object reference to one (resolved by Ray), or a
 :class:`DataSlice` (dataset files and indices, read once per process), which the local
 process pool sends instead of pickling the same pushes into every job.
@@ -23,28 +23,20 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
 from evaluation import progress
 from push_envs.data import PushDataset
 
 __all__ = [
-    "SELECTED",
     "DataSlice",
     "JobOutput",
     "JobSpec",
+    "build",
     "fit_and_predict",
+    "relabel",
     "resolve",
-    "selectable",
-    "selected_params",
+    "selects_hyperparameters",
 ]
-
-SELECTED = {"bandwidth_scale": "bandwidth_scale_", "init_D": "init_D_"}
-"""Hyperparameters a predictor chooses on held-out pushes when given ``"select"``, and
-the fitted attribute that holds the choice."""
-_ENGINE_GRIDS = {
-    "restitution_grid": "restitution_",
-    "friction_grid": "friction_",
-    "finger_friction_grid": "finger_friction_",
-}
 
 
 @dataclass(frozen=True)
@@ -52,13 +44,13 @@ class JobSpec:
     """What one job fits.
 
     Attributes:
-        label: the predictor's label in the table, or ``"oracle"``.
-        registered: the :func:`forward_models.make` name (``""`` for the oracle).
+        label: the predictor's label in the table.
+        registered: the :func:`forward_models.make` name.
         params: its hyperparameters (``workers`` included; JSON-ready values).
     """
 
     label: str
-    registered: str = ""
+    registered: str
     params: Mapping[str, Any] = field(default_factory=dict)
 
 
@@ -77,14 +69,14 @@ class JobOutput:
 
     Attributes:
         predicted: ``(K, T+1, 7)`` predicted object poses of the ``K`` test pushes.
-        unsupported_steps: ``(K,)`` steps each rollout kept still for want of support
-            (zeros for the oracle).
-        seconds: wall-clock time of fitting and predicting (or simulating), seconds.
+        unsupported_steps: ``(K,)`` steps each rollout kept still for want of support.
+        seconds: wall-clock time of fitting and predicting, seconds.
         warnings: the distinct warning texts raised meanwhile, relabelled to ``label``.
-        tuned_parameters: a tuned engine's grid-searched parameters, else ``None``.
-        n_train: training pushes the predictor was fitted on (``-1``: the oracle).
+        tuned_parameters: a tuned engine's grid-searched parameters (the fitted model's
+            ``tuned_params_``), else ``None``.
+        n_train: training pushes the predictor was fitted on.
         selected: the hyperparameters it chose on held-out pushes, as the parameters
-            that fix them (:func:`selected_params`; empty if it chose none).
+            that fix them (the fitted model's ``selected_params_``; empty if none).
     """
 
     predicted: NDArray[np.float64]
@@ -117,48 +109,32 @@ def fit_and_predict(
     """Fit ``spec``'s predictor on ``train`` and roll it out over ``test``.
 
     Each test push is predicted from its first observed pose and its known finger
-    trajectory, with no observation after (the paper's protocol); the oracle simulates
-    it in the world's own physics (:func:`evaluation.oracle.oracle_rollouts`).
+    trajectory, with no observation after (the paper's protocol).
     """
-    from evaluation.oracle import oracle_rollouts
-
     test_set = resolve(test)
+    train_set = resolve(train)
     pose0 = np.stack([e.object_poses[0] for e in test_set])
     finger = test_set.stack("finger_poses")
     t0 = time.perf_counter()
-    tuned = None
-    n_train = -1
-    selected: dict[str, Any] = {}
-    names: tuple[str, ...] = ()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
-        if spec.label == "oracle":
-            progress.phase("simulating")
-            predicted = oracle_rollouts(test_set)
-            unsupported = np.zeros(len(test_set), dtype=np.int64)
-        else:
-            train_set = resolve(train)
-            model, name = build(spec, len(train_set.objects))
-            progress.phase("fitting")
-            model.fit(train_set)
-            progress.phase("predicting")
-            predicted, info = model.predict_rollout(
-                pose0, finger, obj=test_set.obj, random_state=0, return_info=True
-            )
-            unsupported = np.asarray(info.unsupported_steps, dtype=np.int64)
-            tuned = tuned_parameters(model)
-            selected = selected_params(model)
-            n_train = len(train_set)
-            names = (spec.registered, name)
+        model, name = build(spec, len(train_set.objects))
+        progress.phase("fitting")
+        model.fit(train_set)
+        progress.phase("predicting")
+        predicted, info = model.predict_rollout(
+            pose0, finger, obj=test_set.obj, random_state=0, return_info=True
+        )
+    names = (spec.registered, name)
     texts = tuple(sorted({relabel(str(w.message), spec.label, names) for w in caught}))
     return JobOutput(
         predicted=np.asarray(predicted, dtype=np.float64),
-        unsupported_steps=unsupported,
+        unsupported_steps=np.asarray(info.unsupported_steps, dtype=np.int64),
         seconds=time.perf_counter() - t0,
         warnings=texts,
-        tuned_parameters=tuned,
-        n_train=n_train,
-        selected=selected,
+        tuned_parameters=model.tuned_params_,
+        n_train=len(train_set),
+        selected=dict(model.selected_params_),
     )
 
 
@@ -181,58 +157,11 @@ def build(spec: JobSpec, n_objects: int = 1) -> tuple[Any, str]:
     return model, name
 
 
-def selectable(registered: str, params: Mapping[str, Any]) -> bool:
-    """Whether ``registered`` with ``params`` chooses anything on held-out pushes.
-
-    That is a ``"select"`` hyperparameter, or a physics grid of more than one point.
-    """
+def selects_hyperparameters(registered: str, params: Mapping[str, Any]) -> bool:
+    """Whether ``registered`` with ``params`` chooses anything on held-out pushes."""
     import forward_models
 
-    resolved = forward_models.registry.resolved_params(registered, **params)
-    if any(resolved.get(name) == "select" for name in SELECTED):
-        return True
-    if not all(name in resolved for name in _ENGINE_GRIDS):
-        return False
-    grids = [resolved[name] for name in _ENGINE_GRIDS]
-    return any(grid is None or len(grid) > 1 for grid in grids)  # None: Table 2's grid
-
-
-def selected_params(model: Any) -> dict[str, Any]:
-    """The parameters that fix what fitted ``model`` chose on held-out pushes.
-
-    ``bandwidth_scale``/``init_D`` given as ``"select"`` become the chosen value; a tuned
-    engine's grids become one-point grids of its tuned values. A modular predictor
-    chooses per object: nothing to carry over (``{}``).
-    """
-    from forward_models import TunedPyBullet
-
-    params = model.get_params()
-    chosen: dict[str, Any] = {
-        name: float(getattr(model, attr))
-        for name, attr in SELECTED.items()
-        if params.get(name) == "select"
-    }
-    if isinstance(model, TunedPyBullet):
-        chosen.update(
-            {name: (float(getattr(model, attr)),) for name, attr in _ENGINE_GRIDS.items()}
-        )
-    return chosen
-
-
-def tuned_parameters(model: Any) -> dict[str, Any] | None:
-    """The grid-searched parameters of a tuned engine (per object if modular), else None."""
-    from forward_models import ModularPredictor, TunedPyBullet
-
-    if isinstance(model, ModularPredictor):
-        parts = {key[0]: tuned_parameters(m) for key, m in model.predictors_.items()}
-        return parts if all(p is not None for p in parts.values()) else None
-    if isinstance(model, TunedPyBullet):
-        return {
-            "restitution": model.restitution_,
-            "friction": model.friction_,
-            "finger_friction": model.finger_friction_,
-        }
-    return None
+    return bool(forward_models.make(registered, **params).selects_hyperparameters)
 
 
 def relabel(message: str, label: str, names: Sequence[str]) -> str:

@@ -18,8 +18,10 @@ between the branches of a push whose outcome flips with the friction), but the s
 below which a target cannot honestly be asked (figures: docs/design-notes.md, "Oracle: the
 predictability floor").
 
-:class:`TruePhysics` is the same simulation as a forward model (``predict_rollout``), for
-the planning benchmark: a planner that plans with the world's own physics is its ceiling.
+:class:`TruePhysics` is the same simulation as a forward model, registered as ``"oracle"``
+(``forward_models.make("oracle")``, once this module is imported): in the experiments it is
+the table's floor, fitted and scored like any predictor; in the planning benchmark a
+planner that plans with the world's own physics is the ceiling.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
+from forward_models.registry import register
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 from push_envs.reality import RealityProfile, get_reality
@@ -90,21 +93,25 @@ def true_physical_object(
     )
 
 
+@register("oracle")
 class TruePhysics(BaseForwardModel):
-    """The world's own physics as a forward model, the planning benchmark's ceiling.
+    """The world's own physics as a forward model: the experiments' floor, planning's ceiling.
 
     Rolls a push out in the environments' simulator with the reality profile's true flaws
     (the offset centre of mass, the anisotropic friction) and the nominal object-table
     friction (a push's draw is unobservable), from the pose it is given; as
-    :func:`oracle_rollouts` with ``friction="nominal"``. ``fit`` learns nothing: it only
-    records the objects and the terrain, as every predictor does.
+    :func:`oracle_rollouts` with ``friction="nominal"``. ``fit`` learns nothing: it
+    records the objects, the terrain and (unless given) the world of its pushes.
 
     Args:
         reality: the world whose physics it is, ``"ideal"`` or ``"realistic"`` (or a
-            :class:`~push_envs.reality.RealityProfile`).
+            :class:`~push_envs.reality.RealityProfile`); ``None``: the world the pushes it
+            is fitted on were recorded in.
     """
 
-    def __init__(self, *, reality: str | RealityProfile = "realistic") -> None:
+    accepts_several_objects = True
+
+    def __init__(self, *, reality: str | RealityProfile | None = None) -> None:
         self.reality = reality
 
     @property
@@ -113,7 +120,19 @@ class TruePhysics(BaseForwardModel):
         return "oracle"
 
     def _fit(self, dataset: PushDataset) -> None:
-        get_reality(self.reality)  # validates
+        if self.reality is not None:
+            self.reality_ = get_reality(self.reality)  # validates
+            return
+        worlds = sorted({c.reality for c in dataset.contexts})
+        if len(worlds) != 1:
+            raise ValueError(f"oracle: the pushes mix the worlds {worlds}; pass reality=")
+        self.reality_ = get_reality(worlds[0])
+
+    def _get_state(self) -> dict[str, NDArray]:
+        return {"reality": np.array(self.reality_.name)}
+
+    def _set_state(self, arrays: dict[str, NDArray]) -> None:
+        self.reality_ = get_reality(str(arrays["reality"]))
 
     def _rollout(
         self,
@@ -125,7 +144,7 @@ class TruePhysics(BaseForwardModel):
     ) -> NDArray[np.float64]:
         scene = shared_scene(self.terrain_)
         check_buildable(obj, scene)
-        physical = true_physical_object(obj, get_reality(self.reality))
+        physical = true_physical_object(obj, self.reality_)
         return np.stack(
             [
                 simulate_rollout(scene, obj, p, f, physical)

@@ -27,9 +27,7 @@ of the true pose and the planner's wall time per control step. It writes
 
 from __future__ import annotations
 
-import argparse
 import csv
-import hashlib
 import json
 import time
 import warnings
@@ -41,6 +39,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from evaluation.blocks import GROUPS, block
+from evaluation.presets import PRESETS, VARIANTS, model_settings
+from evaluation.store import Store, result_key
 from push_envs import ENV_OF_OBJECT, GOAL_ENV_OF_OBJECT
 from push_envs.data import PushDataset, collect
 
@@ -48,9 +49,14 @@ if TYPE_CHECKING:
     from forward_models import ForwardModel
     from forward_models.planning._receding import RecedingHorizonPlanner
 
-__all__ = ["PLAN_PRESETS", "EpisodeResult", "PlanPreset", "run_plan"]
+__all__ = ["PLAN_PRESETS", "EpisodeResult", "PlanPreset", "plan_folder", "run_plan"]
 
 PLANNERS = ("mppi", "cem")
+_P1_SIZES = {
+    exp.p1_object: PRESETS["paper"].size(exp)
+    for exp in (block(name) for name in GROUPS["P1"])
+    if exp.p1_object is not None
+}
 DEFAULT_MODELS = ("Stationary", "KDEF-GAq", "LWPR-G", "PyBullet", "oracle")
 
 
@@ -64,7 +70,7 @@ class PlanPreset:
         max_steps: control steps per episode at most (the env truncates at 150).
         planner: keyword arguments of the planner (horizon, candidates, iterations,
             ``replan_every``); what is not given keeps the planner's default.
-        experiments_preset: the :data:`evaluation.experiments.PRESETS` entry whose
+        experiments_preset: the :data:`evaluation.presets.PRESETS` entry whose
             ``model_params`` the models get (the physics grid, LWPR's epochs).
     """
 
@@ -122,15 +128,11 @@ def _episode_seed(seed: int, episode: int) -> int:
 
 def _model_params(label: str, preset: PlanPreset) -> tuple[str, dict[str, Any]]:
     """The registered name and hyperparameters of ``label`` in ``preset``."""
-    from evaluation.experiments import PRESETS, _settings
-
-    return _settings(label, PRESETS[preset.experiments_preset])
+    return model_settings(label, PRESETS[preset.experiments_preset])
 
 
-def _resolved(label: str, preset: PlanPreset, reality: str) -> dict[str, Any]:
+def _resolved(label: str, preset: PlanPreset) -> dict[str, Any]:
     """What defines the model ``label``: part of an episode's key (JSON-ready)."""
-    if label == "oracle":
-        return {"name": "oracle", "reality": reality}
     import forward_models
 
     name, params = _model_params(label, preset)
@@ -139,12 +141,9 @@ def _resolved(label: str, preset: PlanPreset, reality: str) -> dict[str, Any]:
     return json.loads(json.dumps({"name": name, **resolved}, default=repr))
 
 
-def _fit(label: str, preset: PlanPreset, train: PushDataset, reality: str, workers: int) -> Any:
-    """The fitted model ``label`` (``"oracle"``: the world's own physics)."""
-    if label == "oracle":
-        from evaluation.oracle import TruePhysics
-
-        return TruePhysics(reality=reality).fit(train)
+def _fit(label: str, preset: PlanPreset, train: PushDataset, workers: int) -> Any:
+    """The model ``label`` fitted on ``train`` (``"oracle"``: the world's own physics)."""
+    import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
     import forward_models
 
     name, params = _model_params(label, preset)
@@ -211,22 +210,18 @@ def _run_episode(
     return result, trajectory
 
 
-def _read_episode(path: Path) -> tuple[EpisodeResult, str]:
+def _read_episode(store: Store, stem: str, key: str) -> EpisodeResult | None:
+    """A stored episode of these settings (``None``: not there, or of others)."""
+    data = store.read_json(f"{stem}.json", key=key, what="episode file")
+    if data is None or store.read_arrays(f"{stem}.npz", what="episode file") is None:
+        return None
     try:
-        data = json.loads(path.read_text())
-        return EpisodeResult(**data["result"]), str(data["key"])
-    except (OSError, ValueError, KeyError, TypeError) as err:
+        return EpisodeResult(**data["result"])
+    except (KeyError, TypeError) as err:
         raise ValueError(
-            f"{path} is not a readable episode result ({err}); delete it to recompute it"
+            f"episode file {str(store.path(stem + '.json'))!r} is unreadable ({err}); "
+            "delete it to recompute it"
         ) from err
-
-
-def _write_json(path: Path, payload: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(
-        json.dumps(payload, indent=1, default=repr)
-    )  # a planner setting may be an object
-    tmp.replace(path)  # atomic: an interrupted run leaves no half-written result
 
 
 def run_plan(
@@ -249,7 +244,7 @@ def run_plan(
     Args:
         obj: a library object name (its goal env is ``push_envs/Push<Object>Goal-v0``).
         reality: ``"ideal"`` or ``"realistic"``.
-        models: registered predictor names, :data:`evaluation.experiments.VARIANTS`
+        models: registered predictor names, :data:`evaluation.presets.VARIANTS`
             labels, or ``"oracle"`` (the world's own physics).
         preset: a :data:`PLAN_PRESETS` name or a :class:`PlanPreset`.
         planner: ``"mppi"`` or ``"cem"``.
@@ -265,8 +260,8 @@ def run_plan(
     import gymnasium as gym
     from tqdm import tqdm
 
+    import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
     import forward_models
-    from evaluation.experiments import VARIANTS
     from push_envs import objects
 
     if obj not in ENV_OF_OBJECT:
@@ -282,21 +277,18 @@ def run_plan(
         name, settings = preset, PLAN_PRESETS[preset]
     else:
         name, settings = "custom", preset
-    known = {*forward_models.available(), *VARIANTS, "oracle"}
+    known = {*forward_models.available(), *VARIANTS}
     unknown = [m for m in models if m not in known]
     if unknown:
         raise ValueError(f"unknown models {unknown}; valid: {sorted(known)}")
     n_episodes = settings.episodes if episodes is None else int(episodes)
     if n_episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {n_episodes}")
-    from evaluation.seeds import P1_SIZES
-
     if train_side not in ("front", "any"):
         raise ValueError(f"unknown train_side {train_side!r}; valid: ['front', 'any']")
-    n_train = settings.n_train or P1_SIZES.get(obj, (400, 50))[0]
-    root = Path(out) / "plan" / name / _folder(obj, reality, seed, train_side)
-    folder = root / "episodes"
-    folder.mkdir(parents=True, exist_ok=True)
+    n_train = settings.n_train or _P1_SIZES.get(obj, (400, 50))[0]
+    root = plan_folder(out, name, obj, reality, seed, train_side)
+    store = Store(root / "episodes")
     train = collect(
         ENV_OF_OBJECT[obj],
         n_train,
@@ -313,9 +305,10 @@ def run_plan(
     try:
         for label in models:
             produced_by = {
-                "model": _resolved(label, settings, reality),
+                "model": _resolved(label, settings),
                 "planner": planner,
-                "planner_settings": settings.planner,
+                # a planner setting may be an object: its repr
+                "planner_settings": json.loads(json.dumps(settings.planner, default=repr)),
                 "max_steps": settings.max_steps,
                 "object": obj,
                 "reality": reality,
@@ -324,26 +317,22 @@ def run_plan(
                 # the default (P1's front pushes) is left out: keys from before the option
                 **({} if train_side == "front" else {"train_side": train_side}),
             }
-            key = hashlib.sha256(
-                json.dumps(produced_by, sort_keys=True, default=repr).encode()
-            ).hexdigest()[:12]
+            key, produced_by = result_key(produced_by)
             rows: list[EpisodeResult] = []
             planner_obj = None
             bar = tqdm(range(n_episodes), desc=f"plan {label}", leave=False, disable=None)
             for i in bar:
-                stem = folder / f"{label}__{i}__{key}"
-                path = stem.with_suffix(".json")
-                if path.exists() and stem.with_suffix(".npz").exists():
-                    row, stored = _read_episode(path)
-                    if stored == key:
-                        rows.append(row)
-                        continue
+                stem = f"{label}__{i}__{key}"
+                stored = _read_episode(store, stem, key)
+                if stored is not None:
+                    rows.append(stored)
+                    continue
                 if planner_obj is None:
                     t0 = time.perf_counter()
                     with warnings.catch_warnings():
                         # counted per candidate instead (unsupported_fraction)
                         warnings.simplefilter("ignore", RuntimeWarning)
-                        model = _fit(label, settings, train, reality, workers)
+                        model = _fit(label, settings, train, workers)
                     log(
                         f"  {label}: fitted on {n_train} pushes in {time.perf_counter() - t0:.1f} s"
                     )
@@ -353,13 +342,9 @@ def run_plan(
                     row, trajectory = _run_episode(
                         env, planner_obj, label, i, _episode_seed(seed, i), settings.max_steps
                     )
-                np.savez(
-                    stem.with_suffix(".npz"),
-                    actions=trajectory["actions"],
-                    object_poses_true=trajectory["object_poses_true"],
-                    goal=trajectory["goal"],
-                )
-                _write_json(path, {"key": key, "produced_by": produced_by, "result": asdict(row)})
+                store.write_arrays(f"{stem}.npz", trajectory)  # the arrays first, the record last
+                record = {"produced_by": produced_by, "result": asdict(row)}
+                store.write_json(f"{stem}.json", record, key=key)
                 rows.append(row)
                 log(
                     f"  {label} episode {i}: {'success' if row.success else 'failure'} in "
@@ -367,9 +352,9 @@ def run_plan(
                     f"{np.rad2deg(row.yaw_error):.0f} deg, {1e3 * row.seconds_per_step:.0f} ms/step"
                 )
             results[label] = rows
-            first = folder / f"{label}__0__{key}.npz"
-            with np.load(first, allow_pickle=False) as data:
-                trajectories[label] = {k: data[k] for k in data.files}
+            first = store.read_arrays(f"{label}__0__{key}.npz", what="episode file")
+            assert first is not None  # episode 0 was read or written above
+            trajectories[label] = first
     finally:
         env.close()
     _write_tables(results, root, f"Planning: {obj}, {reality}, {planner.upper()}, {name}")
@@ -378,10 +363,12 @@ def run_plan(
     return results
 
 
-def _folder(obj: str, reality: str, seed: int, train_side: str) -> str:
-    """The run's folder name below ``out/plan/<preset>/``."""
+def plan_folder(
+    out: str | Path, preset: str, obj: str, reality: str, seed: int, train_side: str = "front"
+) -> Path:
+    """The folder :func:`run_plan` writes into: ``out/plan/<preset>/<object>_<reality>_seed<k>``."""
     side = "" if train_side == "front" else f"_{train_side}"
-    return f"{obj}_{reality}{side}_seed{seed}"
+    return Path(out) / "plan" / preset / f"{obj}_{reality}{side}_seed{seed}"
 
 
 def wilson_interval(successes: int, n: int) -> tuple[float, float]:
@@ -452,15 +439,13 @@ def _pictures(
 ) -> None:
     """A strip of rendered frames of each model's first episode, the goal as a ghost."""
     import gymnasium as gym
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     labels = list(trajectories)
-    fig, axes = plt.subplots(
-        len(labels), n_frames, figsize=(2.4 * n_frames, 2.1 * len(labels)), squeeze=False
-    )
+    fig = Figure(figsize=(2.4 * n_frames, 2.1 * len(labels)))
+    FigureCanvasAgg(fig)  # drawn off-screen, never registered with pyplot
+    axes = fig.subplots(len(labels), n_frames, squeeze=False)
     env = gym.make(GOAL_ENV_OF_OBJECT[obj], reality=reality, render_mode="rgb_array")
     try:
         for row, label in enumerate(labels):
@@ -486,56 +471,3 @@ def _pictures(
     fig.suptitle(f"Planning, {obj}, {reality}: the object pushed, the goal as a ghost")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
-    plt.close(fig)
-
-
-def add_parser(sub: argparse._SubParsersAction) -> None:
-    """The ``plan`` subcommand of ``python -m evaluation``."""
-    cmd = sub.add_parser("plan", help="the closed-loop planning benchmark (push to a goal)")
-    cmd.add_argument("--object", default="box", choices=list(ENV_OF_OBJECT))
-    cmd.add_argument("--reality", default="realistic", choices=["ideal", "realistic"])
-    cmd.add_argument(
-        "--models",
-        nargs="+",
-        default=list(DEFAULT_MODELS),
-        help="planning models: registered predictors, or oracle (the world's own physics)",
-    )
-    cmd.add_argument(
-        "--preset",
-        default="quick",
-        choices=list(PLAN_PRESETS),
-        help="sizes and planner settings: tiny (a smoke test), quick (100 training pushes, "
-        "10 goals, replanning every 3 steps), paper (the P1 size, 50 goals); default: quick",
-    )
-    cmd.add_argument("--planner", default="mppi", choices=list(PLANNERS))
-    cmd.add_argument("--episodes", type=int, help="goals per model (default: the preset's)")
-    cmd.add_argument("--seed", type=int, default=0, help="seed of the training pushes and goals")
-    cmd.add_argument(
-        "--train-side",
-        default="front",
-        choices=["front", "any"],
-        help="side of the training pushes: front (the P1 pushes, default) or any",
-    )
-    cmd.add_argument("--out", default="results", help="results folder (default: results)")
-    cmd.add_argument("--workers", type=int, default=2, help="processes (collection, tuning)")
-    cmd.add_argument("--no-pictures", action="store_true", help="skip the picture strip")
-
-
-def main(args: argparse.Namespace) -> None:
-    """Run the ``plan`` subcommand and print its table."""
-    run_plan(
-        args.object,
-        args.reality,
-        args.models,
-        preset=args.preset,
-        planner=args.planner,
-        episodes=args.episodes,
-        seed=args.seed,
-        train_side=args.train_side,
-        out=args.out,
-        workers=args.workers,
-        pictures=not args.no_pictures,
-    )
-    folder = _folder(args.object, args.reality, args.seed, args.train_side)
-    root = Path(args.out) / "plan" / args.preset / folder
-    print((root / "plan.md").read_text())

@@ -26,7 +26,6 @@ It prints one line per timed predictor and a table per block, and writes
 
 from __future__ import annotations
 
-import argparse
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -35,7 +34,21 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["add_parser", "main", "project"]
+from evaluation.blocks import ENGINE, EXPERIMENTS, Experiment, block
+from evaluation.data import BlockData, collect_block
+from evaluation.grid import cell_key
+from evaluation.jobs import JobSpec, build
+from evaluation.presets import (
+    PRESETS,
+    Preset,
+    fold_indices,
+    job_params,
+    model_settings,
+    pool_size,
+)
+from push_envs.data import PushDataset
+
+__all__ = ["project", "time_predictor"]
 
 
 def _algorithm(label: str) -> str:
@@ -54,7 +67,7 @@ def project(
     """Time fold 0 of each predictor on ``sample`` and project ``preset``'s wall time.
 
     Args:
-        preset: a :data:`evaluation.experiments.PRESETS` name.
+        preset: a :data:`evaluation.presets.PRESETS` name.
         sample: the block timed (a cross-validated P1 block).
         out: the results directory (the sample's pushes go where the run puts them).
         workers: processes of the projected run (and of the sample's collection).
@@ -67,20 +80,17 @@ def project(
         "blocks": {block: s}, "collection": s, "total": s}`` (seconds; ``total`` on
         ``workers`` processes).
     """
-    from evaluation import experiments as ex
     from evaluation.executors import LocalExecutor, single_thread
 
-    if preset not in ex.PRESETS:
-        raise ValueError(f"unknown preset {preset!r}; valid: {list(ex.PRESETS)}")
-    if sample not in ex.EXPERIMENTS:
-        raise ValueError(f"unknown block {sample!r}; valid: {list(ex.EXPERIMENTS)}")
-    spec = ex.PRESETS[preset]
-    exp = ex.EXPERIMENTS[sample]
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; valid: {list(PRESETS)}")
+    spec = PRESETS[preset]
+    exp = block(sample)
     root = Path(out) / preset
     data_dir = root / "seed0" / "data"
     t0 = time.perf_counter()
-    data = ex._collect(exp, spec, data_dir, 0, workers)
-    n_pool = ex.pool_size(spec, exp)
+    data = collect_block(exp, spec, data_dir, 0, workers)
+    n_pool = pool_size(spec, exp)
     per_push = (time.perf_counter() - t0) * workers / n_pool
     fold_train, fold_test = _fold0(spec, exp, data)
     sizes = (len(fold_train), len(fold_test))
@@ -91,7 +101,7 @@ def project(
     if workers == 1:
         single_thread()  # as each job of the runner's pool runs
     # the slowest first, so that no long job starts last
-    order = sorted(labels, key=lambda m: _algorithm(m) not in ("LWPR", ex.ENGINE))
+    order = sorted(labels, key=lambda m: _algorithm(m) not in ("LWPR", ENGINE))
     jobs = [(label, preset, sample, str(data_dir)) for label in order]
     for outcome in LocalExecutor(workers).run(time_predictor, jobs):
         label = order[outcome.position]
@@ -105,27 +115,27 @@ def project(
     fit, fixed, predict = ({m: d[m] for m in labels} for d in (fit, fixed, predict))
     blocks: dict[str, float] = {}
     collection = 0.0
-    for name, block in ex.EXPERIMENTS.items():
-        n_train, n_test = spec.size(block)
-        folds = spec.folds_of(block)
-        if block.data is None:
-            collection += per_push * ex.pool_size(spec, block)
+    for name, other in EXPERIMENTS.items():
+        n_train, n_test = spec.size(other)
+        folds = spec.folds_of(other)
+        if other.data is None:
+            collection += per_push * pool_size(spec, other)
         if folds > 1:
-            fold_train = len(ex.fold_indices(spec, block, 0)[0])
-            fold_test = ex.pool_size(spec, block) // folds
+            fold_train = len(fold_indices(spec, other, 0)[0])
+            fold_test = pool_size(spec, other) // folds
         else:
             fold_train, fold_test = n_train, n_test
         seconds = 0.0
-        for label in spec.models_of(block):
+        for label in spec.models_of(other):
             f, p = _timed(label, fit, predict)
             g, _ = _timed(label, fixed, predict)
             if f is None or p is None or g is None:
                 continue
-            how = ex._key(block, spec, 0, label)[1]["selection"]
-            grows = not ex._settings(label, spec)[0] == ex.ENGINE
+            how = cell_key(other, spec, 0, label)[1]["selection"]
+            grows = not model_settings(label, spec)[0] == ENGINE
             scale = fold_train / sizes[0] if grows else 1.0
             job_predict = p * fold_test / sizes[1]
-            if block.curve:  # reuses the P1 box's choice at every size
+            if other.curve:  # reuses the P1 box's choice at every size
                 choice = g if isinstance(how, dict) else f
                 seconds += sum(
                     choice * (n / sizes[0] if grows else 1.0) + job_predict
@@ -153,12 +163,10 @@ def project(
     return result
 
 
-def _fold0(spec: Any, exp: Any, data: Any) -> tuple[Any, Any]:
+def _fold0(spec: Preset, exp: Experiment, data: BlockData) -> tuple[PushDataset, PushDataset]:
     """Fold 0's training and test pushes of a collected block."""
-    from evaluation import experiments as ex
-
     if spec.folds_of(exp) > 1:
-        train_idx, test_idx = ex.fold_indices(spec, exp, 0)
+        train_idx, test_idx = fold_indices(spec, exp, 0)
     else:  # the pool's first pushes train, the rest test
         train_idx, test_idx = list(range(len(data.train))), list(range(len(data.test)))
     return data.train.subset(train_idx), data.test.subset(test_idx)
@@ -173,14 +181,11 @@ def time_predictor(
     fits with that choice fixed, ``predict`` rolls out the fold's test pushes. The
     block's pushes are read from ``data_dir``, where :func:`project` collected them.
     """
-    from evaluation import experiments as ex
-    from evaluation.jobs import JobSpec, build, selected_params
-
-    spec, exp = ex.PRESETS[preset], ex.EXPERIMENTS[sample]
-    train, test = _fold0(spec, exp, ex._collect(exp, spec, Path(data_dir), 0, 1))
+    spec, exp = PRESETS[preset], block(sample)
+    train, test = _fold0(spec, exp, collect_block(exp, spec, Path(data_dir), 0, 1))
     pose0 = np.stack([e.object_poses[0] for e in test])
     finger = test.stack("finger_poses")
-    registered, params = ex._job_params(label, spec, exp, workers=1)
+    registered, params = job_params(label, spec, exp, workers=1)
     model = build(JobSpec(label, registered, params))[0]
     with warnings.catch_warnings():  # kept-still counts: the run's table shows them
         warnings.simplefilter("ignore", RuntimeWarning)
@@ -190,7 +195,7 @@ def time_predictor(
         t = time.perf_counter()
         model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
         predict = time.perf_counter() - t
-        chosen = selected_params(model)
+        chosen = dict(model.selected_params_)
         fixed = fit
         if chosen:  # the fit of a job that reuses the choice
             reuse = build(JobSpec(label, registered, {**params, **chosen}))[0]
@@ -243,20 +248,3 @@ def _write(
         f"Total on {workers} workers: {result['total'] / 3600:.2f} h.",
     ]
     path.write_text("\n".join(lines) + "\n")
-
-
-def add_parser(sub: Any) -> None:
-    """Add the ``project`` command to ``python -m evaluation``'s subparsers."""
-    cmd = sub.add_parser("project", help="time one fold per predictor; project a preset's time")
-    cmd.add_argument("--preset", default="paper", help="the preset to project (default: paper)")
-    cmd.add_argument("--sample", default="P1-box", help="the block timed (default: P1-box)")
-    cmd.add_argument("--out", default="results", help="results directory (default: results)")
-    cmd.add_argument(
-        "--workers", type=int, default=2, help="processes of the projected run (default: 2)"
-    )
-    cmd.add_argument("--models", nargs="+", default=None, help="time only these predictors")
-
-
-def main(args: argparse.Namespace) -> None:
-    """Run ``project`` from parsed arguments."""
-    project(args.preset, sample=args.sample, out=args.out, workers=args.workers, models=args.models)

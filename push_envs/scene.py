@@ -46,6 +46,7 @@ import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from push_envs._quiet import bullet_client, connect, pybullet
+from push_envs.files import atomic_write
 from push_envs.geometry import ConvexPart
 from push_envs.objects import ObjectSpec
 from push_envs.terrain import Terrain
@@ -178,10 +179,8 @@ def _write_mesh_file(folder: Path, digest: str, part: ConvexPart) -> str:
         lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in part.faces]
         # written under a private name, then renamed: no reader sees half a file, and
         # processes writing the same part at once write the same bytes
-        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{digest}.", suffix=".tmp")
-        with os.fdopen(fd, "w") as fh:
-            fh.write("\n".join(lines) + "\n")
-        os.replace(tmp, path)
+        with atomic_write(path) as tmp:
+            tmp.write_text("\n".join(lines) + "\n")
     return str(path)
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from tqdm.auto import tqdm
 from push_envs.data.episode import PushContext, PushDataset, PushEpisode
 from push_envs.data.hdf5 import append_episode, read_collection, read_dataset
 from push_envs.env import push_env_of
+from push_envs.processes import pool_context
 from push_envs.validation import check_scalar
 
 __all__ = ["collect", "episode_seeds", "record_push"]
@@ -121,8 +121,7 @@ def _run(
         finally:
             _WORKER.pop("env").close()
         return
-    method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
-    with mp.get_context(method).Pool(workers, _worker_init, (env_id, env_kwargs)) as pool:
+    with pool_context().Pool(workers, _worker_init, (env_id, env_kwargs)) as pool:
         yield from pool.imap(_worker_push, jobs)
 
 

@@ -35,6 +35,7 @@ import numpy as np
 
 from push_envs.cone import ConePush
 from push_envs.data.episode import PushContext, PushDataset, PushEpisode
+from push_envs.files import atomic_write
 from push_envs.objects import ObjectSpec
 
 __all__ = ["FORMAT", "VERSION", "append_episode", "read_dataset", "write_dataset"]
@@ -140,12 +141,10 @@ def write_dataset(dataset: PushDataset, path: str | Path) -> None:
     """Write ``dataset`` to a new file at ``path`` (an existing file is replaced)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with _open(tmp, "w") as f:
+    with atomic_write(path) as tmp, _open(tmp, "w") as f:
         _init_file(f)
         for i, episode in enumerate(dataset):
             _write_episode(f, i, episode)
-    tmp.replace(path)  # atomic: a crash never leaves a half-written file at ``path``
 
 
 def append_episode(

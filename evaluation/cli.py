@@ -1,0 +1,257 @@
+"""The command line, ``python -m evaluation <command>``: one parser per command.
+
+``run`` (the experiments, :func:`evaluation.runner.run`), ``seeds`` (a block over collection
+seeds, :func:`evaluation.seeds.run_seeds`), ``plan`` (the closed-loop planning benchmark,
+:func:`evaluation.planning.run_plan`), ``report`` (REPORT.md of a table) and ``project``
+(a preset's wall time, :func:`evaluation.projection.project`).
+
+A bad argument is answered with one line that names it and the valid values, and exit
+status 2, before any push is collected; Ctrl-C ends with a line saying that the finished
+results are saved and the same command resumes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+__all__ = ["build_parser", "main"]
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    from evaluation.blocks import DEFAULT_EXPERIMENTS, EXPERIMENTS, GROUPS
+    from evaluation.executors import EXECUTORS
+    from evaluation.presets import PRESETS
+
+    cmd = sub.add_parser("run", help=f"the experiments {' '.join(GROUPS)}: table, plots, pictures")
+    cmd.add_argument(
+        "--preset",
+        default="quick",
+        choices=list(PRESETS),
+        help="sizes, predictors and their settings: tiny (a smoke test), quick (every "
+        "block on small sizes, minutes on two cores), paper (the paper's sizes, 10-fold "
+        "cross-validation in P1, every Table 3 predictor); default: quick",
+    )
+    cmd.add_argument(
+        "--experiments",
+        nargs="+",
+        default=list(DEFAULT_EXPERIMENTS),
+        choices=list(dict.fromkeys([*EXPERIMENTS, *GROUPS])),
+        metavar="NAME",
+        help="blocks or groups to run: a group (P1, P1U, P1C, P2, P3, P3B) stands for its "
+        f"blocks; P2 and P3 are realistic, P2-ideal and P3-ideal their twins; blocks: "
+        f"{' '.join(EXPERIMENTS)} (default: all)",
+    )
+    cmd.add_argument(
+        "--models",
+        nargs="+",
+        default=None,
+        metavar="LABEL",
+        help="only these of the preset's predictors (oracle: the world's own physics)",
+    )
+    cmd.add_argument("--out", default="results", help="results directory (default: results)")
+    cmd.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the pushes: training k, test k+1, the i-th of several training "
+        "objects k+2+i; its datasets go to <out>/<preset>/seed<k>/ (default: 0)",
+    )
+    cmd.add_argument(
+        "--workers",
+        type=int,
+        default=2,
+        help="processes for collecting pushes and running the jobs (the CPUs of a local "
+        "Ray); the results do not depend on it (default: 2)",
+    )
+    cmd.add_argument(
+        "--executor",
+        default="local",
+        choices=list(EXECUTORS),
+        help="where the jobs run: local (a process pool of --workers) or ray (a Ray "
+        "cluster at --address, else a local Ray; needs the ray extra); default: local",
+    )
+    cmd.add_argument(
+        "--address", default=None, help="the Ray cluster's address (with --executor ray)"
+    )
+    cmd.add_argument("--no-pictures", action="store_true", help="skip the rendered pictures")
+
+
+def _run(args: argparse.Namespace) -> None:
+    from evaluation.runner import run
+
+    run(
+        args.preset,
+        experiments=tuple(args.experiments),
+        models=args.models,
+        out=args.out,
+        seed=args.seed,
+        workers=args.workers,
+        executor=args.executor,
+        address=args.address,
+        pictures=not args.no_pictures,
+    )
+
+
+def _add_seeds(sub: argparse._SubParsersAction) -> None:
+    from evaluation.seeds import DEFAULT_MODELS, EXPERIMENTS
+
+    cmd = sub.add_parser(
+        "seeds", help="one block (P1 of an object, P2, P3) over several collection seeds"
+    )
+    cmd.add_argument(
+        "--experiment",
+        default="P1-box",
+        choices=list(EXPERIMENTS),
+        help="the block: P1 of an object (default: P1-box), P2 (polyflap, base side -> "
+        "other side) or P3 (polyflap -> box)",
+    )
+    cmd.add_argument("--reality", default="realistic", choices=["ideal", "realistic"])
+    cmd.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    cmd.add_argument(
+        "--train", type=int, help="training pushes (default: the paper's P1 size; P2/P3: 400)"
+    )
+    cmd.add_argument(
+        "--test", type=int, help="test pushes (default: the paper's P1 size; P2/P3: 50)"
+    )
+    cmd.add_argument("--models", nargs="+", default=list(DEFAULT_MODELS))
+    cmd.add_argument("--out", default="results/seeds", help="results folder")
+    cmd.add_argument("--workers", type=int, default=2, help="processes (collection, jobs)")
+
+
+def _seeds(args: argparse.Namespace) -> None:
+    from evaluation.seeds import default_sizes, run_seeds
+
+    n_train, n_test = default_sizes(args.experiment)
+    n_train, n_test = args.train or n_train, args.test or n_test
+    run_seeds(
+        args.experiment,
+        args.reality,
+        args.seeds,
+        n_train=n_train,
+        n_test=n_test,
+        models=args.models,
+        out=args.out,
+        workers=args.workers,
+    )
+    folder = Path(args.out) / f"{args.experiment}_{args.reality}_{n_train}x{n_test}"
+    print((folder / "table.md").read_text())
+
+
+def _add_plan(sub: argparse._SubParsersAction) -> None:
+    from evaluation.planning import DEFAULT_MODELS, PLAN_PRESETS, PLANNERS
+    from push_envs import ENV_OF_OBJECT
+
+    cmd = sub.add_parser("plan", help="the closed-loop planning benchmark (push to a goal)")
+    cmd.add_argument(
+        "--object", default="box", choices=list(ENV_OF_OBJECT), help="the object pushed"
+    )
+    cmd.add_argument(
+        "--reality",
+        default="realistic",
+        choices=["ideal", "realistic"],
+        help="the world of the training pushes and the goal env (default: realistic)",
+    )
+    cmd.add_argument(
+        "--models",
+        nargs="+",
+        default=list(DEFAULT_MODELS),
+        help="planning models: registered predictors, or oracle (the world's own physics)",
+    )
+    cmd.add_argument(
+        "--preset",
+        default="quick",
+        choices=list(PLAN_PRESETS),
+        help="sizes and planner settings: tiny (a smoke test), quick (100 training pushes, "
+        "10 goals, replanning every 3 steps), paper (the P1 size, 50 goals); default: quick",
+    )
+    cmd.add_argument(
+        "--planner", default="mppi", choices=list(PLANNERS), help="the optimiser (default: mppi)"
+    )
+    cmd.add_argument("--episodes", type=int, help="goals per model (default: the preset's)")
+    cmd.add_argument("--seed", type=int, default=0, help="seed of the training pushes and goals")
+    cmd.add_argument(
+        "--train-side",
+        default="front",
+        choices=["front", "any"],
+        help="side of the training pushes: front (the P1 pushes, default) or any",
+    )
+    cmd.add_argument("--out", default="results", help="results folder (default: results)")
+    cmd.add_argument("--workers", type=int, default=2, help="processes (collection, tuning)")
+    cmd.add_argument("--no-pictures", action="store_true", help="skip the picture strip")
+
+
+def _plan(args: argparse.Namespace) -> None:
+    from evaluation.planning import plan_folder, run_plan
+
+    run_plan(
+        args.object,
+        args.reality,
+        args.models,
+        preset=args.preset,
+        planner=args.planner,
+        episodes=args.episodes,
+        seed=args.seed,
+        train_side=args.train_side,
+        out=args.out,
+        workers=args.workers,
+        pictures=not args.no_pictures,
+    )
+    root = plan_folder(args.out, args.preset, args.object, args.reality, args.seed, args.train_side)
+    print((root / "plan.md").read_text())
+
+
+def _add_project(sub: argparse._SubParsersAction) -> None:
+    cmd = sub.add_parser("project", help="time one fold per predictor; project a preset's time")
+    cmd.add_argument("--preset", default="paper", help="the preset to project (default: paper)")
+    cmd.add_argument("--sample", default="P1-box", help="the block timed (default: P1-box)")
+    cmd.add_argument("--out", default="results", help="results directory (default: results)")
+    cmd.add_argument(
+        "--workers", type=int, default=2, help="processes of the projected run (default: 2)"
+    )
+    cmd.add_argument("--models", nargs="+", default=None, help="time only these predictors")
+
+
+def _project(args: argparse.Namespace) -> None:
+    from evaluation.projection import project
+
+    project(args.preset, sample=args.sample, out=args.out, workers=args.workers, models=args.models)
+
+
+_COMMANDS: dict[
+    str, tuple[Callable[[argparse._SubParsersAction], None], Callable[[argparse.Namespace], None]]
+] = {
+    "run": (_add_run, _run),
+    "seeds": (_add_seeds, _seeds),
+    "plan": (_add_plan, _plan),
+    "project": (_add_project, _project),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m evaluation`` with every command."""
+    parser = argparse.ArgumentParser(prog="python -m evaluation")
+    sub = parser.add_subparsers(dest="command", required=True)
+    for add, _ in _COMMANDS.values():
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Parse ``argv`` (default: ``sys.argv[1:]``) and run the command; the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        _COMMANDS[args.command][1](args)
+    except KeyboardInterrupt:
+        # every finished job is on disk already: say so instead of a traceback
+        where = f"{args.out}/" if getattr(args, "out", None) else "the results folder"
+        print(
+            f"\ninterrupted: finished results are saved in {where}; run the same "
+            "command again to resume",
+            file=sys.stderr,
+        )
+        return 130
+    return 0

@@ -1,0 +1,168 @@
+"""The job grid: one table cell per block and predictor, one job per fold of a cell.
+
+A :class:`Cell` is one row of the table (a block x a predictor label; a convergence
+block has one cell per training size); its :class:`Job` s fit and predict one fold each
+(one job without folds). Each cell carries the :func:`cell_key` of everything that
+produces it (the block's definition, its sizes and folds, the seed, the predictor's
+registered name and resolved hyperparameters, how it selects them), under which the
+runner stores its results (:mod:`evaluation.store`): a rerun skips what is done, and a run
+that differs in any of these computes its own.
+
+Model selection, as the paper did it (``Preset.reuse_selection``): fold 0 of each P1 block
+chooses each predictor's hyperparameters on held-out pushes of its training set; its other
+folds, and every block that names it (``Experiment.select_from``), fit with that choice
+fixed (:func:`selection_of` says which, as part of the key).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from evaluation.blocks import EXPERIMENTS, Experiment
+from evaluation.data import BlockData
+from evaluation.jobs import JobOutput, JobSpec, build, selects_hyperparameters
+from evaluation.presets import Preset, fold_indices, job_params, model_settings
+from evaluation.results import ResultRow
+from evaluation.store import result_key
+
+__all__ = ["Cell", "Job", "build_predictor", "cell_key", "cells_of", "selection_of"]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One job of the grid and where its output goes."""
+
+    exp: Experiment
+    label: str
+    fold: int  # -1: the whole test set at once (no folds)
+    n_train: int | None  # a convergence point's training size
+    stem: str  # file stem of the row
+    spec: JobSpec
+    train: tuple[int, ...]  # indices into the block's training pool
+    test: tuple[int, ...]  # indices into the block's test set
+
+    @property
+    def name(self) -> str:
+        """How the logs name the job: ``"P1-box KDEF-GAq fold 2"``."""
+        where = f" fold {self.fold}" if self.fold >= 0 else ""
+        size = f" n={self.n_train}" if self.n_train is not None else ""
+        return f"{self.exp.name} {self.label}{where}{size}"
+
+
+@dataclass
+class Cell:
+    """One table cell (block x predictor): its jobs and their outputs so far."""
+
+    exp: Experiment
+    label: str
+    key: str
+    produced_by: dict[str, Any]
+    stem: str
+    n_train: int | None = None
+    jobs: list[Job] = field(default_factory=list)
+    outputs: dict[int, JobOutput] = field(default_factory=dict)
+    row: ResultRow | None = None
+    error: str | None = None
+
+
+def build_predictor(
+    label: str,
+    preset: Preset,
+    workers: int,
+    n_objects: int = 1,
+    exp: Experiment | None = None,
+) -> Any:
+    """The unfitted predictor ``label`` of ``preset`` on ``exp``, for ``n_objects`` objects.
+
+    ``exp=None``: the preset's own settings, as on a block without folds.
+    """
+    registered, params = job_params(label, preset, exp, workers)
+    return build(JobSpec(label, registered, params), n_objects)[0]
+
+
+def cell_key(
+    exp: Experiment, preset: Preset, seed: int, label: str, n_train: int | None = None
+) -> tuple[str, dict[str, Any]]:
+    """Short hash of what produces ``label``'s result on ``exp``, and that (JSON-ready).
+
+    The predictor enters with every hyperparameter it resolves to (its defaults too), so
+    a changed default recomputes; ``workers`` is left out: it changes no result.
+    ``n_train`` is a convergence point's training size.
+    """
+    import forward_models
+
+    registered, params = job_params(label, preset, exp, workers=1)
+    resolved = forward_models.registry.resolved_params(registered, **params)
+    resolved.pop("workers", None)
+    n, m = preset.size(exp)
+    produced_by: dict[str, Any] = {
+        "experiment": {k: v for k, v in asdict(exp).items() if k != "subtitle"},
+        "n_train": n,
+        "n_test": m,
+        "folds": preset.folds_of(exp),
+        "seed": seed,
+        "predictor": {"name": registered, "params": resolved},
+    }
+    if n_train is not None:
+        produced_by["curve_n_train"] = n_train
+    produced_by["selection"] = selection_of(exp, preset, seed, label)
+    return result_key(produced_by)
+
+
+def selection_of(exp: Experiment, preset: Preset, seed: int, label: str) -> Any:
+    """How ``label`` chooses its hyperparameters on ``exp`` (part of its key).
+
+    ``None``: it chooses nothing; ``"own"``: every job on its own training pushes;
+    ``"fold 0"``: fold 0 chooses and the other folds reuse the choice; ``{"from": block,
+    "key": ...}``: the choice of that P1 block's cell (its fold 0) is reused.
+    """
+    registered, params = model_settings(label, preset)
+    if not selects_hyperparameters(registered, params):
+        return None
+    if not preset.reuse_selection:
+        return "own"
+    if exp.select_from is not None:
+        source = EXPERIMENTS[exp.select_from]
+        if label in preset.models_of(source):
+            return {"from": source.name, "key": cell_key(source, preset, seed, label)[0]}
+        return "own"
+    return "fold 0" if preset.folds_of(exp) > 1 else "own"
+
+
+def cells_of(
+    exp: Experiment, preset: Preset, seed: int, workers: int, data: BlockData
+) -> list[Cell]:
+    """The cells of ``exp`` with the jobs each needs."""
+    folds = preset.folds_of(exp)
+    cells = []
+    for label in preset.models_of(exp):
+        registered, params = job_params(label, preset, exp, workers)
+        spec = JobSpec(label, registered, params)
+        if exp.curve:
+            train, test = fold_indices(preset, exp, 0) if folds > 1 else _no_folds(data)
+            for n in sorted({*(s for s in preset.curve if s < len(train)), len(train)}):
+                key, produced_by = cell_key(exp, preset, seed, label, n_train=n)
+                cell = Cell(exp, label, key, produced_by, f"{exp.name}__{label}__n{n}__{key}", n)
+                cell.jobs.append(
+                    Job(exp, label, 0, n, cell.stem, spec, tuple(train[:n]), tuple(test))
+                )
+                cells.append(cell)
+            continue
+        key, produced_by = cell_key(exp, preset, seed, label)
+        cell = Cell(exp, label, key, produced_by, f"{exp.name}__{label}__{key}")
+        if folds == 1:
+            train, test = _no_folds(data)
+            cell.jobs.append(Job(exp, label, -1, None, cell.stem, spec, tuple(train), tuple(test)))
+        else:
+            for k in range(folds):
+                train, test = fold_indices(preset, exp, k)
+                cell.jobs.append(
+                    Job(exp, label, k, None, cell.stem, spec, tuple(train), tuple(test))
+                )
+        cells.append(cell)
+    return cells
+
+
+def _no_folds(data: BlockData) -> tuple[list[int], list[int]]:
+    return list(range(len(data.train))), list(range(len(data.test)))
