@@ -17,7 +17,7 @@ import sys
 
 def main(argv: list[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``) and run; returns the exit status."""
-    from evaluation import planning, projection, report, seeds
+    from evaluation import cli, planning, projection, seeds
     from evaluation.executors import EXECUTORS
     from evaluation.experiments import DEFAULT_EXPERIMENTS, EXPERIMENTS, GROUPS, PRESETS, run
 
@@ -79,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     cmd.add_argument("--no-pictures", action="store_true", help="skip the rendered pictures")
     seeds.add_parser(sub)
     planning.add_parser(sub)
-    report.add_parser(sub)
+    cli.add_report_parser(sub)
     projection.add_parser(sub)
     args = parser.parse_args(argv)
     try:
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "plan":
             planning.main(args)
         elif args.command == "report":
-            report.main(args)
+            cli.report_main(args)
         elif args.command == "project":
             projection.main(args)
         else:

@@ -6,16 +6,18 @@
 - :func:`transfer_plot`: one transfer block (``P2``, ``P3``, ``P3B`` or an ideal twin):
   grouped bars by algorithm and information, the engine and the oracle beside them, and
   the share of penetrating steps in a second panel (Figs. 14 and 16);
-- :func:`convergence_plot`: the convergence blocks (``P1C...``): the normalised error
+- :func:`convergence_plot`: the convergence block (``P1C-box``): the normalised error
   against the number of training pushes, log scale, one line per predictor (Fig. 10,
   left column);
-- :func:`write_figures`: each of them that has rows, into a folder.
+- :func:`write_figures`: each of them that has rows, into a folder;
+- :func:`block_bars`: one block's rows as plain bars of the normalised error.
 
 A row's predictor is read from its label (:func:`parse_label`): ``KDEF-GAq`` is the
 factorised KDE (``KDEF``) with global and agent-object information (``GA``) and
 Gauss-quaternion rotations (``q``). Rows of other predictors (``Stationary``,
 ``Modular``, variants such as ``KDEF-GAq-mean``) are left out of the lines and bars,
-but for the engine (:data:`evaluation.report.ENGINE`) and the oracle.
+but for the engine (:data:`evaluation.blocks.ENGINE`) and the oracle. Block names, titles
+and order come from :mod:`evaluation.blocks`.
 
 Every figure is drawn on a :class:`matplotlib.figure.Figure` with the Agg canvas, never
 registered with pyplot: no display is needed and nothing stays open after saving.
@@ -37,24 +39,17 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import FixedLocator, NullLocator
 from numpy.typing import NDArray
 
-from evaluation.report import (
-    BLOCKS,
-    ENGINE,
-    ORACLE,
-    block_title,
-    block_world,
-    is_convergence,
-    p1_blocks,
-    p1_object,
-    paper_group,
-)
+from evaluation import blocks
+from evaluation.blocks import ENGINE, IDEAL, ORACLE
 from evaluation.results import ResultRow
+from evaluation.verdicts import p1_blocks
 
 __all__ = [
     "ALGORITHMS",
     "DPI",
     "INFOS",
     "ModelLabel",
+    "block_bars",
     "convergence_plot",
     "convergence_series",
     "information_plot",
@@ -199,8 +194,8 @@ def _shared_legend(fig: Figure, axes: Sequence[Axes]) -> None:
 def information_plot(rows: Sequence[ResultRow], path: str | Path) -> Path | None:
     """P1's error against the input information, one panel per P1 block (Fig. 10, right).
 
-    Each panel (``P1-polyflap``, ``P1-box``, ``P1-cylinder``, as present; an older
-    table's ``P1`` is the box) has the information G, GA, GAE on its x axis and one line
+    Each panel (``P1-polyflap``, ``P1-box``, ``P1-cylinder``, as present) has the
+    information G, GA, GAE on its x axis and one line
     per algorithm and rotation with standard-error bars; the tuned engine is a dashed
     line across it and the oracle a dotted floor.
 
@@ -239,7 +234,7 @@ def information_plot(rows: Sequence[ResultRow], path: str | Path) -> Path | None
         ax.set_xticks(x, list(INFOS))
         ax.set_xlim(-0.4, len(INFOS) - 0.6)
         ax.set_xlabel("information")
-        ax.set_title(f"{block} ({p1_object(block)})", fontsize=10)
+        ax.set_title(f"{block} ({blocks.block(block).p1_object})", fontsize=10)
         ax.grid(axis="y", alpha=0.3)
     axes[0].set_ylabel(_NORM_LABEL)
     fig.suptitle("P1: error by input information (cf. the paper's Fig. 10)", fontsize=10)
@@ -348,8 +343,9 @@ def transfer_plot(rows: Sequence[ResultRow], block: str, path: str | Path) -> Pa
     ax_pen.set_ylabel("steps penetrating > 3 mm (%)")
     ax_norm.set_title("error (± standard error)", fontsize=9)
     ax_pen.set_title("physical plausibility", fontsize=9)
-    world = " — the tuned engine is the world here" if block_world(block) == "ideal" else ""
-    fig.suptitle(f"{block_title(block)}{world}", fontsize=10)
+    exp = blocks.block(block)
+    world = " — the tuned engine is the world here" if exp.world == IDEAL else ""
+    fig.suptitle(f"{exp.heading}{world}", fontsize=10)
     infos = [i for i in INFOS if any(b.info == i for b in bars)]
     handles = [Patch(color=_INFO_COLOURS[i], label=i) for i in infos]
     if handles:
@@ -390,7 +386,7 @@ def convergence_series(
 def convergence_plot(rows: Sequence[ResultRow], path: str | Path) -> Path | None:
     """The error against the number of training pushes (Fig. 10, left column).
 
-    One panel per convergence block (``P1C...``): x the training pushes ``n_train`` (log
+    One panel per convergence block (``P1C-box``): x the training pushes ``n_train`` (log
     scale, ticks at the sizes run), y E_av^norm with standard-error bars, one line per
     predictor; an oracle row without ``n_train`` is a dotted floor.
 
@@ -402,8 +398,8 @@ def convergence_plot(rows: Sequence[ResultRow], path: str | Path) -> Path | None
         ``path``, or ``None`` (nothing written) if no convergence block has a row with a
         recorded ``n_train`` and a finite error.
     """
-    blocks = list(dict.fromkeys(r.experiment for r in rows if is_convergence(r.experiment)))
-    series = {b: s for b in blocks if (s := convergence_series(rows, b))}
+    curves = blocks.ordered(r.experiment for r in rows if blocks.block(r.experiment).curve)
+    series = {b: s for b in curves if (s := convergence_series(rows, b))}
     if not series:
         return None
     n = len(series)
@@ -437,7 +433,7 @@ def convergence_plot(rows: Sequence[ResultRow], path: str | Path) -> Path | None
         ax.xaxis.set_minor_locator(NullLocator())
         ax.set_xticklabels([str(t) for t in ticks], fontsize=8)
         ax.set_xlabel("training pushes")
-        ax.set_title(block_title(block).split(":", 1)[0], fontsize=10)
+        ax.set_title(block, fontsize=10)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel(_NORM_LABEL)
     fig.suptitle("P1: convergence of learning (cf. the paper's Fig. 10)", fontsize=10)
@@ -467,11 +463,41 @@ def write_figures(rows: Sequence[ResultRow], out_dir: str | Path) -> dict[str, P
         written["information"] = p
     if (p := convergence_plot(rows, out / "P1C_convergence.png")) is not None:
         written["convergence"] = p
-    blocks = list(
-        dict.fromkeys(r.experiment for r in rows if paper_group(r.experiment) in _TRANSFER_GROUPS)
+    transfers = blocks.ordered(
+        r.experiment for r in rows if blocks.block(r.experiment).group in _TRANSFER_GROUPS
     )
-    rank = {b: i for i, b in enumerate(BLOCKS)}
-    for block in sorted(blocks, key=lambda b: (rank.get(b, len(BLOCKS)), blocks.index(b))):
+    for block in transfers:
         if (p := transfer_plot(rows, block, out / f"{block}_transfer.png")) is not None:
             written[block] = p
     return written
+
+
+def block_bars(rows: Sequence[ResultRow], block_name: str, path: str | Path) -> Path:
+    """One block's rows as bars of E_av^norm with standard-error bars, in the rows' order.
+
+    Args:
+        rows: a table's rows (those of other blocks are ignored); one per predictor in
+            ``block_name`` (a convergence block's several per predictor would share a bar).
+        block_name: the block, e.g. ``"P1-box"`` (its title heads the chart).
+        path: the PNG to write (its folder is created).
+
+    Returns:
+        ``path``.
+
+    Raises:
+        ValueError: for an unknown block (naming the valid ones) or one without rows.
+    """
+    title = blocks.block(block_name).title
+    mine = [r for r in rows if r.experiment == block_name]
+    if not mine:
+        raise ValueError(f"no rows of block {block_name!r} to draw")
+    fig = Figure(figsize=(max(6.4, 0.45 * len(mine)), 3.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    ax = fig.subplots()
+    ax.bar(
+        [r.model for r in mine], [r.norm for r in mine], yerr=[r.norm_se for r in mine], capsize=3
+    )
+    ax.set_ylabel(_NORM_LABEL)
+    ax.set_title(title, fontsize=10)
+    ax.tick_params(axis="x", labelrotation=45)
+    return _save(fig, path)

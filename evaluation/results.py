@@ -3,21 +3,29 @@
 - :class:`ResultRow`: one experiment's score of one predictor (a row of the table);
 - :func:`write_score` / :func:`read_score`: a row as ``scores/<...>.json``, with the key
   of what produced it (see :mod:`evaluation.experiments`);
-- :func:`write_table`: ``table.csv`` (every number at full precision) and ``table.md``.
+- :func:`write_table`: ``table.csv`` (every number at full precision) and ``table.md``;
+  :func:`read_table` reads ``table.csv`` back;
+- :func:`mean_over_seeds`: one row per predictor from its rows over collection seeds.
+
+Every conversion loops over the row's fields (:func:`dataclasses.fields`) or the
+:data:`TABLE_COLUMNS`, so a new field is written and read everywhere at once. A row's
+block must be one of :data:`evaluation.blocks.EXPERIMENTS` when a table is read.
 """
 
 from __future__ import annotations
 
 import csv
 import json
+import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from evaluation import blocks
 from evaluation.metrics import ErrorResult
 from forward_models.base import RolloutInfo
 
@@ -25,7 +33,9 @@ __all__ = [
     "TABLE_COLUMNS",
     "ResultRow",
     "kept_still_fraction",
+    "mean_over_seeds",
     "read_score",
+    "read_table",
     "write_score",
     "write_table",
 ]
@@ -47,9 +57,6 @@ TABLE_COLUMNS = (
     "seconds",
 )
 """The columns of ``table.csv``, in order (every :class:`ResultRow` field but the last two)."""
-
-_OPTIONAL: dict[str, Any] = {"kept_still_fraction": float("nan"), "n_train": -1}
-"""Fields a score file written before they existed may lack, and what they read as."""
 
 
 @dataclass(frozen=True)
@@ -148,7 +155,7 @@ class ResultRow:
         Raises:
             ValueError: if a field is missing or has a value of the wrong kind.
         """
-        missing = [f.name for f in fields(cls) if f.name not in data and f.name not in _OPTIONAL]
+        missing = [f.name for f in fields(cls) if f.name not in data]
         if missing:
             raise ValueError(f"missing fields {missing}")
         try:
@@ -158,28 +165,20 @@ class ResultRow:
             warnings = data["warnings"]
             if not isinstance(warnings, list) or not all(isinstance(w, str) for w in warnings):
                 raise TypeError("warnings is not a list of texts")
-            return cls(
-                experiment=str(data["experiment"]),
-                model=str(data["model"]),
-                norm=float(data["norm"]),
-                norm_se=float(data["norm_se"]),
-                avg_mm=float(data["avg_mm"]),
-                avg_se_mm=float(data["avg_se_mm"]),
-                penetration_fraction=float(data["penetration_fraction"]),
-                table_penetration_fraction=float(data["table_penetration_fraction"]),
-                finger_penetration_fraction=float(data["finger_penetration_fraction"]),
-                finger_inside_fraction=float(data["finger_inside_fraction"]),
-                kept_still_fraction=float(
-                    data.get("kept_still_fraction", _OPTIONAL["kept_still_fraction"])
-                ),
-                n_pushes=int(data["n_pushes"]),
-                seconds=float(data["seconds"]),
-                n_train=int(data.get("n_train", _OPTIONAL["n_train"])),
-                warnings=tuple(warnings),
-                tuned_parameters=tuned,
-            )
+            scalars = {name: kind(data[name]) for name, kind in _SCALARS.items()}
+            return cls(**scalars, warnings=tuple(warnings), tuned_parameters=tuned)
         except (TypeError, ValueError) as err:
             raise ValueError(f"invalid field value: {err}") from err
+
+
+_KINDS: dict[str, type] = {"str": str, "float": float, "int": int}
+_SCALARS: dict[str, type] = {
+    f.name: _KINDS[str(f.type)]
+    for f in fields(ResultRow)
+    if f.name not in ("warnings", "tuned_parameters")
+}
+"""Each plain field of :class:`ResultRow` and its type (every field of a table column);
+a new field of another type fails here, at import, until it is given a reader."""
 
 
 def kept_still_fraction(info: RolloutInfo, predicted: NDArray[np.float64]) -> float:
@@ -258,3 +257,95 @@ def write_table(
         lines += ["", "Failed (no row; rerun to retry):", ""]
         lines += [f"- {exp} {model}: {error}" for (exp, model), error in failed.items()]
     (out / "table.md").write_text("\n".join(lines) + "\n")
+
+
+def _cell(kind: type, text: str) -> str | float | int:
+    """A ``table.csv`` cell as a field of ``kind``; an empty number cell is NaN."""
+    if kind is float:
+        return float(text or "nan")  # empty: not recorded
+    return kind(text)
+
+
+def read_table(path: str | Path) -> list[ResultRow]:
+    """The rows of a ``table.csv`` (:func:`write_table`).
+
+    Warnings and tuned parameters are not in the file: they read as none.
+
+    Raises:
+        ValueError: naming the file, if a column of :data:`TABLE_COLUMNS` is missing, a
+            cell is not a number where one is due, or a row's block is not one of
+            :data:`evaluation.blocks.EXPERIMENTS` (naming the valid ones).
+    """
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        lines = list(reader)
+        columns = set(reader.fieldnames or [])
+    missing = [c for c in TABLE_COLUMNS if c not in columns]
+    if missing:
+        raise ValueError(f"table {str(path)!r} lacks the columns {missing}")
+    out = []
+    for number, line in enumerate(lines, start=2):  # line 1 is the header
+        where = f"table {str(path)!r}, line {number}"
+        try:
+            blocks.block(line["experiment"])
+        except ValueError as err:
+            raise ValueError(f"{where}: {err}") from None
+        values = {}
+        for column in TABLE_COLUMNS:
+            try:
+                values[column] = _cell(_SCALARS[column], line[column])
+            except ValueError as err:
+                raise ValueError(f"{where}, column {column!r}: {err}") from None
+        out.append(ResultRow(**values))  # type: ignore[arg-type]
+    return out
+
+
+_SE_OF = {"norm_se": "norm", "avg_se_mm": "avg_mm"}
+"""A standard error's field -> the field it is the standard error of."""
+_SUMS = ("n_pushes", "seconds")
+"""Fields summed over the seeds; every other number but ``n_train`` is averaged."""
+
+
+def mean_over_seeds(by_model: Mapping[str, Mapping[int, ResultRow]]) -> list[ResultRow]:
+    """One row per predictor from its rows over collection seeds (:mod:`evaluation.seeds`).
+
+    The error is the mean over seeds and its standard error the seeds' spread
+    (``std(ddof=1) / sqrt(n)``; one seed: that row's own); the fractions are means, the
+    pushes and seconds sums, the warnings the union; ``n_train`` the seeds' common one
+    (``-1`` if they differ); the block is the first seed's; no tuned parameters.
+
+    Args:
+        by_model: model label -> seed -> that seed's row (a model without rows is
+            left out).
+
+    Returns:
+        The rows, in the order of ``by_model``.
+    """
+    means = [
+        name for name, kind in _SCALARS.items() if kind is float and name not in (*_SE_OF, *_SUMS)
+    ]
+    out = []
+    for model, by_seed in by_model.items():
+        seeds = list(by_seed.values())
+        if not seeds:
+            continue
+        n_train = {r.n_train for r in seeds}
+        changes: dict[str, Any] = {
+            "model": model,
+            **{name: float(np.mean([getattr(r, name) for r in seeds])) for name in means},
+            **{se: _seed_se(seeds, name, se) for se, name in _SE_OF.items()},
+            **{name: sum(getattr(r, name) for r in seeds) for name in _SUMS},
+            "n_train": n_train.pop() if len(n_train) == 1 else -1,
+            "warnings": tuple(sorted({w for r in seeds for w in r.warnings})),
+            "tuned_parameters": None,
+        }
+        out.append(replace(seeds[0], **changes))
+    return out
+
+
+def _seed_se(seeds: Sequence[ResultRow], name: str, own: str) -> float:
+    """Standard error of field ``name`` over ``seeds``; one seed: its field ``own``."""
+    if len(seeds) == 1:
+        return float(getattr(seeds[0], own))
+    values = [getattr(r, name) for r in seeds]
+    return float(np.std(values, ddof=1) / math.sqrt(len(values)))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
@@ -9,7 +11,9 @@ import pytest
 import forward_models
 from evaluation import figures
 from evaluation.figures import (
+    DPI,
     ModelLabel,
+    block_bars,
     convergence_plot,
     convergence_series,
     information_plot,
@@ -152,7 +156,7 @@ def test_information_plot_writes_one_panel_per_p1_object(tmp_path):
     path = information_plot(rows, tmp_path / "sub" / "info.png")
     assert path == tmp_path / "sub" / "info.png"
     assert_png(path)
-    one = information_plot(p1_rows("P1"), tmp_path / "old.png")  # an older table's P1
+    one = information_plot(p1_rows(), tmp_path / "one.png")
     assert one is not None and one.stat().st_size < path.stat().st_size
     assert plt.get_fignums() == []  # nothing left open
 
@@ -233,3 +237,38 @@ def test_write_figures_writes_what_the_rows_give(tmp_path):
         assert_png(path)
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in written.values())
     assert write_figures(transfer_rows("P1U-side"), tmp_path / "empty") == {}
+
+
+def test_write_figures_refuses_a_row_of_an_unknown_block(tmp_path):
+    with pytest.raises(ValueError, match="unknown block 'P1'; valid: "):
+        write_figures(p1_rows() + p1_rows("P1"), tmp_path)
+
+
+# --- one block's bars ----------------------------------------------------------------
+
+
+def _png_size(path) -> tuple[int, int]:
+    header = path.read_bytes()[16:24]  # IHDR: width, height as big-endian uint32
+    return int.from_bytes(header[:4], "big"), int.from_bytes(header[4:], "big")
+
+
+def _renamed(rows: list[ResultRow], i: int) -> list[ResultRow]:
+    return [dataclasses.replace(r, model=f"{r.model} #{i}") for r in rows]
+
+
+def test_block_bars_draws_the_rows_of_one_block(tmp_path):
+    rows = p1_rows() + transfer_rows()
+    path = block_bars(rows, "P2", tmp_path / "sub" / "P2.png")
+    assert path == tmp_path / "sub" / "P2.png"
+    assert_png(path)
+    # 6.4 x 3.2 inches at least, 0.45 inch per bar beyond: the PNG's width and height
+    wide = block_bars(
+        [r for i in range(2) for r in _renamed(transfer_rows(), i)], "P2", tmp_path / "wide.png"
+    )
+    assert _png_size(path) == (768, 384) and _png_size(wide) == (round(0.45 * 16 * DPI), 384)
+    assert plt.get_fignums() == []
+    with pytest.raises(ValueError, match="no rows of block 'P3'"):
+        block_bars(rows, "P3", tmp_path / "P3.png")
+    with pytest.raises(ValueError, match="unknown block 'P4'"):
+        block_bars(rows, "P4", tmp_path / "P4.png")
+    assert sorted(p.name for p in tmp_path.rglob("*.png")) == ["P2.png", "wide.png"]

@@ -1,36 +1,31 @@
-"""REPORT.md and the verdicts on H1-H3 (evaluation.report), on hand-made rows."""
+"""REPORT.md, the verdicts on H1-H3, the paper's data and the report command, on hand-made rows.
+
+(evaluation.report, evaluation.verdicts, evaluation.paper, evaluation.cli)
+"""
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import math
 
 import pytest
 
-from evaluation import report
-from evaluation.report import (
-    BLOCKS,
+from evaluation import blocks, cli
+from evaluation.blocks import EXPERIMENTS
+from evaluation.paper import H1_MODELS, PAPER_CLAIMS, paper_table4
+from evaluation.report import write_report
+from evaluation.results import ResultRow, write_table
+from evaluation.verdicts import (
     HELD,
     INCONCLUSIVE,
     MISSING,
     NOT_HELD,
-    PAPER_CLAIMS,
-    block_world,
     combine,
     excess_over_floor,
     hypothesis_verdicts,
-    is_convergence,
-    mean_over_seeds,
     p1_blocks,
-    p1_object,
-    paper_group,
-    paper_table4,
-    read_table,
     verdict,
-    write_report,
 )
-from evaluation.results import ResultRow, write_table
 
 P1_BLOCKS = ("P1-polyflap", "P1-box", "P1-cylinder")
 
@@ -103,16 +98,15 @@ def convergence(kdef_ga: float = 0.9) -> list[ResultRow]:
     ]
 
 
-# --- block names ---------------------------------------------------------------------
+# --- block names: the catalogue gives what the report reads of each block ------------
 
 
 @pytest.mark.parametrize(
-    ("block", "group", "world", "obj"),
+    ("name", "group", "world", "obj"),
     [
         ("P1-polyflap", "P1", "realistic", "polyflap"),
         ("P1-box", "P1", "realistic", "box"),
         ("P1-cylinder", "P1", "realistic", "cylinder"),
-        ("P1", "P1", "realistic", "box"),  # the name of older tables
         ("P1U-upright", "P1U", "realistic", None),
         ("P1U-side", "P1U", "realistic", None),
         ("P2", "P2", "realistic", None),
@@ -123,15 +117,16 @@ def convergence(kdef_ga: float = 0.9) -> list[ResultRow]:
         ("P1C-box", "P1C", "realistic", None),
     ],
 )
-def test_block_names(block, group, world, obj):
-    assert paper_group(block) == group
-    assert block_world(block) == world
-    assert p1_object(block) == obj
-    assert is_convergence(block) == (group == "P1C")
+def test_block_names(name, group, world, obj):
+    exp = blocks.block(name)
+    assert exp.group == group
+    assert exp.world == world
+    assert exp.p1_object == obj
+    assert exp.curve == (group == "P1C")
 
 
 def test_every_block_but_the_convergence_one_has_a_paper_claim():
-    assert [b for b in BLOCKS if b not in PAPER_CLAIMS] == ["P1C-box"]
+    assert [b for b in EXPERIMENTS if b not in PAPER_CLAIMS] == ["P1C-box"]
     assert {PAPER_CLAIMS[b].table4_object for b in P1_BLOCKS} == {"polyflap", "box", "cylinder"}
     assert all(PAPER_CLAIMS[b].experiment == b for b in PAPER_CLAIMS)
     p1u = PAPER_CLAIMS["P1U-side"]
@@ -144,7 +139,20 @@ def test_every_block_but_the_convergence_one_has_a_paper_claim():
 def test_p1_blocks_are_the_realistic_p1_objects_in_report_order():
     rows = p1("P1-cylinder") + p1("P1U-side") + p1("P1-polyflap") + convergence() + p2()
     assert p1_blocks(rows) == ["P1-polyflap", "P1-cylinder"]
-    assert p1_blocks(p1("P1")) == ["P1"]
+
+
+def test_a_row_of_an_unknown_block_is_refused_naming_the_valid_ones(tmp_path):
+    rows = p1() + p1("P1")  # "P1": the name of older tables, no block now
+    for call in (
+        lambda: p1_blocks(rows),
+        lambda: hypothesis_verdicts(rows),
+        lambda: write_report(rows, tmp_path, title="x"),
+    ):
+        with pytest.raises(ValueError, match=r"unknown block 'P1'; valid: \['P1-polyflap'"):
+            call()
+    with pytest.raises(ValueError, match="unknown block 'P4'"):
+        write_report(p1(), tmp_path, title="x", experiments=["P1-box", "P4"])
+    assert not (tmp_path / "REPORT.md").exists()
 
 
 # --- verdict and combine -------------------------------------------------------------
@@ -221,7 +229,7 @@ def test_h1_on_all_three_objects(kw, expected):
     h1 = hypothesis_verdicts(p1_all(**kw))["H1"]
     assert h1.verdict == expected
     tested = [e.split(": ")[1] for e in h1.evidence if " below PyBullet" in e]
-    assert tested == [f"{b} {m} below PyBullet" for b in P1_BLOCKS for m in report.H1_MODELS]
+    assert tested == [f"{b} {m} below PyBullet" for b in P1_BLOCKS for m in H1_MODELS]
 
 
 def test_h1_lists_only_the_objects_with_rows_and_is_missing_without_any():
@@ -418,8 +426,8 @@ def test_report_puts_the_paper_beside_ours_and_marks_what_is_absent(tmp_path):
     assert [h for h in headings if any(h.startswith(f"## {g}") for g in groups)] == [
         next(h for h in headings if h.startswith(f"## {g}")) for g in groups
     ]
-    for block in BLOCKS[:-1]:
-        assert f"\n### {block}: " in text
+    for name, exp in EXPERIMENTS.items():
+        assert (f"\n### {name}: " in text) == (not exp.curve)
 
 
 def test_each_p1_object_gets_its_table4_column(tmp_path):
@@ -441,19 +449,6 @@ def test_each_p1_object_gets_its_table4_column(tmp_path):
     text = write_report(all_rows() + p1("P1U-side"), tmp_path, title="t").read_text()
     for block in ("P1U-side", "P2", "P3", "P3B"):
         assert "Table 4 (real" not in text.split(f"### {block}:")[1].split("###")[0]
-
-
-def test_old_p1_rows_are_the_box(tmp_path):
-    rows = p1("P1") + p2() + p3("P3") + p3("P3B")
-    h1 = hypothesis_verdicts(rows)["H1"]
-    assert h1.verdict == HELD and h1.evidence[1].startswith("held: P1 KDEF-GAq below PyBullet")
-    assert any("real box, floor unknown" in e for e in h1.evidence)
-    text = write_report(rows, tmp_path, title="old").read_text()
-    part = text.split("### P1: box")[1].split("###")[0]
-    assert _line(part, "| KDEF-GAq | 0.150").endswith("| 0.057 ± 0.002 (KDEF-GAq) |")
-    assert "real box, 400 training / 50 test pushes" in part  # P1-box's claim
-    assert "### P1-box" not in text  # the old name stands in its place
-    assert "| KDEF-GAq | 0.150 ± 0.010 | +0.050 ± 0.014 | 0.25 | 0.33 |" in text
 
 
 def test_ideal_blocks_are_a_second_table_with_the_engine_as_the_world(tmp_path):
@@ -508,68 +503,25 @@ def test_report_links_the_figures(tmp_path):
     assert "## Figures" not in write_report(all_rows(), tmp_path, title="f").read_text()
 
 
-# --- tables and seeds ----------------------------------------------------------------
-
-
-def test_read_table_reads_back_write_table(tmp_path):
-    rows = p1() + convergence()
-    write_table(rows, tmp_path)
-    back = read_table(tmp_path / "table.csv")
-    assert back == rows and back[-1].n_train == 100
-
-
-def _drop_column(tmp_path, name: str) -> list[ResultRow]:
-    lines = (tmp_path / "table.csv").read_text().splitlines()
-    col = lines[0].split(",").index(name)
-    old = "\n".join(",".join(c for i, c in enumerate(x.split(",")) if i != col) for x in lines)
-    (tmp_path / "old.csv").write_text(old + "\n")
-    return read_table(tmp_path / "old.csv")
-
-
-def test_read_table_of_a_table_without_the_kept_still_column(tmp_path):
-    write_table(p1(), tmp_path)
-    back = _drop_column(tmp_path, "kept_still_fraction")
-    assert math.isnan(back[0].kept_still_fraction) and back[1].norm == 0.15
-    (tmp_path / "bad.csv").write_text("experiment,model\nP1,x\n")
-    with pytest.raises(ValueError, match="lacks the columns"):
-        read_table(tmp_path / "bad.csv")
-
-
-def test_read_table_of_a_table_without_the_n_train_column(tmp_path):
-    write_table(convergence(), tmp_path)
-    back = _drop_column(tmp_path, "n_train")
-    assert [r.n_train for r in back] == [-1] * len(back)
-    assert back[0].norm == convergence()[0].norm and back[0].n_pushes == 50
-
-
-def test_mean_over_seeds():
-    a, b = row("P1-box", "KDEF-GAq", 0.2, 0.05), row("P1-box", "KDEF-GAq", 0.4, 0.05)
-    b = dataclasses.replace(b, warnings=("w",))
-    (two,) = mean_over_seeds({"KDEF-GAq": {0: a, 1: b}})
-    assert two.norm == pytest.approx(0.3) and two.norm_se == pytest.approx(0.1)
-    assert two.n_pushes == 100 and two.warnings == ("w",)
-    (one,) = mean_over_seeds({"KDEF-GAq": {0: a}})
-    assert one.norm == 0.2 and one.norm_se == 0.05
-    sized = {0: dataclasses.replace(a, n_train=400), 1: dataclasses.replace(b, n_train=400)}
-    assert mean_over_seeds({"KDEF-GAq": sized})[0].n_train == 400
-    sized[1] = dataclasses.replace(b, n_train=200)
-    assert mean_over_seeds({"KDEF-GAq": sized})[0].n_train == -1
+# --- the report command --------------------------------------------------------------
 
 
 def _cli(*args: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
-    report.add_parser(parser.add_subparsers(dest="command"))
+    cli.add_report_parser(parser.add_subparsers(dest="command"))
     return parser.parse_args(["report", *args])
 
 
 def test_cli_writes_the_report_and_the_figures_beside_the_table(tmp_path, capsys):
     write_table(all_rows() + convergence(), tmp_path)
-    report.main(_cli("--table", str(tmp_path / "table.csv")))
+    cli.report_main(_cli("--table", str(tmp_path / "table.csv")))
     out = capsys.readouterr().out
     assert "H1: held" in out and "H2: held" in out and "H3: held" in out
     text = (tmp_path / "REPORT.md").read_text()
     for name in ("P1_information.png", "P1C_convergence.png", "P3B_transfer.png"):
         assert (tmp_path / name).stat().st_size > 1000 and f"]({name})" in text
     other = tmp_path / "other"
-    report.main(_cli("--table", str(tmp_path / "table.csv"), "--out", str(other), "--no-figures"))
+    cli.report_main(
+        _cli("--table", str(tmp_path / "table.csv"), "--out", str(other), "--no-figures")
+    )
     assert (other / "REPORT.md").exists() and not list(other.glob("*.png"))
