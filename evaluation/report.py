@@ -64,12 +64,13 @@ DEFAULT_WORLD = (
 """The world of the runner's rows, as the report states it."""
 
 
+ExpectedModels = Sequence[str] | Mapping[str, Sequence[str]]
+"""Expected predictors: one list for every block, or one per block."""
+
+
 def _percent(x: float) -> str:
     return "-" if not math.isfinite(x) else f"{100 * x:.1f}%"
 
-
-ExpectedModels = Sequence[str] | Mapping[str, Sequence[str]]
-"""Expected predictors: one list for every block, or one per block."""
 
 _IDEAL_NOTE = (
     "Ideal world: the tuned {engine} engine *is* the world here, so this table is a "

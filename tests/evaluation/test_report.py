@@ -525,3 +525,11 @@ def test_cli_writes_the_report_and_the_figures_beside_the_table(tmp_path, capsys
         _cli("--table", str(tmp_path / "table.csv"), "--out", str(other), "--no-figures")
     )
     assert (other / "REPORT.md").exists() and not list(other.glob("*.png"))
+
+
+def test_python_m_evaluation_report_runs_the_command(tmp_path, capsys):
+    from evaluation.__main__ import main
+
+    write_table(all_rows(), tmp_path)
+    assert main(["report", "--table", str(tmp_path / "table.csv"), "--no-figures"]) == 0
+    assert "H1: held" in capsys.readouterr().out and (tmp_path / "REPORT.md").exists()
