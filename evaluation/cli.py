@@ -203,6 +203,48 @@ def _plan(args: argparse.Namespace) -> None:
     print((root / "plan.md").read_text())
 
 
+def _add_report(sub: argparse._SubParsersAction) -> None:
+    from evaluation.report import DEFAULT_WORLD
+
+    cmd = sub.add_parser(
+        "report", help="REPORT.md of a table.csv: ours beside the paper's, verdicts on H1-H3"
+    )
+    cmd.add_argument("--table", required=True, help="a run's table.csv")
+    cmd.add_argument("--out", help="where REPORT.md goes (default: the table's folder)")
+    cmd.add_argument("--title", help="the report's heading (default: names the table)")
+    cmd.add_argument("--world", default=DEFAULT_WORLD, help="what world the rows come from")
+    cmd.add_argument("--models", nargs="+", help="the predictors expected in every block, in order")
+    cmd.add_argument("--z", type=float, default=2.0, help="standard errors a difference needs")
+    cmd.add_argument(
+        "--no-figures", action="store_true", help="skip the figures (evaluation.figures)"
+    )
+
+
+def _report(args: argparse.Namespace) -> None:
+    """Write the figures and REPORT.md of a table, print the verdicts."""
+    from evaluation.figures import write_figures
+    from evaluation.report import write_report
+    from evaluation.results import read_table
+    from evaluation.verdicts import hypothesis_verdicts
+
+    table = Path(args.table)
+    rows = read_table(table)
+    out = Path(args.out or table.parent)
+    figures = [] if args.no_figures else list(write_figures(rows, out).values())
+    path = write_report(
+        rows,
+        out,
+        title=args.title or f"Results of {table}",
+        world=args.world,
+        expected_models=args.models,
+        z=args.z,
+        figures=figures,
+    )
+    for v in hypothesis_verdicts(rows, z=args.z).values():
+        print(f"{v.name}: {v.verdict}")
+    print(f"report in {path}")
+
+
 def _add_project(sub: argparse._SubParsersAction) -> None:
     cmd = sub.add_parser("project", help="time one fold per predictor; project a preset's time")
     cmd.add_argument("--preset", default="paper", help="the preset to project (default: paper)")
@@ -226,6 +268,7 @@ _COMMANDS: dict[
     "run": (_add_run, _run),
     "seeds": (_add_seeds, _seeds),
     "plan": (_add_plan, _plan),
+    "report": (_add_report, _report),
     "project": (_add_project, _project),
 }
 

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from push_envs.data import PushDataset, PushEpisode
 from push_envs.rendering import Camera
-from push_envs.scene import CONTROL_HZ, PushScene
+from push_envs.scene import CONTROL_HZ, FINGER_RGBA, OBJECT_RGBA, PushScene
 from push_envs.terrain import get_terrain
 
 __all__ = [
@@ -34,9 +34,9 @@ __all__ = [
     "picture_strip",
 ]
 
-TRUTH_RGB = (0.85, 0.45, 0.2)
+TRUTH_RGB = OBJECT_RGBA[:3]
 """Colour of the true object: the scene's own object colour."""
-FINGER_RGB = (0.2, 0.35, 0.9)
+FINGER_RGB = FINGER_RGBA[:3]
 """Colour of the finger: the scene's own finger colour."""
 PREDICTION_RGB = (0.1, 0.8, 0.25)
 """Colour of a predicted pose (the ghost)."""
@@ -48,7 +48,6 @@ DPI = 110
 PANEL_SIZE = (280, 210)  # pixels of one rendered panel (shown 1:1 at DPI)
 _SKIPPED = frozenset({"Stationary"})
 _DEPTH_TOLERANCE = 0.004  # m: a ghost this close behind the true object still shows
-_NEAR, _FAR = 0.01, 5.0  # m: the camera's clipping planes
 _MAX_STRAY = 0.4  # m: predicted positions farther than this from the true path are not framed
 
 
@@ -322,37 +321,9 @@ def _reason(exc: Exception) -> str:
 def _render(
     scene: PushScene, camera: Camera, target: NDArray[np.float64]
 ) -> tuple[NDArray[np.uint8], NDArray[np.int64], NDArray[np.float64]]:
-    """RGB ``(H, W, 3)``, body ids and depth (m) ``(H, W)`` of ``scene`` (TinyRenderer).
-
-    The same view, projection and light as :meth:`Camera.render`.
-    """
-    from push_envs._quiet import pybullet
-
-    client = scene.client
-    view = client.computeViewMatrixFromYawPitchRoll(
-        cameraTargetPosition=np.asarray(target, dtype=np.float64).tolist(),
-        distance=camera.distance,
-        yaw=camera.yaw,
-        pitch=camera.pitch,
-        roll=0.0,
-        upAxisIndex=2,
-    )
-    proj = client.computeProjectionMatrixFOV(camera.fov, camera.width / camera.height, _NEAR, _FAR)
-    _, _, rgba, zbuffer, seg = client.getCameraImage(
-        camera.width,
-        camera.height,
-        viewMatrix=view,
-        projectionMatrix=proj,
-        renderer=pybullet.ER_TINY_RENDERER,
-        lightDirection=[0.4, -0.6, 1.0],
-        shadow=0,
-    )
-    image = np.asarray(rgba, dtype=np.uint8).reshape(camera.height, camera.width, 4)
-    shape = (camera.height, camera.width)
-    mask = np.asarray(seg, dtype=np.int64).reshape(shape)
-    z = np.asarray(zbuffer, dtype=np.float64).reshape(shape)
-    depth = _FAR * _NEAR / (_FAR - (_FAR - _NEAR) * z)  # OpenGL depth buffer to metres
-    return np.ascontiguousarray(image[..., :3]), mask, depth
+    """RGB ``(H, W, 3)``, body ids and depth (m) ``(H, W)`` of ``scene``."""
+    layers = camera.render_layers(scene.client, target)
+    return layers.rgb, layers.ids, layers.depth
 
 
 def _composite(

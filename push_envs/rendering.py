@@ -14,9 +14,29 @@ import numpy.typing as npt
 
 from push_envs._quiet import bullet_client, pybullet
 
-__all__ = ["Camera"]
+__all__ = ["CLIP_FAR", "CLIP_NEAR", "GHOST_RGBA", "Camera", "RenderLayers"]
 
 GHOST_RGBA = (0.1, 0.85, 0.2, 0.55)
+"""Default colour of the ghosts of :meth:`push_envs.scene.PushScene.set_ghosts`."""
+CLIP_NEAR, CLIP_FAR = 0.01, 5.0
+"""The camera's clipping planes (m): the depth layer's range."""
+_LIGHT = [0.4, -0.6, 1.0]
+
+
+@dataclass(frozen=True)
+class RenderLayers:
+    """What one look of the camera sees.
+
+    Attributes:
+        rgb: ``(H, W, 3)`` uint8 colour image.
+        depth: ``(H, W)`` distance of each pixel's surface from the camera plane (m;
+            :data:`CLIP_FAR` where nothing is).
+        ids: ``(H, W)`` int64 PyBullet body id seen at each pixel (-1: nothing).
+    """
+
+    rgb: npt.NDArray[np.uint8]
+    depth: npt.NDArray[np.float64]
+    ids: npt.NDArray[np.int64]
 
 
 @dataclass(frozen=True)
@@ -32,6 +52,12 @@ class Camera:
 
     def render(self, client: bullet_client.BulletClient, target: npt.ArrayLike) -> np.ndarray:
         """An ``(height, width, 3)`` uint8 RGB image looking at ``target`` ``(3,)``."""
+        return self.render_layers(client, target).rgb
+
+    def render_layers(
+        self, client: bullet_client.BulletClient, target: npt.ArrayLike
+    ) -> RenderLayers:
+        """Colour, depth and body ids looking at ``target`` ``(3,)`` (TinyRenderer)."""
         view = client.computeViewMatrixFromYawPitchRoll(
             cameraTargetPosition=np.asarray(target, dtype=np.float64).tolist(),
             distance=self.distance,
@@ -40,15 +66,24 @@ class Camera:
             roll=0.0,
             upAxisIndex=2,
         )
-        proj = client.computeProjectionMatrixFOV(self.fov, self.width / self.height, 0.01, 5.0)
-        _, _, rgba, _, _ = client.getCameraImage(
+        proj = client.computeProjectionMatrixFOV(
+            self.fov, self.width / self.height, CLIP_NEAR, CLIP_FAR
+        )
+        _, _, rgba, zbuffer, seg = client.getCameraImage(
             self.width,
             self.height,
             viewMatrix=view,
             projectionMatrix=proj,
             renderer=pybullet.ER_TINY_RENDERER,
-            lightDirection=[0.4, -0.6, 1.0],
+            lightDirection=_LIGHT,
             shadow=0,
         )
-        image = np.asarray(rgba, dtype=np.uint8).reshape(self.height, self.width, 4)
-        return np.ascontiguousarray(image[..., :3])
+        shape = (self.height, self.width)
+        image = np.asarray(rgba, dtype=np.uint8).reshape(*shape, 4)
+        z = np.asarray(zbuffer, dtype=np.float64).reshape(shape)
+        near, far = CLIP_NEAR, CLIP_FAR
+        return RenderLayers(
+            rgb=np.ascontiguousarray(image[..., :3]),
+            depth=far * near / (far - (far - near) * z),  # OpenGL depth buffer to metres
+            ids=np.asarray(seg, dtype=np.int64).reshape(shape),
+        )

@@ -23,45 +23,36 @@ restitution 1, the object carries the object-table friction ``mu_t`` and the res
 ``e``, and the finger carries ``mu_f / mu_t``: the object-table pair then has friction
 ``mu_t`` and the finger-object pair ``mu_f``, both with restitution ``e``.
 
-Mesh files: PyBullet builds a compound of convex hulls only from files, so each convex
-part is written once as an OBJ file named by its content (:func:`mesh_folder`). A
-process tree shares one folder, created by its first scene (or just before its first
-fork), found by spawned children through ``PUSH_ENVS_MESH_FOLDER``, and deleted at exit
-by the process that created it only: a worker that ends abruptly leaves nothing behind.
+Mesh files: PyBullet builds a compound of convex hulls only from files, written once
+per convex part (:mod:`push_envs.meshes`).
 """
 
 from __future__ import annotations
 
-import atexit
-import hashlib
-import os
-import shutil
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from push_envs._quiet import bullet_client, connect, pybullet
-from push_envs.files import atomic_write
 from push_envs.geometry import ConvexPart
+from push_envs.meshes import mesh_file, mesh_folder, shape_digest
 from push_envs.objects import ObjectSpec
 from push_envs.terrain import Terrain
 
 __all__ = [
     "CONTROL_HZ",
+    "FINGER_RGBA",
     "FINGER_TIP_RADIUS",
-    "MESH_FOLDER_ENV",
+    "GROUND_RGBA",
+    "OBJECT_RGBA",
     "PHYSICS_HZ",
     "SETTLE_STEPS",
     "FingerGeometry",
     "PhysicalObject",
     "PushScene",
-    "mesh_folder",
-    "shape_digest",
 ]
 
 CONTROL_HZ = 15
@@ -69,6 +60,13 @@ PHYSICS_HZ = 240
 SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
 SETTLE_STEPS = 6  # control steps an object rests before a push starts (0.4 s)
 COLLISION_MARGIN = 2e-4  # metres
+OBJECT_RGBA = (0.85, 0.45, 0.2, 1.0)
+"""The pushed object's colour (red, green, blue, alpha in [0, 1])."""
+FINGER_RGBA = (0.2, 0.35, 0.9, 1.0)
+"""The finger's colour."""
+GROUND_RGBA = (0.82, 0.82, 0.8, 1.0)
+"""The table's colour (a terrain's bumps and ramps are a shade darker)."""
+_TERRAIN_RGBA = (0.7, 0.72, 0.68, 1.0)
 _JOINTS = [0, 1, 2]
 _TIP_LINK = 2
 _UPRIGHT = np.array([0.0, 0.0, 0.0, 1.0])
@@ -98,90 +96,6 @@ class PhysicalObject:
     friction: float | None = None
     finger_friction: float | None = None
     restitution: float | None = None
-
-
-# --------------------------------------------------------------------- mesh files
-MESH_FOLDER_ENV = "PUSH_ENVS_MESH_FOLDER"
-"""Environment variable through which spawned children find their tree's mesh folder."""
-
-_mesh_folder: Path | None = None
-
-
-def mesh_folder() -> Path:
-    """This process tree's folder of content-named mesh files, created on first use.
-
-    A forked child inherits the folder with the module's state, a spawned child (or any
-    subprocess) through :data:`MESH_FOLDER_ENV`. Only the process that created the
-    folder deletes it, at exit; if it is gone (its creator ended first), this process
-    creates one of its own.
-    """
-    global _mesh_folder
-    if _mesh_folder is not None and _mesh_folder.is_dir():
-        return _mesh_folder
-    inherited = os.environ.get(MESH_FOLDER_ENV)
-    if inherited and Path(inherited).is_dir():
-        _mesh_folder = Path(inherited)
-    else:
-        _mesh_folder = Path(tempfile.mkdtemp(prefix=f"push_envs_{os.getpid()}_"))
-        os.environ[MESH_FOLDER_ENV] = str(_mesh_folder)
-        atexit.register(_remove_mesh_folder, _mesh_folder, os.getpid())
-    return _mesh_folder
-
-
-def _remove_mesh_folder(path: Path, creator: int) -> None:
-    if os.getpid() != creator:  # an inherited handler (os.fork then a normal exit)
-        return
-    shutil.rmtree(path, ignore_errors=True)
-    if os.environ.get(MESH_FOLDER_ENV) == str(path):
-        del os.environ[MESH_FOLDER_ENV]
-
-
-def _folder_before_fork() -> None:
-    # A forked multiprocessing worker ends with os._exit (no atexit): it must never be the
-    # creator, so the parent creates the folder before it forks.
-    try:
-        mesh_folder()
-    except OSError:  # no writable temp folder: the child will fail loudly when it needs one
-        pass
-
-
-if hasattr(os, "register_at_fork"):
-    os.register_at_fork(before=_folder_before_fork)
-
-
-def _part_digest(part: ConvexPart) -> str:
-    """Content key of one convex part: its vertices and faces (values, shapes)."""
-    h = hashlib.sha1()
-    for array in (np.asarray(part.vertices, np.float64), np.asarray(part.faces, np.int64)):
-        h.update(repr(array.shape).encode())
-        h.update(np.ascontiguousarray(array).tobytes())
-    return h.hexdigest()[:20]
-
-
-def shape_digest(parts: Sequence[ConvexPart]) -> str:
-    """Content key of the collision and visual shape a scene builds from ``parts``."""
-    return hashlib.sha1("/".join(_part_digest(p) for p in parts).encode()).hexdigest()[:20]
-
-
-def _mesh_file(part: ConvexPart) -> str:
-    """Path of ``part``'s OBJ file in :func:`mesh_folder`, written first if missing."""
-    digest = _part_digest(part)
-    try:
-        return _write_mesh_file(mesh_folder(), digest, part)
-    except FileNotFoundError:  # the folder's creator ended and removed it: make ours
-        return _write_mesh_file(mesh_folder(), digest, part)
-
-
-def _write_mesh_file(folder: Path, digest: str, part: ConvexPart) -> str:
-    path = folder / f"{digest}.obj"
-    if not path.exists():
-        lines = [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in part.vertices]
-        lines += [f"f {a + 1} {b + 1} {d + 1}" for a, b, d in part.faces]
-        # written under a private name, then renamed: no reader sees half a file, and
-        # processes writing the same part at once write the same bytes
-        with atomic_write(path) as tmp:
-            tmp.write_text("\n".join(lines) + "\n")
-    return str(path)
 
 
 # --------------------------------------------------------------------- the scene
@@ -249,17 +163,16 @@ class PushScene:
             numSolverIterations=self.solver_iterations,
             deterministicOverlappingPairs=1,
         )
-        grey = [0.82, 0.82, 0.8, 1.0]
         col = c.createCollisionShape(pybullet.GEOM_PLANE)
         vis = c.createVisualShape(
             pybullet.GEOM_BOX,
             halfExtents=[1.0, 1.0, 0.001],
             visualFramePosition=[0, 0, -0.001],
-            rgbaColor=grey,
+            rgbaColor=list(GROUND_RGBA),
         )
         self.ground_ids = [c.createMultiBody(0, col, vis)]
         if self.terrain.parts:
-            col, vis = self._convex_shapes("terrain", self.terrain.parts, [0.7, 0.72, 0.68, 1.0])
+            col, vis = self._convex_shapes("terrain", self.terrain.parts, list(_TERRAIN_RGBA))
             self.ground_ids.append(c.createMultiBody(0, col, vis))
         for ground in self.ground_ids:
             c.changeDynamics(ground, -1, lateralFriction=1.0, restitution=1.0)
@@ -276,7 +189,7 @@ class PushScene:
                 radii=[f.tip_radius, f.rod_radius],
                 lengths=[0.0, f.rod_length],
                 visualFramePositions=[[0, 0, 0], [0, 0, f.rod_length / 2]],
-                rgbaColors=[[0.2, 0.35, 0.9, 1.0]] * 2,
+                rgbaColors=[list(FINGER_RGBA)] * 2,
             ),
         )
 
@@ -286,7 +199,7 @@ class PushScene:
     ) -> tuple[int, int]:
         """Collision (a compound of convex hulls) and visual shape ids of convex ``parts``."""
         c = self.client
-        files = [_mesh_file(part) for part in parts]
+        files = [mesh_file(part) for part in parts]
         n = len(files)
         col = c.createCollisionShapeArray(
             [pybullet.GEOM_MESH] * n, fileNames=files, meshScales=[[1, 1, 1]] * n
@@ -309,7 +222,7 @@ class PushScene:
         key = shape_digest(obj.parts)
         if key not in self._shape_cache:
             self._shape_cache[key] = self._convex_shapes(
-                f"object {obj.name}", obj.parts, [0.85, 0.45, 0.2, 1.0]
+                f"object {obj.name}", obj.parts, list(OBJECT_RGBA)
             )
         return self._shape_cache[key]
 

@@ -22,15 +22,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from push_envs._quiet import pybullet
 from push_envs.geometry import closest_points
+from push_envs.meshes import shape_digest
 from push_envs.objects import ObjectSpec
 from push_envs.poses import inverse, normalise_quaternions, transform_points
-from push_envs.scene import (
-    FINGER_TIP_RADIUS,
-    SETTLE_STEPS,
-    PhysicalObject,
-    PushScene,
-    shape_digest,
-)
+from push_envs.scene import FINGER_TIP_RADIUS, SETTLE_STEPS, PhysicalObject, PushScene
 from push_envs.terrain import Terrain, get_terrain
 
 __all__ = [

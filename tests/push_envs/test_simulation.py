@@ -13,11 +13,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from push_envs import objects
+from push_envs import meshes, objects
 from push_envs import scene as scene_module
 from push_envs import simulation as sim
+from push_envs.meshes import shape_digest
 from push_envs.objects import ObjectSpec
-from push_envs.scene import FINGER_TIP_RADIUS, FingerGeometry, PushScene, shape_digest
+from push_envs.scene import FINGER_TIP_RADIUS, FingerGeometry, PushScene
 from push_envs.simulation import (
     check_buildable,
     shared_scene,
@@ -41,7 +42,7 @@ def _push(n: int = 40) -> np.ndarray:
 def _run(args: list[str], tmp: Path, **kwargs) -> subprocess.CompletedProcess:
     """``python args`` from the repo root with its own empty temp folder ``tmp``."""
     env = {**os.environ, "TMPDIR": str(tmp)}
-    env.pop(scene_module.MESH_FOLDER_ENV, None)  # a process tree of its own
+    env.pop(meshes.MESH_FOLDER_ENV, None)  # a process tree of its own
     return subprocess.run(
         [sys.executable, *args],
         cwd=ROOT,
@@ -145,10 +146,10 @@ def test_shapes_and_buildable_memo_are_keyed_by_content(monkeypatch):
 def test_mesh_files_are_named_by_content_and_written_whole():
     scene = shared_scene("uneven")
     scene.load(BOX, BOX.rest_pose(), [0.3, 0.0, 0.03])
-    folder = scene_module.mesh_folder()
+    folder = meshes.mesh_folder()
     names = {p.name for p in folder.iterdir()}
     for part in (*BOX.parts, *Terrain("uneven").parts):
-        assert f"{scene_module._part_digest(part)}.obj" in names
+        assert f"{meshes._part_digest(part)}.obj" in names
     assert not [n for n in names if n.endswith(".tmp")]
     assert folder.name.startswith("push_envs_") and folder.parent == Path(tempfile.gettempdir())
 
@@ -173,9 +174,9 @@ def build_and_die():
 
 if __name__ == "__main__":
     method = sys.argv[1]
-    import push_envs.scene
+    import push_envs.meshes
     if method == "spawn":  # spawned children find the folder through the environment
-        push_envs.scene.mesh_folder()
+        push_envs.meshes.mesh_folder()
     ctx = mp.get_context(method)
     pool = ctx.Pool(2)
     pids = pool.map(build, ["uneven"] * 4)
