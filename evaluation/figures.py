@@ -473,16 +473,13 @@ def write_figures(rows: Sequence[ResultRow], out_dir: str | Path) -> dict[str, P
 
 
 def block_bars(rows: Sequence[ResultRow], block_name: str, path: str | Path) -> Path:
-    """One block's rows as bars of E_av^norm with standard-error bars, in the rows' order.
+    """One block's rows as bars of E_av^norm with standard-error bars; returns ``path``.
 
     Args:
         rows: a table's rows (those of other blocks are ignored); one per predictor in
             ``block_name`` (a convergence block's several per predictor would share a bar).
         block_name: the block, e.g. ``"P1-box"`` (its title heads the chart).
         path: the PNG to write (its folder is created).
-
-    Returns:
-        ``path``.
 
     Raises:
         ValueError: for an unknown block (naming the valid ones) or one without rows.

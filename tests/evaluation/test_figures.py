@@ -98,7 +98,8 @@ def test_parse_label_of_every_registered_predictor():
     names = forward_models.available()
     parsed = {name: parse_label(name) for name in names}
     learned = {name: p for name, p in parsed.items() if p is not None}
-    assert {n for n in names if parsed[n] is None} == {"PyBullet", "Stationary", "Modular"}
+    others = {"PyBullet", "Stationary", "Modular", "oracle"}
+    assert {n for n in names if parsed[n] is None} == others
     assert len(learned) == 21  # 3 x 3 x 3 of KDE and KDEF, LWPR's three
     for name, label in learned.items():
         # the label reads back as the name, and each part is one of the paper's
