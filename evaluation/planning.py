@@ -46,7 +46,7 @@ from push_envs.data import PushDataset, collect
 
 if TYPE_CHECKING:
     from forward_models import ForwardModel
-    from forward_models.planning._receding import RecedingHorizonPlanner
+    from forward_models.planning import RecedingHorizonAgent
 
 __all__ = ["PLAN_PRESETS", "EpisodeResult", "PlanPreset", "run_plan"]
 
@@ -154,18 +154,16 @@ def _fit(label: str, preset: PlanPreset, train: PushDataset, reality: str, worke
     return model.fit(train)
 
 
-def _planner(
-    kind: str, model: ForwardModel, preset: PlanPreset, seed: int
-) -> RecedingHorizonPlanner:
+def _planner(kind: str, model: ForwardModel, preset: PlanPreset, seed: int) -> RecedingHorizonAgent:
     from forward_models.planning import CEM, MPPI
 
-    planner_cls = {"mppi": MPPI, "cem": CEM}[kind]
-    return planner_cls(model, seed=seed, **preset.planner)
+    planners: dict[str, Callable[..., RecedingHorizonAgent]] = {"mppi": MPPI, "cem": CEM}
+    return planners[kind](model, seed=seed, **preset.planner)
 
 
 def _run_episode(
     env: Any,
-    planner: RecedingHorizonPlanner,
+    planner: RecedingHorizonAgent,
     label: str,
     episode: int,
     env_seed: int,

@@ -11,10 +11,12 @@ Every predictor keeps the :class:`ForwardModel` contract (``fit`` and
 
 from forward_models.base import (
     BaseForwardModel,
+    FittedForwardModel,
     ForwardModel,
     NotFittedError,
     RolloutInfo,
     clone,
+    resolve_object,
 )
 from forward_models.baselines import Stationary
 from forward_models.io import load_model as load
@@ -29,6 +31,7 @@ __all__ = [
     "KDE",
     "KDEF",
     "BaseForwardModel",
+    "FittedForwardModel",
     "ForwardModel",
     "LWPRModel",
     "ModelEnv",
@@ -43,4 +46,5 @@ __all__ = [
     "load",
     "make",
     "register",
+    "resolve_object",
 ]

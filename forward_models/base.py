@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import inspect
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, Literal, Protocol, TypeVar, overload, runtime_checkable
 
@@ -94,6 +95,71 @@ class ForwardModel(Protocol):
         With ``return_info``: the pair ``(poses, RolloutInfo)``.
         """
         ...
+
+
+@runtime_checkable
+class FittedForwardModel(ForwardModel, Protocol):
+    """A :class:`ForwardModel` after ``fit``: what a consumer of its predictions reads.
+
+    Attributes:
+        objects_: the objects it was fitted on (``predict_rollout``'s ``obj=None``).
+        terrain_: the ground it was fitted on.
+        is_density: whether ``predict_rollout(n_samples=k)`` draws stochastic rollouts.
+        is_fitted: whether ``fit`` has completed (an unfitted model has no ``objects_``).
+    """
+
+    @property
+    def objects_(self) -> tuple[ObjectSpec, ...]:
+        """The objects it was fitted on."""
+        ...
+
+    @property
+    def terrain_(self) -> Terrain:
+        """The ground it was fitted on."""
+        ...
+
+    @property
+    def is_density(self) -> bool:
+        """Whether it draws ``n_samples`` stochastic rollouts."""
+        ...
+
+    @property
+    def is_fitted(self) -> bool:
+        """Whether ``fit`` has completed."""
+        ...
+
+
+def resolve_object(
+    obj: ObjectSpec | str | None, fitted_objects: Sequence[ObjectSpec], name: str
+) -> ObjectSpec:
+    """``obj`` as an :class:`ObjectSpec`, for a model fitted on ``fitted_objects``.
+
+    Args:
+        obj: ``None`` for the one fitted object; a name for a fitted object of that name,
+            or else the library object (:func:`push_envs.objects.get`); an
+            :class:`ObjectSpec` is returned as it is.
+        fitted_objects: the objects the model was fitted on (its ``objects_``).
+        name: the model's name, for the error messages.
+
+    Raises:
+        ValueError: ``obj=None`` with no or several fitted objects, or ``obj`` of another
+            type.
+    """
+    if obj is None:
+        if len(fitted_objects) != 1:
+            raise ValueError(
+                f"{name} was fitted on {[o.name for o in fitted_objects]}: pass obj= to choose"
+            )
+        return fitted_objects[0]
+    if isinstance(obj, str):
+        fitted = [o for o in fitted_objects if o.name == obj]
+        return fitted[0] if fitted else get_object(obj)
+    if not isinstance(obj, ObjectSpec):
+        raise ValueError(f"obj must be an ObjectSpec or an object name, got {type(obj).__name__}")
+    return obj
+
+
+__all__ += ["FittedForwardModel", "resolve_object"]
 
 
 class NotFittedError(ValueError, AttributeError):

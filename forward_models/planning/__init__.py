@@ -2,12 +2,18 @@
 
 A planner pushes an object to a planar goal pose ``(x, y, yaw)`` by planning the finger's
 planar displacements over a receding horizon, scoring candidates with a fitted
-:class:`~forward_models.ForwardModel` (one batched ``predict_rollout`` call per optimiser
-iteration) and a :class:`PushGoalCost`::
+:class:`~forward_models.FittedForwardModel` (one batched ``predict_rollout`` call per
+optimiser iteration) and a :class:`PushGoalCost`::
 
     from forward_models.planning import CEM
     planner = CEM(model, seed=0)
     action = planner.act(observation, goal=(0.1, 0.05, 0.0))   # (3,) m, within +/-0.01
+
+The pieces compose (as mbrl-lib's ``TrajectoryOptimizerAgent`` wraps an optimiser): an
+optimiser (:class:`MPPIOptimiser`, :class:`CEMOptimiser`) minimises a cost over action
+sequences ``(N, H, 2)`` and knows nothing of models or time; the
+:class:`RecedingHorizonAgent` owns the model, the cost, the warm starts and replanning.
+``MPPI(model, ...)`` and ``CEM(model, ...)`` build an agent with the matching optimiser.
 
 Speed: a control step costs ``n_iterations / replan_every`` batched rollouts of ``H`` steps
 plus about a millisecond of planner work per iteration (sampling and the cost,
@@ -19,20 +25,41 @@ a shorter horizon, fewer iterations or a larger ``replan_every``.
 
 from __future__ import annotations
 
-from forward_models.planning._receding import MAX_STEP, WORKSPACE, PlannerStats
-from forward_models.planning.cem import CEM
+from forward_models.planning.agent import PlannerStats, RecedingHorizonAgent
+from forward_models.planning.cem import CEMOptimiser
 from forward_models.planning.cost import PlanningCost, PushGoalCost
-from forward_models.planning.mppi import MPPI
+from forward_models.planning.mppi import MPPIOptimiser
+from forward_models.planning.optimiser import (
+    Objective,
+    OptimiserResult,
+    TrajectoryOptimiser,
+    WarmStart,
+)
+from forward_models.planning.planners import CEM, MPPI
 from forward_models.planning.sampling import colored_noise, shift_plans
+from push_envs.env import PushEnv
+
+MAX_STEP: float = PushEnv.MAX_STEP
+"""Bound (m per control step, per axis) of the push envs' action, ``PushEnv.MAX_STEP``."""
+
+WORKSPACE: float = PushEnv.WORKSPACE
+"""Largest ``|x|`` and ``|y|`` (m) of a goal: the push envs' workspace, ``PushEnv.WORKSPACE``."""
 
 __all__ = [
     "CEM",
     "MAX_STEP",
     "MPPI",
     "WORKSPACE",
+    "CEMOptimiser",
+    "MPPIOptimiser",
+    "Objective",
+    "OptimiserResult",
     "PlannerStats",
     "PlanningCost",
     "PushGoalCost",
+    "RecedingHorizonAgent",
+    "TrajectoryOptimiser",
+    "WarmStart",
     "colored_noise",
     "shift_plans",
 ]

@@ -22,8 +22,7 @@ from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
 from forward_models.baselines import Stationary
-from forward_models.planning.cem import CEM
-from forward_models.planning.mppi import MPPI
+from forward_models.planning.planners import CEM, MPPI
 from push_envs.data import PushContext, PushDataset, PushEpisode
 from push_envs.objects import ObjectSpec
 from push_envs.objects import get as get_object
@@ -87,7 +86,7 @@ def bench_planning(steps: int = 40) -> dict[str, float]:
             figures[key] = ms
             print(
                 f"{key:16s} {ms:7.2f} ms per control step ({calls:.0f} predict_rollout calls "
-                f"of {planner.n_candidates} x {planner.horizon} steps each)"
+                f"of {planner.optimiser.n_candidates} x {planner.horizon} steps each)"
             )
     return figures
 
@@ -129,7 +128,7 @@ def bench_models(
             figures[key] = ms
             print(
                 f"{key:28s} {ms:7.1f} ms per control step ({1e3 / ms:5.1f} steps/s; "
-                f"{planner.n_iterations} iterations of {planner.n_candidates} x "
+                f"{planner.optimiser.n_iterations} iterations of {planner.optimiser.n_candidates} x "
                 f"{planner.horizon} steps per optimisation)"
             )
     env.close()

@@ -14,7 +14,6 @@ from forward_models.planning import (
     CEM,
     MAX_STEP,
     MPPI,
-    WORKSPACE,
     PushGoalCost,
     colored_noise,
     shift_plans,
@@ -68,7 +67,9 @@ class Spy:
     def __init__(self, model: BaseForwardModel, *, is_density: bool = False) -> None:
         self.model = model
         self.is_density = is_density
+        self.is_fitted = True
         self.objects_ = model.objects_
+        self.terrain_ = model.terrain_
         self.calls: list[dict[str, Any]] = []
 
     def fit(self, dataset):
@@ -83,7 +84,22 @@ class Spy:
 
 
 class Anonymous:
-    """A forward model that does not say which object it was fitted on."""
+    """A fitted forward model that does not say which object it was fitted on."""
+
+    is_density = False
+    is_fitted = True
+    objects_ = ()
+    terrain_ = None
+
+    def fit(self, dataset):
+        return self
+
+    def predict_rollout(self, object_pose0, finger_poses, **kwargs):
+        raise AssertionError("not called")
+
+
+class PredictOnly:
+    """Something with predict_rollout but none of a fitted model's attributes."""
 
     def predict_rollout(self, object_pose0, finger_poses, **kwargs):
         raise AssertionError("not called")
@@ -375,12 +391,6 @@ def test_shift_plans():
 
 
 # --------------------------------------------------------------------- bad input
-def test_the_constants_are_the_push_envs():
-    from push_envs.env import PushEnv
-
-    assert PushEnv.MAX_STEP == MAX_STEP and PushEnv.WORKSPACE == WORKSPACE
-
-
 @pytest.mark.parametrize("planner_cls", PLANNERS)
 def test_an_unfitted_model_is_refused(planner_cls):
     with pytest.raises(NotFittedError, match=r"fit\(dataset\)"):
@@ -402,8 +412,18 @@ def test_other_bad_parameters(toy):
         MPPI(toy, horizon=4, replan_every=5)
     with pytest.raises(ValueError, match="temperature"):
         MPPI(toy, temperature=0.0)
-    with pytest.raises(ValueError, match="obj="):
+    with pytest.raises(ValueError, match=r"Anonymous was fitted on \[\]: pass obj="):
         MPPI(Anonymous())
+    with pytest.raises(ValueError, match="max_step"):
+        CEM(toy, max_step=0.0)
+
+
+@pytest.mark.parametrize("planner_cls", PLANNERS)
+def test_a_model_without_the_fitted_attributes_is_refused(planner_cls):
+    with pytest.raises(ValueError, match=r"FittedForwardModel.*got PredictOnly"):
+        planner_cls(PredictOnly())
+    with pytest.raises(ValueError, match="got list"):
+        planner_cls([])
 
 
 @pytest.mark.parametrize("planner_cls", PLANNERS)
