@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from forward_models.planning.agent import PlannerStats, RecedingHorizonAgent
 from forward_models.planning.cem import CEMOptimiser
-from forward_models.planning.cost import PlanningCost, PushGoalCost
+from forward_models.planning.cost import DecomposedCost, PlanningCost, PushGoalCost
 from forward_models.planning.mppi import MPPIOptimiser
 from forward_models.planning.optimiser import (
     Objective,
@@ -51,6 +51,7 @@ __all__ = [
     "MPPI",
     "WORKSPACE",
     "CEMOptimiser",
+    "DecomposedCost",
     "MPPIOptimiser",
     "Objective",
     "OptimiserResult",

@@ -24,7 +24,7 @@ from forward_models.base import (
     RolloutInfo,
     resolve_object,
 )
-from forward_models.planning.cost import PlanningCost, PushGoalCost
+from forward_models.planning.cost import DecomposedCost, PlanningCost, PushGoalCost
 from forward_models.planning.optimiser import TrajectoryOptimiser, WarmStart
 from push_envs.env import PushEnv
 from push_envs.objects import ObjectSpec
@@ -245,9 +245,8 @@ class RecedingHorizonAgent:
             "rest_orientation": self.rest_orientation,
             "terrain": self.terrain,
         }
-        terms_fn = getattr(self.cost, "terms", None)
-        if callable(terms_fn):
-            terms: dict[str, NDArray[np.float64]] = terms_fn(
+        if isinstance(self.cost, DecomposedCost):
+            terms: dict[str, NDArray[np.float64]] = self.cost.terms(
                 poses, trajectories, goal, info, **context
             )
             costs = np.sum(list(terms.values()), axis=0)

@@ -9,7 +9,7 @@ goal-position error, so the weights read as "how many metres of error is this wo
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,7 +21,7 @@ from push_envs.poses import planar_yaw, relative, to_matrix, wrap_angle
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 
-__all__ = ["PlanningCost", "PushGoalCost"]
+__all__ = ["DecomposedCost", "PlanningCost", "PushGoalCost"]
 
 
 class PlanningCost(Protocol):
@@ -52,6 +52,29 @@ class PlanningCost(Protocol):
         terrain: Terrain | None = None,
     ) -> NDArray[np.float64]:
         """``(N,)`` costs."""
+        ...
+
+
+@runtime_checkable
+class DecomposedCost(PlanningCost, Protocol):
+    """A :class:`PlanningCost` that also returns its terms (as :class:`PushGoalCost` does).
+
+    ``terms`` takes ``__call__``'s arguments and returns the weighted terms, each ``(N,)``,
+    keyed by name; their sum is the cost. A planner records the chosen plan's terms.
+    """
+
+    def terms(
+        self,
+        object_poses: NDArray[np.float64],
+        finger_poses: NDArray[np.float64],
+        goal: NDArray[np.float64],
+        info: RolloutInfo | None,
+        *,
+        obj: ObjectSpec,
+        rest_orientation: NDArray[np.float64] | None = None,
+        terrain: Terrain | None = None,
+    ) -> dict[str, NDArray[np.float64]]:
+        """The weighted terms, each ``(N,)``, keyed by name."""
         ...
 
 

@@ -11,8 +11,10 @@ from forward_models.planning import (
     MAX_STEP,
     MPPI,
     CEMOptimiser,
+    DecomposedCost,
     MPPIOptimiser,
     OptimiserResult,
+    PushGoalCost,
     RecedingHorizonAgent,
     WarmStart,
 )
@@ -257,3 +259,19 @@ def test_mppi_and_cem_build_the_agent_with_their_optimiser(still_model):
     assert isinstance(cem.optimiser, CEMOptimiser) and cem.replan_every == 2
     assert cem.optimiser.n_elites == 3 and cem.optimiser.keep_elites_fraction == 0.5
     assert cem.optimiser.bounds == (-MAX_STEP, MAX_STEP)
+
+
+def test_a_cost_without_terms_is_used_as_it_is(still_model):
+    assert isinstance(PushGoalCost(), DecomposedCost)
+
+    def final_x(object_poses, finger_poses, goal, info, **context):
+        return np.abs(finger_poses[:, -1, 0] - goal[0])
+
+    assert not isinstance(final_x, DecomposedCost)
+    agent = MPPI(still_model, cost=final_x, horizon=4, n_candidates=8, seed=0)
+    action = agent.act(_obs(), (0.1, 0.0, 0.0))
+    assert action[0] > 0 and agent.last_terms == {} and np.isfinite(agent.last_cost)
+
+    agent = MPPI(still_model, cost=lambda *args, **kwargs: np.zeros(3), horizon=4)
+    with pytest.raises(ValueError, match=r"the cost returned shape \(3,\), expected \(64,\)"):
+        agent.act(_obs(), (0.1, 0.0, 0.0))
