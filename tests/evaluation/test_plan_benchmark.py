@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from evaluation import planning
+from evaluation.store import Store
 
 
 def test_tiny_benchmark_writes_table_and_pictures_and_reuses_episodes(tmp_path, monkeypatch):
@@ -74,7 +76,12 @@ def test_bad_input_names_the_problem(kwargs, message, tmp_path):
 
 
 def test_a_corrupted_episode_file_names_itself(tmp_path):
-    path = tmp_path / "x.json"
-    path.write_text("{not json")
-    with pytest.raises(ValueError, match=r"x.json is not a readable episode result.*delete it"):
-        planning._read_episode(path)
+    store = Store(tmp_path)
+    store.write_arrays("x.npz", {"actions": np.zeros((2, 3))})
+    store.write_json("x.json", {"result": {"model": "Stationary"}}, key="k")
+    with pytest.raises(ValueError, match=r"episode file '.*x.json' is unreadable.*delete it"):
+        planning._read_episode(store, "x", "k")
+    (tmp_path / "x.json").write_text("{not json")
+    with pytest.raises(ValueError, match=r"episode file '.*x.json' is unreadable.*delete it"):
+        planning._read_episode(store, "x", "k")
+    assert planning._read_episode(store, "x", "another key") is None  # other settings

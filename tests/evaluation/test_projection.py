@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import pytest
 
-from evaluation import experiments, projection
+from evaluation import blocks, projection
 
 
 @pytest.mark.parametrize("workers", [1, 2])  # 2: timed on a pool, as the run's jobs run
 def test_projection_times_the_sample_and_covers_every_block(tmp_path, workers):
     lines: list[str] = []
     result = projection.project("tiny", out=tmp_path, workers=workers, log=lines.append)
-    assert set(result["fit"]) == set(result["fit_reusing"]) == {"Stationary", "KDEF-Gq"}
+    assert set(result["fit"]) == set(result["fit_reusing"]) == {"Stationary", "KDEF-Gq", "oracle"}
     assert result["fit"]["KDEF-Gq"] > 0 and result["predict"]["KDEF-Gq"] > 0
-    assert set(result["blocks"]) == set(experiments.EXPERIMENTS)
+    assert set(result["blocks"]) == set(blocks.EXPERIMENTS)
     assert all(seconds > 0 for seconds in result["blocks"].values())
     total = (sum(result["blocks"].values()) + result["collection"]) / workers
     assert result["total"] == pytest.approx(total)
