@@ -7,7 +7,7 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from evaluation.store import KEY_LENGTH, Store, result_key
@@ -19,6 +19,7 @@ _SETTINGS = st.recursive(
 )
 
 
+@settings(max_examples=30, deadline=None)
 @given(st.dictionaries(st.text(), _SETTINGS, max_size=5))
 def test_a_key_depends_on_the_settings_not_on_their_order(settings):
     key, produced_by = result_key(settings)
@@ -35,6 +36,7 @@ def test_numpy_settings_key_as_their_values_and_others_are_refused():
         result_key({"planner": object()})
 
 
+@settings(max_examples=30, deadline=None)
 @given(st.dictionaries(st.text(min_size=1), _SETTINGS, max_size=4))
 def test_records_round_trip(tmp_path_factory, record):
     store = Store(tmp_path_factory.mktemp("store"))

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from push_envs import poses as P
@@ -467,3 +469,40 @@ def test_planar_yaw_is_the_z_angle_of_the_rotation_from_rest():
         planar_yaw(poses), Rotation.from_quat(quats).as_euler("ZYX")[:, 0], atol=1e-12
     )
     np.testing.assert_allclose(wrap_angle([3 * np.pi / 2, -3 * np.pi / 2]), [-np.pi / 2, np.pi / 2])
+
+
+# ------------------------------------------------------------ properties (Hypothesis)
+_UNIT = st.floats(-1.0, 1.0, allow_nan=False)
+_POSITION = st.floats(-2.0, 2.0, allow_nan=False)
+
+
+@st.composite
+def _poses(draw) -> np.ndarray:
+    """A pose with a position within 2 m and any rotation (a quaternion of norm >= 0.1)."""
+    q = np.array([draw(_UNIT) for _ in range(4)])
+    assume(np.linalg.norm(q) > 0.1)
+    return np.array([draw(_POSITION) for _ in range(3)] + list(q / np.linalg.norm(q)))
+
+
+def _same(actual: np.ndarray, expected: np.ndarray, atol: float = 1e-9) -> None:
+    """Positions equal, rotations equal (``|<q1, q2>| = 1``).
+
+    Free of the sign a canonical quaternion flips at ``w = 0``.
+    """
+    np.testing.assert_allclose(actual[:3], expected[:3], atol=atol, rtol=0)
+    assert abs(abs(float(np.dot(actual[3:], expected[3:]))) - 1.0) < atol
+
+
+@settings(max_examples=60, deadline=None)
+@given(_poses(), _poses(), _poses())
+def test_the_pose_algebra_is_a_group(a, b, c):
+    _same(P.compose(a, P.inverse(a)), P.identity_pose())
+    _same(P.compose(P.compose(a, b), c), P.compose(a, P.compose(b, c)))
+    _same(P.compose(a, P.relative(a, b)), b)
+    _same(P.from_matrix(P.to_matrix(a)), a)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_poses(), _poses())
+def test_a_body_motion_applied_gives_the_next_pose(a, b):
+    _same(P.apply_body_motion(a, P.body_motion(a, b)), b)
