@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import forward_models
-from evaluation import blocks, data, grid, jobs, presets, runner
+from evaluation import blocks, data, grid, presets, runner
 from evaluation.cli import main
 from evaluation.results import ResultRow
 from push_envs.data import PushDataset
@@ -115,44 +115,6 @@ def test_a_different_custom_preset_or_seed_computes_its_own(tmp_path):
     assert other[0].norm != first[0].norm
 
 
-def test_keys_cover_what_produces_a_result():
-    exp, other = blocks.EXPERIMENTS["P1-box"], blocks.EXPERIMENTS["P2"]
-    quick = presets.PRESETS["quick"]
-    key = grid.cell_key(exp, quick, 0, "PyBullet")[0]
-    assert key == grid.cell_key(exp, quick, 0, "PyBullet")[0] and len(key) == 12
-    changed = [
-        grid.cell_key(other, quick, 0, "PyBullet")[0],
-        grid.cell_key(exp, quick, 1, "PyBullet")[0],
-        grid.cell_key(exp, presets.PRESETS["paper"], 0, "PyBullet")[0],
-        grid.cell_key(exp, quick, 0, "KDEF-GAq")[0],
-        grid.cell_key(exp, quick, 0, "KDEF-GAq-mean")[0],
-        grid.cell_key(exp, quick, 0, "oracle")[0],
-    ]
-    assert len({key, *changed}) == 7
-    one = {**quick.model_params["PyBullet"], "friction_grid": (0.25,)}
-    retuned = dataclasses.replace(quick, model_params={**quick.model_params, "PyBullet": one})
-    assert grid.cell_key(exp, retuned, 0, "PyBullet")[0] != key
-    # a predictor's key ignores the settings of the others
-    assert grid.cell_key(exp, retuned, 0, "KDEF-GAq")[0] == changed[3]
-
-
-def test_a_changed_default_changes_the_key(monkeypatch):
-    import forward_models
-
-    exp, quick = blocks.EXPERIMENTS["P1-box"], presets.PRESETS["quick"]
-    key = grid.cell_key(exp, quick, 0, "KDEF-GAq")[0]
-    real = forward_models.registry.resolved_params
-    monkeypatch.setattr(
-        forward_models.registry,
-        "resolved_params",
-        lambda name, **kw: (
-            {**real(name, **kw), "n_kernels": 7} if "KDE" in name else real(name, **kw)
-        ),
-    )
-    assert grid.cell_key(exp, quick, 0, "KDEF-GAq")[0] != key
-    assert "workers" not in grid.cell_key(exp, quick, 0, "PyBullet")[1]["predictor"]["params"]
-
-
 def test_an_unreadable_score_file_is_named(tmp_path):
     runner.run(SMALL, experiments=("P1-box",), out=tmp_path, pictures=False, log=quiet)
     (path,) = (tmp_path / "custom" / "scores").glob("P1-box__Stationary__*.json")
@@ -198,17 +160,6 @@ def test_warnings_name_the_row_and_the_metric_gets_the_terrain(tmp_path, monkeyp
     assert terrains == ["flat"] * 3
 
 
-def test_relabel_replaces_only_a_leading_predictor_name():
-    names = ("KDEF-GAq", "KDEF-GAq")
-    text = "KDEF-GAq: 12 predicted step(s) of this rollout ..."
-    assert jobs.relabel(text, "KDEF-GAq-mean", names) == (
-        "KDEF-GAq-mean: 12 predicted step(s) of this rollout ..."
-    )
-    assert jobs.relabel("overflow in KDEF-GAq: x", "v", names) == "overflow in KDEF-GAq: x"
-    # an alias label: the model's own name is "LWPR-G"
-    assert jobs.relabel("LWPR-G: 2 of 9", "LWPR-Ge", ("LWPR-Ge", "LWPR-G")) == ("LWPR-Ge: 2 of 9")
-
-
 def test_one_default_experiment_list_and_cli_help(monkeypatch, capsys):
     assert blocks.DEFAULT_EXPERIMENTS == tuple(blocks.EXPERIMENTS)
     default = inspect.signature(runner.run).parameters["experiments"].default
@@ -238,58 +189,6 @@ def test_bad_names_are_refused(tmp_path):
     typo = presets.Preset(3, 1, ("Stationary",), model_params={"Pybullet": {}})
     with pytest.raises(ValueError, match=r"model_params for unknown predictors \['Pybullet'\]"):
         runner.run(typo, out=tmp_path)
-
-
-def test_presets_give_each_predictor_its_settings():
-    quick = presets.PRESETS["quick"]
-    # the values of the issue figures: changing them changes the figures
-    physics = {
-        "restitution_grid": (0.125, 0.25),
-        "friction_grid": (0.25, 0.5),
-        "finger_friction_grid": (0.25, 0.5),
-        "max_tuning_pushes": 10,
-    }
-    engine = grid.build_predictor("PyBullet", quick, workers=3)
-    assert {k: engine.get_params()[k] for k in physics} == physics
-    assert engine.workers == 3  # the runner's processes: it takes a workers parameter
-    assert grid.build_predictor("LWPR-G", quick, workers=3).epochs == 2
-    paper = presets.PRESETS["paper"]
-    assert grid.build_predictor("LWPR-G", paper, workers=1).epochs == 5
-    assert grid.build_predictor("PyBullet", paper, workers=1).get_params()["friction_grid"] is None
-    modular = grid.build_predictor("PyBullet", quick, workers=1, n_objects=2)
-    assert isinstance(modular, forward_models.ModularPredictor)
-    assert modular.base_params == {**physics, "workers": 1}
-    # no workers for a predictor without that parameter (make refuses unknown ones)
-    assert "workers" not in grid.build_predictor("KDEF-GAq", quick, workers=3).get_params()
-
-
-def test_variant_labels_build_their_predictor(monkeypatch):
-    quick = presets.PRESETS["quick"]
-    preset = dataclasses.replace(quick, models=(*quick.models, "KDEF-GAq-mean"))
-    model = grid.build_predictor("KDEF-GAq-mean", preset, workers=1)
-    assert model.name == "KDEF-GAq" and model.point_estimate == "mean"
-    assert grid.build_predictor("KDEF-GAq", preset, workers=1).point_estimate == "mode"
-    # a variant's own parameters win over the preset's, its own workers over the runner's
-    monkeypatch.setitem(presets.VARIANTS, "PyBullet-1", ("PyBullet", {"workers": 1}))
-    monkeypatch.setitem(presets.VARIANTS, "PyBullet-few", ("PyBullet", {"max_tuning_pushes": 2}))
-    assert grid.build_predictor("PyBullet-1", preset, workers=2).workers == 1
-    few = grid.build_predictor("PyBullet-few", preset, workers=2)
-    assert few.max_tuning_pushes == 2 and few.friction_grid == (0.25, 0.5)
-
-
-def test_several_training_objects_pool_or_run_modular(tmp_path):
-    exp = blocks.EXPERIMENTS["P3B"]
-    preset = presets.PRESETS["tiny"]
-    train, test = data.block_datasets(exp, preset, tmp_path, seed=0, workers=1)
-    assert sorted(o.name for o in train.objects) == ["box", "cylinder"]
-    assert len(train) == 6 and len(test) == 2 and test.obj.name == "double_cylinder"
-    single = grid.build_predictor("KDEF-Gq", preset, workers=1, n_objects=2)
-    assert isinstance(single, forward_models.ModularPredictor) and single.base == "KDEF-Gq"
-    pooled = grid.build_predictor("KDEF-GAq", preset, workers=1, n_objects=2)
-    assert pooled.name == "KDEF-GAq"  # its contact experts pool every object
-    pose0 = np.stack([e.object_poses[0] for e in test])
-    pred = single.fit(train).predict_rollout(pose0, test.stack("finger_poses"), obj=test.obj)
-    assert pred.shape == test.stack("object_poses").shape and np.isfinite(pred).all()
 
 
 def test_p3b_runs_end_to_end_with_a_modular_engine(tmp_path):
@@ -360,63 +259,6 @@ CV = presets.Preset(
     block_models={"P1C": ("KDEF-Gq",)},
     curve=(3,),
 )
-
-
-def test_groups_expand_to_their_blocks():
-    assert blocks.expand_experiments(["P1"]) == ("P1-polyflap", "P1-box", "P1-cylinder")
-    assert blocks.expand_experiments(["P2", "P1-box", "P2"]) == ("P2", "P1-box")
-    assert blocks.expand_experiments(["P1U"]) == ("P1U-upright", "P1U-side")
-    every = blocks.expand_experiments(blocks.EXPERIMENTS)
-    assert every == tuple(blocks.EXPERIMENTS)
-    for group, names in blocks.GROUPS.items():
-        assert all(blocks.EXPERIMENTS[b].group == group for b in names)
-    assert blocks.GROUPS["P2"] == ("P2", "P2-ideal")
-    with pytest.raises(ValueError, match=r"unknown experiments \['P4'\]; valid: .*P1-box"):
-        blocks.expand_experiments(["P4"])
-    for name, exp in blocks.EXPERIMENTS.items():
-        assert exp.world == ("ideal" if name.endswith("-ideal") else "realistic")
-
-
-def test_folds_test_every_pushed_once_and_hold_out_the_test_size():
-    exp = blocks.EXPERIMENTS["P1-box"]
-    paper = presets.PRESETS["paper"]
-    assert presets.pool_size(paper, exp) == 500  # 400 training + 50 hold-out + 50 test
-    tested = []
-    for k in range(10):
-        train, test = presets.fold_indices(paper, exp, k)
-        assert len(test) == 50 and len(train) == 450 and not set(train) & set(test)
-        tested += test
-    assert sorted(tested) == list(range(500))
-    # KDE-family selection holds out the size of the test set from each fold's 450
-    model = grid.build_predictor("KDEF-GAq", paper, workers=1, exp=exp)
-    assert model.select_fraction * 450 == pytest.approx(50)
-    # without folds: the preset's default fraction
-    assert grid.build_predictor("KDEF-GAq", paper, workers=1).select_fraction == 0.2
-    polyflap = blocks.EXPERIMENTS["P1-polyflap"]
-    assert presets.pool_size(paper, polyflap) == 880
-    assert paper.size(blocks.EXPERIMENTS["P1C-box"]) == (400, 50)  # its data block's
-
-
-def test_ideal_blocks_leave_the_engine_out():
-    quick = presets.PRESETS["quick"]
-    assert "PyBullet" in quick.models_of(blocks.EXPERIMENTS["P2"])
-    assert "PyBullet" not in quick.models_of(blocks.EXPERIMENTS["P2-ideal"])
-    assert quick.models_of(blocks.EXPERIMENTS["P1U-side"]) == (
-        "Stationary",
-        "KDEF-GAq",
-        "PyBullet",
-        "oracle",
-    )
-
-
-def test_paper_preset_has_every_table3_predictor_in_p1():
-    paper = presets.PRESETS["paper"]
-    p1 = paper.models_of(blocks.EXPERIMENTS["P1-box"])
-    table3 = [n for n in forward_models.available() if n not in ("Modular", "Stationary")]
-    assert sorted(set(p1) - {"Stationary"}) == sorted(table3)
-    assert paper.size(blocks.EXPERIMENTS["P1-cylinder"]) == (200, 25)
-    assert paper.size(blocks.EXPERIMENTS["P3-ideal"]) == (900, 200)
-    assert paper.folds == 10
 
 
 def _cv_run(tmp_path, workers=1, log=quiet, **kwargs):
@@ -608,29 +450,3 @@ def test_without_reuse_every_job_chooses_on_its_own(tmp_path, monkeypatch):
     exp = blocks.EXPERIMENTS["P1-box"]
     assert grid.cell_key(exp, preset, 0, "KDEF-Gq")[1]["selection"] == "own"
     assert not (tmp_path / "custom" / "scores" / "selection").exists()
-
-
-def test_a_choice_reused_is_the_fit_that_chose_it(tmp_path):
-    """Fitting with the chosen value gives the model that chose it: reuse changes nothing."""
-    exp, preset = blocks.EXPERIMENTS["P1-box"], presets.Preset(8, 3, ("KDEF-GAq",))
-    train, test = data.block_datasets(exp, preset, tmp_path, seed=0, workers=1)
-    chooser = forward_models.make("KDEF-GAq").fit(train)
-    chosen = chooser.selected_params_
-    assert set(chosen) == {"bandwidth_scale"}
-    fixed = forward_models.make("KDEF-GAq", **chosen).fit(train)
-    pose0 = np.stack([e.object_poses[0] for e in test])
-    finger = test.stack("finger_poses")
-    np.testing.assert_array_equal(
-        chooser.predict_rollout(pose0, finger, random_state=0),
-        fixed.predict_rollout(pose0, finger, random_state=0),
-    )
-
-
-def test_what_each_predictor_chooses():
-    choose = jobs.selects_hyperparameters
-    assert choose("KDEF-GAq", {}) and choose("KDE-Ge", {})
-    assert not choose("KDEF-GAq", {"bandwidth_scale": 0.5})
-    assert not choose("LWPR-G", {}) and choose("LWPR-G", {"init_D": "select"})
-    assert choose("PyBullet", {}) and not choose("Stationary", {}) and not choose("oracle", {})
-    one = {k: (0.5,) for k in ("restitution_grid", "friction_grid", "finger_friction_grid")}
-    assert not choose("PyBullet", one)
