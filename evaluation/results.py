@@ -1,8 +1,8 @@
 """Result rows of the experiments and their files: one score JSON per row, the tables.
 
 - :class:`ResultRow`: one experiment's score of one predictor (a row of the table);
-- :func:`write_score` / :func:`read_score`: a row as ``scores/<...>.json``, with the key
-  of what produced it (see :mod:`evaluation.experiments`);
+- :func:`write_score` / :func:`read_score`: a row as a record of the results store
+  (:mod:`evaluation.store`), with the key of what produced it (:mod:`evaluation.grid`);
 - :func:`write_table`: ``table.csv`` (every number at full precision) and ``table.md``;
   :func:`read_table` reads ``table.csv`` back;
 - :func:`mean_over_seeds`: one row per predictor from its rows over collection seeds.
@@ -26,8 +26,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation import blocks
-from evaluation.metrics import ErrorResult
+from evaluation.store import Store
 from forward_models.base import RolloutInfo
+from forward_models.metrics import ErrorResult
 
 __all__ = [
     "TABLE_COLUMNS",
@@ -64,7 +65,7 @@ class ResultRow:
     """One predictor's score on one experiment.
 
     Attributes:
-        experiment: :data:`evaluation.experiments.EXPERIMENTS` block, e.g. ``"P1-box"``.
+        experiment: :data:`evaluation.blocks.EXPERIMENTS` block, e.g. ``"P1-box"``.
         model: the predictor's label in the table (a registered name, a variant label or
             ``"oracle"``).
         norm: normalised error E_av^norm, mean over the test pushes (dimensionless).
@@ -188,36 +189,36 @@ def kept_still_fraction(info: RolloutInfo, predicted: NDArray[np.float64]) -> fl
 
 
 def write_score(
-    path: str | Path, row: ResultRow, *, key: str, produced_by: Mapping[str, Any]
+    store: Store, name: str, row: ResultRow, *, key: str, produced_by: Mapping[str, Any]
 ) -> None:
-    """Write ``row`` to the JSON file ``path`` with the ``key`` of ``produced_by``.
+    """Write ``row`` as the record ``name`` of ``store``, with the ``key`` of ``produced_by``.
 
     Args:
-        path: the ``.json`` file (overwritten).
+        store: the results store.
+        name: the record's name (``"<block>__<label>__<key>.json"``).
         row: the result.
-        key: short hash of ``produced_by``, checked by whoever reads the file back.
+        key: short hash of ``produced_by`` (:func:`evaluation.store.result_key`), checked
+            by whoever reads the file back.
         produced_by: what produced the row (JSON-ready), kept for the reader.
     """
-    data = {**row.to_json(), "key": key, "produced_by": produced_by}
-    Path(path).write_text(json.dumps(data, indent=1))
+    store.write_json(name, {**row.to_json(), "produced_by": produced_by}, key=key)
 
 
-def read_score(path: str | Path) -> tuple[ResultRow, str]:
-    """The row of a :func:`write_score` file and the key it was written with.
+def read_score(store: Store, name: str, *, key: str) -> ResultRow | None:
+    """The row of a :func:`write_score` record (``None``: absent, or of another key).
 
     Raises:
-        ValueError: if the file is not valid JSON or lacks a field, naming the file.
+        ValueError: if the file is not valid JSON or a field is missing or of the wrong
+            kind, naming the file and the remedy.
     """
+    data = store.read_json(name, key=key, what="score file")
+    if data is None:
+        return None
     try:
-        data = json.loads(Path(path).read_text())
-        if not isinstance(data, dict):
-            raise ValueError("not a JSON object")
-        if not isinstance(data.get("key"), str):
-            raise ValueError("missing field 'key'")
-        return ResultRow.from_json(data), data["key"]
-    except ValueError as err:  # json.JSONDecodeError is a ValueError
+        return ResultRow.from_json(data)
+    except ValueError as err:
         raise ValueError(
-            f"score file {str(path)!r} is unreadable ({err}); delete it to recompute it"
+            f"score file {str(store.path(name))!r} is unreadable ({err}); delete it to recompute it"
         ) from err
 
 

@@ -40,7 +40,13 @@ from evaluation.executors import Executor, make_executor
 from evaluation.grid import Cell, Job, cell_key, cells_of
 from evaluation.jobs import JobOutput, fit_and_predict
 from evaluation.presets import PICTURE_MODELS, PRESETS, Preset, check_preset, only_models
-from evaluation.results import ResultRow, kept_still_fraction, write_table
+from evaluation.results import (
+    ResultRow,
+    kept_still_fraction,
+    read_score,
+    write_score,
+    write_table,
+)
 from evaluation.store import Store
 from forward_models.base import RolloutInfo
 from forward_models.metrics import normalised_error
@@ -257,22 +263,13 @@ def _load_fold(store: Store, job: Job, key: str) -> JobOutput | None:
 
 def _stored_row(store: Store, stem: str, key: str) -> tuple[ResultRow, NDArray[np.float64]] | None:
     """A finished row of these settings and its rollouts, or ``None``."""
-    data = store.read_json(f"{stem}.json", key=key, what="score file")
-    if data is None:
+    row = read_score(store, f"{stem}.json", key=key)
+    if row is None:
         return None
     predicted = store.read_array(f"{stem}.npy", what="rollout file")
     if predicted is None:
         return None
-    return _row_of(store, f"{stem}.json", data), predicted
-
-
-def _row_of(store: Store, name: str, data: Mapping[str, Any]) -> ResultRow:
-    try:
-        return ResultRow.from_json(data)
-    except ValueError as err:
-        raise ValueError(
-            f"score file {str(store.path(name))!r} is unreadable ({err}); delete it to recompute it"
-        ) from err
+    return row, predicted
 
 
 def _stored_rows(exp: Experiment, preset: Preset, seed: int, store: Store) -> list[ResultRow]:
@@ -283,15 +280,11 @@ def _stored_rows(exp: Experiment, preset: Preset, seed: int, store: Store) -> li
             for name in store.names(f"{exp.name}__{label}__n*__*.json"):
                 n = int(name.split("__")[2][1:])
                 key, _ = cell_key(exp, preset, seed, label, n_train=n)
-                data = store.read_json(name, key=key, what="score file")
-                if data is not None:
-                    rows.append(_row_of(store, name, data))
+                rows += [r for r in [read_score(store, name, key=key)] if r is not None]
             continue
         key, _ = cell_key(exp, preset, seed, label)
-        name = f"{exp.name}__{label}__{key}.json"
-        data = store.read_json(name, key=key, what="score file")
-        if data is not None:
-            rows.append(_row_of(store, name, data))
+        row = read_score(store, f"{exp.name}__{label}__{key}.json", key=key)
+        rows += [] if row is None else [row]
     return rows
 
 
@@ -389,8 +382,9 @@ class _Runner:
         """Merge, store and keep the row of a cell whose jobs all finished."""
         row, pred = _merge(cell, self.datas[cell.exp.name].test)
         self.store.write_array(f"{cell.stem}.npy", pred)
-        record = {**row.to_json(), "produced_by": cell.produced_by}
-        self.store.write_json(f"{cell.stem}.json", record, key=cell.key)
+        write_score(
+            self.store, f"{cell.stem}.json", row, key=cell.key, produced_by=cell.produced_by
+        )
         self.store.delete(f"{cell.stem}.failed.txt")
         cell.row, self.rollouts[(cell.exp.name, cell.label)] = row, pred
         return row

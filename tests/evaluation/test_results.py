@@ -21,6 +21,7 @@ from evaluation.results import (
     write_score,
     write_table,
 )
+from evaluation.store import Store
 
 ROW = ResultRow(
     experiment="P1-box",
@@ -67,11 +68,13 @@ def test_a_row_is_frozen_and_converts_metres_to_millimetres():
 
 
 @pytest.mark.parametrize("row", [ROW, ENGINE])
-def test_a_score_file_reads_back_the_row_and_its_key(tmp_path, row):
-    path = tmp_path / "P1__x__abc.json"
-    write_score(path, row, key="abc", produced_by={"seed": 0})
-    assert read_score(path) == (row, "abc")
-    data = json.loads(path.read_text())
+def test_a_score_file_reads_back_the_row_under_its_key(tmp_path, row):
+    store = Store(tmp_path)
+    write_score(store, "P1-box__x__abc.json", row, key="abc", produced_by={"seed": 0})
+    assert read_score(store, "P1-box__x__abc.json", key="abc") == row
+    assert read_score(store, "P1-box__x__abc.json", key="other") is None  # other settings
+    assert read_score(store, "absent.json", key="abc") is None
+    data = json.loads((tmp_path / "P1-box__x__abc.json").read_text())
     assert data["produced_by"] == {"seed": 0}
     assert set(data) == {f.name for f in dataclasses.fields(ResultRow)} | {"key", "produced_by"}
 
@@ -101,16 +104,15 @@ def test_kept_still_fraction_is_the_share_of_predicted_steps():
             json.dumps({k: v for k, v in ROW.to_json().items() if k != name} | {"key": "abc"})
             for name in ("kept_still_fraction", "n_train", "tuned_parameters")
         ),
-        json.dumps(ROW.to_json()),  # no key
         json.dumps(ROW.to_json() | {"norm": "high", "key": "abc"}),
         json.dumps(ROW.to_json() | {"warnings": "none", "key": "abc"}),
     ],
 )
 def test_an_unreadable_score_file_is_named_with_the_remedy(tmp_path, text):
-    path = tmp_path / "P1__Stationary__abc.json"
+    path = tmp_path / "P1-box__Stationary__abc.json"
     path.write_text(text)
-    with pytest.raises(ValueError, match=r"P1__Stationary__abc\.json.*delete it to recompute it"):
-        read_score(path)
+    with pytest.raises(ValueError, match=r"P1-box__Stationary__abc\.json.*delete it to recompute"):
+        read_score(Store(tmp_path), path.name, key="abc")
 
 
 def test_the_tables_keep_their_format(tmp_path):
