@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 from evaluation.blocks import GROUPS, block
 from evaluation.presets import PRESETS, VARIANTS, model_settings
 from evaluation.store import Store, result_key
+from forward_models.metrics import standard_error
 from push_envs import ENV_OF_OBJECT, GOAL_ENV_OF_OBJECT
 from push_envs.data import PushDataset, collect
 
@@ -378,8 +379,7 @@ def wilson_interval(successes: int, n: int) -> tuple[float, float]:
 
 
 def _mean_se(values: Sequence[float]) -> tuple[float, float]:
-    v = np.asarray(values, dtype=np.float64)
-    return float(v.mean()), float(v.std(ddof=1) / np.sqrt(len(v))) if len(v) > 1 else 0.0
+    return float(np.mean(values)), standard_error(values)
 
 
 def _write_tables(results: dict[str, list[EpisodeResult]], root: Path, title: str) -> None:

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import csv
 import json
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
@@ -28,7 +27,7 @@ from numpy.typing import NDArray
 from evaluation import blocks
 from evaluation.store import Store
 from forward_models.base import RolloutInfo
-from forward_models.metrics import ErrorResult
+from forward_models.metrics import ErrorResult, standard_error
 
 __all__ = [
     "TABLE_COLUMNS",
@@ -348,5 +347,4 @@ def _seed_se(seeds: Sequence[ResultRow], name: str, own: str) -> float:
     """Standard error of field ``name`` over ``seeds``; one seed: its field ``own``."""
     if len(seeds) == 1:
         return float(getattr(seeds[0], own))
-    values = [getattr(r, name) for r in seeds]
-    return float(np.std(values, ddof=1) / math.sqrt(len(values)))
+    return standard_error([getattr(r, name) for r in seeds])

@@ -65,6 +65,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import stats
 
 from push_envs.geometry import closest_points, signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
@@ -80,6 +81,7 @@ __all__ = [
     "ErrorResult",
     "first_contact_steps",
     "normalised_error",
+    "standard_error",
 ]
 
 DEFAULT_CONTACT_DISTANCE = 1e-3
@@ -348,10 +350,15 @@ def _mean_point_displacement(
     return out
 
 
-def _standard_error(values: NDArray[np.float64]) -> float:
+def standard_error(values: ArrayLike) -> float:
+    """Standard error of the mean of ``values`` (``std(ddof=1) / sqrt(n)``, scipy's ``sem``).
+
+    ``0.0`` for fewer than two values: no spread to estimate (see the module docstring).
+    """
+    values = np.asarray(values, dtype=np.float64).ravel()
     if len(values) < 2:
         return 0.0
-    return float(np.std(values, ddof=1) / np.sqrt(len(values)))
+    return float(stats.sem(values))
 
 
 # --------------------------------------------------------------------------- the metric
@@ -469,9 +476,9 @@ def normalised_error(
     per_push_norm.setflags(write=False)
     return ErrorResult(
         norm=float(norm_values.mean()) if len(norm_values) else float("nan"),
-        norm_se=_standard_error(norm_values) if len(norm_values) else float("nan"),
+        norm_se=standard_error(norm_values) if len(norm_values) else float("nan"),
         avg=float(avg_values.mean()),
-        avg_se=_standard_error(avg_values),
+        avg_se=standard_error(avg_values),
         per_push_norm=per_push_norm,
         per_push_avg=per_push_avg,
         n_pushes=int(k),
