@@ -67,10 +67,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from push_envs.geometry import closest_points, signed_distance_lower_bound
+from push_envs.contact import finger_gap
 from push_envs.objects import ObjectSpec
 from push_envs.objects import get as get_object
-from push_envs.poses import inverse, to_matrix, transform_points, validate_poses
+from push_envs.poses import to_matrix, transform_points, validate_poses
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain, get_terrain
 from push_envs.validation import check_scalar
@@ -217,35 +217,6 @@ def _check_trajectories(**arrays: ArrayLike) -> tuple[bool, list[NDArray[np.floa
 
 
 # --------------------------------------------------------------------------- geometry
-def _finger_distance(
-    obj: ObjectSpec,
-    object_poses: NDArray[np.float64],
-    finger_positions: NDArray[np.float64],
-    cutoff: float,
-) -> NDArray[np.float64]:
-    """Signed distance ``(M,)`` of finger centres to the object, exact where ``<= cutoff``.
-
-    Where the returned value exceeds ``cutoff`` it is only a lower bound on the distance
-    (enough to decide ``distance <= cutoff`` exactly); exact closest points are computed
-    only for the rest.
-
-    Args:
-        obj: the object.
-        object_poses: ``(M, 7)`` object poses in frame O.
-        finger_positions: ``(M, 3)`` finger centres in frame O.
-        cutoff: metres.
-    """
-    if len(object_poses) == 0:
-        return np.empty(0)
-    local = transform_points(inverse(object_poses), finger_positions[:, None, :])[:, 0, :]
-    distance = signed_distance_lower_bound(obj.parts, local)
-    near = distance <= cutoff
-    if near.any():
-        _, exact, _ = closest_points(obj.parts, local[near])
-        distance[near] = exact
-    return distance
-
-
 def first_contact_steps(
     obj: ObjectSpec | str,
     true_poses: ArrayLike,
@@ -300,8 +271,8 @@ def _first_contact(
     candidate.
     """
     k, t1 = true.shape[:2]
-    local = transform_points(inverse(true), finger[..., None, :3])[..., 0, :]  # (K, T+1, 3)
-    candidate = signed_distance_lower_bound(obj.parts, local) <= reach
+    # a lower bound of every gap (exact for none of them): the candidates of contact
+    candidate = finger_gap(obj, true, finger, tip_radius=0.0, exact_within=-np.inf) <= reach
     rank = np.cumsum(candidate, axis=1) - 1  # order of each candidate within its push
     n_candidates = candidate.sum(axis=1)
     first = np.full(k, -1, dtype=np.int64)
@@ -315,7 +286,7 @@ def _first_contact(
             & (rank < (checked + window)[:, None])
         )
         push, step = np.nonzero(batch)
-        _, exact, _ = closest_points(obj.parts, local[push, step])
+        exact = finger_gap(obj, true[push, step], finger[push, step], tip_radius=0.0)
         touching = np.zeros((k, t1), dtype=bool)
         touching[push[exact <= reach], step[exact <= reach]] = True
         found = touching.any(axis=1)
@@ -462,10 +433,11 @@ def normalised_error(
     vertices = transform_points(pred_c, obj.vertices)  # (M, V, 3)
     sink = ground.height(vertices[..., :2]) - vertices[..., 2]
     table_pen = np.maximum(sink.max(axis=1), 0.0)
-    finger_pen = np.maximum(
-        tip_radius - _finger_distance(obj, pred_c, finger[push_idx, step_idx, :3], tip_radius),
-        0.0,
+    # exact where the finger is within tip_radius of the surface: where it penetrates
+    gap = finger_gap(
+        obj, pred_c, finger[push_idx, step_idx, :3], tip_radius=0.0, exact_within=tip_radius
     )
+    finger_pen = np.maximum(tip_radius - gap, 0.0)
     table_bad = table_pen > penetration_threshold
     finger_bad = finger_pen > penetration_threshold
     # finger_pen is exact wherever it is positive (the distance is exact up to tip_radius)

@@ -14,11 +14,10 @@ import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
-from scipy.spatial.transform import Rotation
 
 from push_envs.cone import ConePush
+from push_envs.contact import finger_gap
 from push_envs.env import PushEnv
-from push_envs.geometry import signed_distance_lower_bound
 from push_envs.objects import ObjectSpec
 from push_envs.poses import planar_yaw, wrap_angle
 from push_envs.reality import RealityProfile
@@ -424,11 +423,11 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
         pose = env._nominal_start_pose()
         start = np.array(push.start, dtype=np.float64)
         start[2] = height
-        rotation = Rotation.from_quat(pose[3:])
+        tip = env.finger_geometry.tip_radius
         for _ in range(50):
-            local = rotation.inv().apply(start - pose[:3])
-            gap = signed_distance_lower_bound(env.obj.parts, local[None])[0]
-            if gap > env.finger_geometry.tip_radius + self.START_CLEARANCE:
+            # the gap's lower bound (exact for none): clear of the object by at least that
+            gap = finger_gap(env.obj, pose, start, tip_radius=tip, exact_within=-np.inf)
+            if gap > self.START_CLEARANCE:
                 break
             start = start - push.direction * self.START_CLEARANCE
         return dataclasses.replace(push, start=start)

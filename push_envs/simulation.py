@@ -21,10 +21,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from push_envs._quiet import pybullet
-from push_envs.geometry import closest_points
+from push_envs.contact import finger_gap
 from push_envs.meshes import shape_digest
 from push_envs.objects import ObjectSpec
-from push_envs.poses import inverse, normalise_quaternions, transform_points
+from push_envs.poses import normalise_quaternions, transform_points
 from push_envs.scene import FINGER_TIP_RADIUS, SETTLE_STEPS, PhysicalObject, PushScene
 from push_envs.terrain import Terrain, get_terrain
 
@@ -90,9 +90,8 @@ def approach_step(
         close, ``0`` if it starts that close.
     """
     finger = np.asarray(finger_positions, dtype=np.float64)[:, :3]
-    local = transform_points(inverse(np.asarray(object_pose, dtype=np.float64)), finger)
-    _, distance, _ = closest_points(obj.parts, local)
-    near = distance - tip_radius <= clearance
+    gap = finger_gap(obj, object_pose, finger, tip_radius=tip_radius, exact_within=clearance)
+    near = gap <= clearance
     if not near.any():
         return len(finger) - 1
     return max(int(np.argmax(near)) - 1, 0)
