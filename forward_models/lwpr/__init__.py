@@ -2,12 +2,17 @@
 
 Layout (one concern per module):
 
-- :mod:`.core`: ``LWPR(n_in, n_out)``, the incremental regression core (``update``,
-  ``predict``, ``predict_conf``, ``save`` / ``load``, ``to_arrays`` / ``from_arrays``, no
-  pickle);
-- :mod:`.receptive_field`: one receptive field's PLS regression and distance metric;
-- :mod:`._jit`: the numba kernels of the hot loops (the numpy code in ``receptive_field``
-  is their reference twin);
+- :mod:`.core`: ``LWPR(n_in, n_out)``, the incremental regression core, a facade
+  (``update``, ``update_many``, ``predict``, ``predict_conf``, ``save`` / ``load``,
+  ``to_arrays`` / ``from_arrays``, no pickle);
+- :mod:`.validation`: its argument checks;
+- :mod:`.rf_table`: the table of all receptive fields (growth, adding, pruning) and its
+  screening caches;
+- :mod:`.backend`: the hot loops behind one interface, compiled (numba) or numpy;
+- :mod:`.receptive_field`: the RF row layout and the numpy update of RFs, step by step;
+- :mod:`._jit`: the numba kernels, the same steps compiled (the numpy code in
+  ``receptive_field`` is their reference twin);
+- :mod:`.predict_cache`: the trustworthy RFs compacted for prediction;
 - :mod:`.model`: :class:`LWPRModel`, the forward models ``LWPR-G`` / ``-GA`` / ``-GAE``;
 - :mod:`.bench`: the speed figures.
 """

@@ -4,7 +4,7 @@ Run ``python -m forward_models bench lwpr``.
 
 :func:`bench_push_fits` times what the experiments run, LWPR-G/GA/GAE fitted on pushes
 of the box, four ways in the same run: without the compiled update's screen of far RFs
-(``LWPR._near``) and one ``update`` call per sample (the baseline); with a screen by the
+(``RFTable.near``) and one ``update`` call per sample (the baseline); with a screen by the
 first 16 inputs, one ``update`` call per sample; the same with whole epochs in one
 ``update_many`` call; and with the screen by the inputs the model chooses. It checks that
 all four learn bitwise the same model.
@@ -27,9 +27,10 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from . import core
+from . import rf_table
 from .core import LWPR
 from .receptive_field import far_distance
+from .rf_table import RFTable
 
 __all__ = ["BenchResult", "bench_lwpr", "bench_push_fits", "make_task"]
 
@@ -102,7 +103,7 @@ def bench_one(
     return BenchResult(
         n_in,
         n_out,
-        "numba" if model._jit is not None else "numpy",
+        model.backend_name,
         n_updates / t_update,
         len(X_test) / t_predict,
         len(X_test) / t_conf,
@@ -145,32 +146,32 @@ def bench_lwpr(n_updates: int = 10_000, backend: str = "auto") -> list[BenchResu
 @contextlib.contextmanager
 def _screen_off() -> Iterator[None]:
     """LWPR models built and trained inside have no screen of far RFs (the baseline)."""
-    saved = core._NEAR_DIMS
-    core._NEAR_DIMS = 1 << 30  # more inputs than any model has: no partial-distance table
+    saved = rf_table.NEAR_DIMS
+    rf_table.NEAR_DIMS = 1 << 30  # more inputs than any model has: no partial-distance table
     try:
         yield
     finally:
-        core._NEAR_DIMS = saved
+        rf_table.NEAR_DIMS = saved
 
 
 @contextlib.contextmanager
-def _swapped(name: str, method: Any) -> Iterator[None]:
-    """Inside, ``LWPR.<name>`` is ``method``."""
-    saved = getattr(LWPR, name)
-    setattr(LWPR, name, method)
+def _swapped(cls: type, name: str, method: Any) -> Iterator[None]:
+    """Inside, ``cls.<name>`` is ``method``."""
+    saved = getattr(cls, name)
+    setattr(cls, name, method)
     try:
         yield
     finally:
-        setattr(LWPR, name, saved)
+        setattr(cls, name, saved)
 
 
 def _first_inputs_screened() -> contextlib.AbstractContextManager[None]:
     """LWPR models inside screen far RFs by their first 16 inputs, not by chosen ones."""
 
-    def keep(model: LWPR) -> None:
+    def keep(table: RFTable) -> None:
         pass
 
-    return _swapped("_choose_near_inputs", keep)
+    return _swapped(RFTable, "choose_near_inputs", keep)
 
 
 def _per_sample_updates() -> contextlib.AbstractContextManager[None]:
@@ -180,7 +181,7 @@ def _per_sample_updates() -> contextlib.AbstractContextManager[None]:
         for x, y in zip(np.asarray(X), np.asarray(Y), strict=True):
             model.update(x, y)
 
-    return _swapped("update_many", loop)
+    return _swapped(LWPR, "update_many", loop)
 
 
 def screened_in(model: LWPR, Xn: NDArray[np.float64], inputs: NDArray[np.int64]) -> float:
@@ -190,10 +191,10 @@ def screened_in(model: LWPR, Xn: NDArray[np.float64], inputs: NDArray[np.int64])
     the ones the update measures in full. ``Xn`` ``(T, n_in)`` are normalised inputs.
     """
     q_far = far_distance(model.kernel, model.w_gen, model.w_prune)
-    lay = model._layout
+    lay = model._rfs.layout
     total = 0
     for k in range(model.n_out):
-        rows = model._table[k, : model.num_rfs[k]]
+        rows = model._rfs.table[k, : model.num_rfs[k]]
         c = lay.view(rows, "c")[:, inputs]
         D = lay.view(rows, "D")[:, inputs]
         for x in Xn[:, inputs]:
@@ -286,11 +287,11 @@ def _screen_counts(fitted: Any, data: Any) -> tuple[float, float, float]:
     X = X[np.isfinite(X).all(axis=1)]
     Xn = X[np.random.default_rng(0).choice(len(X), min(200, len(X)), replace=False)]
     Xn = Xn / model.norm_in
-    m = len(model._near_inputs)
+    m = len(model._rfs.near_inputs)
     first = np.arange(m, dtype=np.int64)
     every = np.arange(model.n_in, dtype=np.int64)
     return (
         screened_in(model, Xn, first),
-        screened_in(model, Xn, model._near_inputs),
+        screened_in(model, Xn, model._rfs.near_inputs),
         screened_in(model, Xn, every),
     )

@@ -7,16 +7,18 @@ import json
 import numpy as np
 import pytest
 
-from forward_models.lwpr import LWPR
+from forward_models.lwpr import LWPR, _jit
 from forward_models.lwpr import core as lwpr_core
 from forward_models.lwpr.bench import _first_inputs_screened, _screen_off, screened_in
-from forward_models.lwpr.receptive_field import kernel_weights
+from forward_models.lwpr.receptive_field import (
+    FIELD_NAMES,
+    W_UPDATE_MIN,
+    far_distance,
+    kernel_weights,
+)
+from forward_models.lwpr.rf_table import NEAR_DIMS, RFTable
 
-HAVE_NUMBA = lwpr_core._jit is not None
-BACKENDS = [
-    "numpy",
-    pytest.param("numba", marks=pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")),
-]
+BACKENDS = ["numpy", "numba"]
 
 
 def f_1d(x):
@@ -157,13 +159,12 @@ def test_untrained_predicts_zero():
     assert model.predict([0.0, 0.0]).shape == (3,)
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
 @pytest.mark.parametrize(
     "kw", [{}, {"diag_only": False}, {"meta": True}, {"diag_only": False, "meta": True}]
 )
 def test_numba_kernels_match_numpy_reference(kw):
     """The compiled kernels follow the vectorised numpy implementation to rounding."""
-    assert sorted(lwpr_core._jit.FIELDS) == sorted(lwpr_core.FIELD_NAMES)
+    assert sorted(_jit.FIELDS) == sorted(FIELD_NAMES)
     a = small_model("numpy", n_in=4, n=400, **kw)
     b = small_model("numba", n_in=4, n=400, **kw)
     np.testing.assert_array_equal(a.num_rfs, b.num_rfs)
@@ -186,18 +187,17 @@ def near_screened_model(backend: str) -> LWPR:
     return small_model(backend, n_in=20, n=400, init_D=2.0, w_gen=0.3, w_prune=0.6)
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
 def test_screened_update_matches_numpy_reference():
     """With the partial-distance screen of far RFs the kernels still follow numpy."""
     a, b = near_screened_model("numpy"), near_screened_model("numba")
-    assert b._near.shape[2] == 2 * lwpr_core._NEAR_DIMS  # the screen is in use
+    assert b._rfs.near.shape[2] == 2 * NEAR_DIMS  # the screen is in use
     # most RFs are far from a sample by 16 inputs alone (what the screen skips)
-    x = np.random.default_rng(3).uniform(-1.0, 1.0, 20)[b._near_inputs]
-    m = lwpr_core._NEAR_DIMS
+    x = np.random.default_rng(3).uniform(-1.0, 1.0, 20)[b._rfs.near_inputs]
+    m = NEAR_DIMS
     for k in range(b.n_out):
-        near = b._near[k, : b.num_rfs[k]]
+        near = b._rfs.near[k, : b.num_rfs[k]]
         partial = (near[:, m:] * (x - near[:, :m]) ** 2).sum(axis=1)
-        q_far = lwpr_core.far_distance(b.kernel, b.w_gen, b.w_prune)
+        q_far = far_distance(b.kernel, b.w_gen, b.w_prune)
         assert np.mean(partial >= q_far) > 0.5
     np.testing.assert_array_equal(a.num_rfs, b.num_rfs)
     sa, sb = a.to_arrays(), b.to_arrays()
@@ -206,12 +206,11 @@ def test_screened_update_matches_numpy_reference():
             np.testing.assert_allclose(sa[key], sb[key], rtol=1e-8, atol=1e-10, err_msg=key)
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
 def test_screen_learns_bitwise_the_same_model():
     """The screen skips only RFs that play no part: without it the model is the same."""
     with _screen_off():
         plain = near_screened_model("numba")
-    assert plain._near.shape[2] == 0
+    assert plain._rfs.near.shape[2] == 0
     screened = near_screened_model("numba")
     assert_same_state(plain.to_arrays(), screened.to_arrays())
 
@@ -220,14 +219,14 @@ def test_screen_learns_bitwise_the_same_model():
 def test_update_that_overflows_leaves_the_rf_as_it_was(backend):
     """An RF whose update is not finite keeps its previous state; the others go on."""
     model = near_screened_model(backend)
-    lay = model._layout
-    row = model._table[0, 0]
+    lay = model._rfs.layout
+    row = model._rfs.table[0, 0]
     lay.view(row, "mean_x")[...] = 1e300  # its input variance overflows
-    before = model._table[0, : model.num_rfs[0]].copy()
+    before = model._rfs.table[0, : model.num_rfs[0]].copy()
     x = lay.view(row, "c") + 0.01  # inside RF 0 of output 0
     model.update(x, [0.5, 0.5])
-    np.testing.assert_array_equal(model._table[0, 0], before[0])
-    changed = ~np.all(model._table[0, 1 : len(before)] == before[1:], axis=1)
+    np.testing.assert_array_equal(model._rfs.table[0, 0], before[0])
+    changed = ~np.all(model._rfs.table[0, 1 : len(before)] == before[1:], axis=1)
     assert changed.any()  # RFs near it were updated
 
 
@@ -239,16 +238,16 @@ def test_near_table_in_sync(backend):
     """
     model = near_screened_model(backend)
     loaded = LWPR.from_arrays(model.to_arrays(), backend=backend)
-    m = lwpr_core._NEAR_DIMS
+    m = NEAR_DIMS
     for mdl in (model, loaded):
-        inputs = mdl._near_inputs
+        inputs = mdl._rfs.near_inputs
         assert len(inputs) == m and len(set(inputs.tolist())) == m
         for k in range(mdl.n_out):
             rows = mdl.rf_params(k)
             count = mdl.num_rfs[k]
-            np.testing.assert_array_equal(mdl._near[k, :count, :m], rows["c"][:, inputs])
-            np.testing.assert_array_equal(mdl._near[k, :count, m:], rows["D"][:, inputs])
-            assert not mdl._near[k, count:].any()
+            np.testing.assert_array_equal(mdl._rfs.near[k, :count, :m], rows["c"][:, inputs])
+            np.testing.assert_array_equal(mdl._rfs.near[k, :count, m:], rows["D"][:, inputs])
+            assert not mdl._rfs.near[k, count:].any()
 
 
 def test_screen_sums_the_inputs_that_tell_rfs_apart():
@@ -268,14 +267,14 @@ def test_screen_sums_the_inputs_that_tell_rfs_apart():
         return model
 
     chosen = fit()
-    np.testing.assert_array_equal(chosen._near_inputs, [0, 1, 2, 3, *range(8, 20)])
+    np.testing.assert_array_equal(chosen._rfs.near_inputs, [0, 1, 2, 3, *range(8, 20)])
     with _first_inputs_screened():
         first = fit()
-    np.testing.assert_array_equal(first._near_inputs, range(16))
+    np.testing.assert_array_equal(first._rfs.near_inputs, range(16))
     assert_same_state(first.to_arrays(), chosen.to_arrays())
     # the RFs each screen leaves to be measured in full, on the same model
     x = X[::50] / chosen.norm_in
-    by_chosen = screened_in(chosen, x, chosen._near_inputs)
+    by_chosen = screened_in(chosen, x, chosen._rfs.near_inputs)
     assert by_chosen < 0.5 * screened_in(chosen, x, np.arange(16))
     assert by_chosen >= screened_in(chosen, x, np.arange(20))  # a screen lets every near RF by
 
@@ -296,7 +295,7 @@ def structured_stream(n: int = 1500, n_in: int = 20) -> tuple[np.ndarray, np.nda
     [
         ("numpy", {}),
         *(
-            pytest.param("numba", kw, marks=pytest.mark.skipif(not HAVE_NUMBA, reason="no numba"))
+            ("numba", kw)
             for kw in ({}, {"w_gen": 0.5, "w_prune": 0.7}, {"diag_only": False}, {"meta": True})
         ),
     ],
@@ -309,28 +308,26 @@ def test_update_many_learns_bitwise_what_update_learns(backend, kw, monkeypatch)
     for x, y in zip(X, Y, strict=True):
         one.update(x, y)
     prunes = []
-    prune = LWPR._prune_one
-    monkeypatch.setattr(LWPR, "_prune_one", lambda m, *a: prunes.append(a) or prune(m, *a))
+    prune = RFTable.prune_one
+    monkeypatch.setattr(RFTable, "prune_one", lambda t, *a: prunes.append(a) or prune(t, *a))
     many = LWPR(20, 2, init_D=1.0, norm_in=X.std(axis=0), backend=backend, **kw)
     many.update_many(X[:400], Y[:400])
     many.update_many(X[400:], Y[400:])
     assert_same_state(one.to_arrays(), many.to_arrays())
     assert many.n_data == len(X)
-    assert many._table.shape[1] > 8  # the RF table grew
+    assert many._rfs.table.shape[1] > 8  # the RF table grew
     assert bool(prunes) == ("w_prune" in kw)
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
 def test_update_many_widens_the_table_as_update_does():
     """A PLS direction added inside update_many widens the RF rows, as in update."""
     X, Y = linear_task()
     many = LWPR(5, 1, init_D=1.0, backend="numba")
     many.update_many(X, Y)
-    assert many._layout.r_cap > 3
+    assert many._rfs.layout.r_cap > 3
     assert_same_state(linear_model("numba").to_arrays(), many.to_arrays())
 
 
-@pytest.mark.skipif(not HAVE_NUMBA, reason="no numba")
 def test_model_does_not_depend_on_where_the_heap_puts_the_tables():
     """The same data learnt with the tables elsewhere in memory: bitwise the same model.
 
@@ -375,10 +372,10 @@ def test_far_distance_bounds_every_threshold():
     """An RF at far_distance is activated no more than any threshold an update tests."""
     for kernel in ("gaussian", "bisquare"):
         for w_gen, w_prune in ((0.1, 1.0), (0.005, 1.0), (0.1, 0.0005)):
-            q = lwpr_core.far_distance(kernel, w_gen, w_prune)
+            q = far_distance(kernel, w_gen, w_prune)
             w = float(kernel_weights(np.array(q), kernel)[0])
-            assert w <= min(lwpr_core.W_UPDATE_MIN, 0.1 * w_gen, w_prune)
-            assert w > 0.999 * min(lwpr_core.W_UPDATE_MIN, 0.1 * w_gen, w_prune)
+            assert w <= min(W_UPDATE_MIN, 0.1 * w_gen, w_prune)
+            assert w > 0.999 * min(W_UPDATE_MIN, 0.1 * w_gen, w_prune)
 
 
 def test_numpy_prediction_matches_pls_recursion():
@@ -456,7 +453,7 @@ def test_constructor_accepts_metric_forms():
         model = LWPR(2, 1, init_D=init_D)
         assert model.init_D.shape == (2, 2)
     full = LWPR(2, 1, init_D=[[9.0, 1.0], [1.0, 4.0]], diag_only=False)
-    np.testing.assert_allclose(full._init_M.T @ full._init_M, full.init_D)
+    np.testing.assert_allclose(full._rfs.new_rf.init_M.T @ full._rfs.new_rf.init_M, full.init_D)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -484,7 +481,7 @@ def test_projections_added_and_capacity_grows(backend):
     model = linear_model(backend)
     R = model.rf_params(0)["R"]
     assert R.max() >= 3
-    assert model._layout.r_cap == min(5, int(R.max()) + 1)
+    assert model._rfs.layout.r_cap == min(5, int(R.max()) + 1)
     X = np.random.default_rng(0).uniform(-0.8, 0.8, (200, 5))
     err = model.predict(X)[:, 0] - X @ [1.0, 2.0, -1.5, 0.7, 0.0]
     assert np.sqrt(np.mean(err**2)) < 0.1
