@@ -9,9 +9,10 @@ Layout (one concern per module):
 - :mod:`.rf_table`: the table of all receptive fields (growth, adding, pruning) and its
   screening caches;
 - :mod:`.backend`: the hot loops behind one interface, compiled (numba) or numpy;
-- :mod:`.receptive_field`: the RF row layout and the numpy update of RFs, step by step;
-- :mod:`._jit`: the numba kernels, the same steps compiled (the numpy code in
-  ``receptive_field`` is their reference twin);
+- :mod:`.receptive_field`: the RF row layout, activation kernels, PLS projections;
+- :mod:`.rf_update`, :mod:`.metric_update`: the numpy update of RFs, step by step;
+- :mod:`._jit`: the numba kernels, the same steps compiled (the numpy code is their
+  reference twin);
 - :mod:`.predict_cache`: the trustworthy RFs compacted for prediction;
 - :mod:`.model`: :class:`LWPRModel`, the forward models ``LWPR-G`` / ``-GA`` / ``-GAE``;
 - :mod:`.bench`: the speed figures.

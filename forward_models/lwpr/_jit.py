@@ -1,9 +1,10 @@
 """Compiled (numba) kernels of the LWPR update and prediction.
 
 These loop over the RF table laid out by :class:`.receptive_field.RFLayout` and compute
-the same quantities, in the same order of steps, as the numpy implementation in
-:mod:`.receptive_field` and :meth:`.core.LWPR._predict_normalised`, which stay the
-reference ("slow twin") the tests compare these kernels with, selectable with
+the same quantities, in the same order of steps, as the numpy implementation
+(:mod:`.rf_update` and :mod:`.metric_update` for an RF's update, one helper here per
+function there; :meth:`.backend.NumpyBackend.predict`), which stays the reference ("slow
+twin") the tests compare these kernels with, step by step, selectable with
 ``LWPR(backend="numpy")``.  numpy alone is too slow for the speed targets: its per-update
 cost is a fixed number of small array operations whatever the number of RFs
 (docs/design-notes.md, "LWPR compiled kernels"; ``python -m forward_models bench lwpr``).
@@ -109,63 +110,26 @@ def work_size(n, rcap):
     return 8 * rcap + rcap * n + 5 * n + 5 * n * n
 
 
-@njit(cache=True, fastmath=_FAST)
-def _update_rf(
-    row, xn, y, w, dwdq, d2wdq2, off, n, rcap, diag, update_D, meta,
-    meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, work,
-):  # fmt: skip
-    """Update one RF row in place; returns (y_local, trustworthy).
+# ---------------------------------------------------------------------------------------
+# The steps of one RF's update, each the twin of the numpy function of
+# :mod:`.rf_update` or :mod:`.metric_update` named in its docstring (that one works on a stack of RF rows,
+# these on one row ``row`` whose fields start at the columns ``off``). They are inlined
+# into :func:`_update_rf` (numba IR inlining), and callable alone for the tests.
+#
+# No loop here both stores to memory and sums: LLVM vectorises such a loop behind a
+# run-time check that its stores cannot overlap its loads, and runs it scalar (another
+# order of summation, another rounding) when two arrays merely lie close together in the
+# heap; the model learnt then depended on where the tables were allocated. A loop that
+# only loads and sums is vectorised the same way at every address.
+# ---------------------------------------------------------------------------------------
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _update_means(row, off, xn, y, w, lam0, n, dxm):
+    """Twin of ``update_means``: the running means; returns ``beta0``, writes ``dxm``.
 
-    ``work`` is a scratch buffer of :func:`work_size` floats (no allocation per RF).
-
-    No loop here both stores to memory and sums: LLVM vectorises such a loop behind a
-    run-time check that its stores cannot overlap its loads, and runs it scalar (another
-    order of summation, another rounding) when two arrays merely lie close together in
-    the heap; the model learnt then depended on where the tables were allocated. A loop
-    that only loads and sums is vectorised the same way at every address.
+    ``dxm`` ``(n,)`` receives ``xn`` minus the new ``mean_x``; ``lam0`` is the
+    forgetting factor of the first projection (it weights the means).
     """
-    R = int(row[off[F_NPROJ]])
-    lam = work[0:rcap]
-    nd = work[rcap : 2 * rcap]
-    s = work[2 * rcap : 3 * rcap]
-    e_cv = work[3 * rcap : 4 * rcap]
-    Ps = work[4 * rcap : 5 * rcap]
-    Pse = work[5 * rcap : 6 * rcap]
-    p = 8 * rcap
-    xres = work[p : p + rcap * n].reshape((rcap, n))
-    p += rcap * n
-    dxm = work[p : p + n]
-    z = work[p + n : p + 2 * n]
-    dx = work[p + 2 * n : p + 3 * n]
-    mdx = work[p + 3 * n : p + 4 * n]
-    rowsq = work[p + 4 * n : p + 5 * n]
-    p += 5 * n
-    nn = n * n
-    M_new = work[p : p + nn]
-    a_new = work[p + nn : p + 2 * nn]
-    b_new = work[p + 2 * nn : p + 3 * nn]
-    h_new = work[p + 3 * nn : p + 4 * nn]
-    D_new = work[p + 4 * nn : p + 5 * nn]
-    oU = off[F_U]
-    oP = off[F_P]
-    oSXY = off[F_SXY]
-    oSSX = off[F_SSX]
-    oSS2 = off[F_SSS2]
-    oSW = off[F_SUM_W]
-    oND = off[F_N_DATA]
-    oLAM = off[F_LAM]
-    oBETA = off[F_BETA]
-    oSSY = off[F_SSY]
-    oH = off[F_HH]
-    oR = off[F_R]
-    oSEC = off[F_SEC]
-    for j in range(R):
-        lam[j] = row[oLAM + j]
-        nd[j] = row[oND + j]
-    lam_last = lam[R - 1]
-
-    # running means
-    swl = row[oSW] * lam[0]
+    swl = row[off[F_SUM_W]] * lam0
     inv = 1.0 / (swl + w)
     om = off[F_MEAN_X]
     ov = off[F_VAR_X]
@@ -178,12 +142,22 @@ def _update_rf(
     ob0 = off[F_BETA0]
     beta0 = (swl * row[ob0] + w * y) * inv
     row[ob0] = beta0
-    yc = y - beta0
+    return beta0
 
-    # projections with the old U, P
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _project(row, off, dxm, R, n, s, z, xres, residuals):
+    """Twin of ``project``: ``s[j] = U_j . x_j``, ``x_1 = dxm``, ``x_{j+1} = x_j - P_j s_j``.
+
+    Writes ``s`` ``(>= R,)``; ``z`` ``(n,)`` is scratch; with ``residuals`` the inputs
+    ``x_j`` are written to the rows of ``xres`` ``(>= R, n)``.
+    """
+    oU = off[F_U]
+    oP = off[F_P]
     z[:] = dxm
     for j in range(R):
-        xres[j] = z
+        if residuals:
+            xres[j] = z
         acc = 0.0
         for i in range(n):
             acc += row[oU + j * n + i] * z[i]
@@ -191,12 +165,32 @@ def _update_rf(
         if j + 1 < R:
             for i in range(n):
                 z[i] -= row[oP + j * n + i] * acc
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _cv_errors(row, off, s, yc, R, e_cv):
+    """Twin of ``cv_errors``: ``e_cv[j] = yc - sum_{i <= j} beta_i s_i`` (old beta).
+
+    A running sum that is stored: a recurrence, which no vectoriser reorders.
+    """
+    oBETA = off[F_BETA]
     acc = 0.0
     for j in range(R):
         acc += row[oBETA + j] * s[j]
         e_cv[j] = yc - acc
 
-    # PLS regression update
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _update_regression(row, off, xres, s, e_cv, yc, w, lam, R, n):
+    """Twin of ``update_regression``: the PLS statistics, U, P, beta and SSp."""
+    oU = off[F_U]
+    oP = off[F_P]
+    oSXY = off[F_SXY]
+    oSSX = off[F_SSX]
+    oSS2 = off[F_SSS2]
+    oSW = off[F_SUM_W]
+    oBETA = off[F_BETA]
+    oSSY = off[F_SSY]
     ssp_add = 0.0
     for j in range(R):
         yt = yc if j == 0 else e_cv[j - 1]
@@ -224,215 +218,396 @@ def _update_rf(
             row[oP + j * n + i] = v * inv_ss2
         ssp_add += w * s[j] * (w * s[j]) / ss2
     osp = off[F_SSP]
-    row[osp] = lam_last * row[osp] + ssp_add
+    row[osp] = lam[R - 1] * row[osp] + ssp_add
 
-    # prediction with the new U, P
-    z[:] = dxm
-    for j in range(R):
-        acc = 0.0
-        for i in range(n):
-            acc += row[oU + j * n + i] * z[i]
-        s[j] = acc
-        if j + 1 < R:
-            for i in range(n):
-                z[i] -= row[oP + j * n + i] * acc
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _local_prediction(row, off, s, nd, yc, R, n):
+    """Twin of ``local_prediction``: ``(y_local - beta0, e, i_cv)`` with the new beta.
+
+    The last direction counts once it has more than ``2 n`` data (R' directions);
+    ``i_cv = max(R', 1) - 1`` indexes the leave-one-out error of the prediction.
+    """
+    oBETA = off[F_BETA]
     n_used = R if nd[R - 1] > 2 * n else R - 1
     y_local = 0.0
     for j in range(n_used):
         y_local += row[oBETA + j] * s[j]
     i_cv = max(n_used, 1) - 1
-    ecv = e_cv[i_cv]
-    e = yc - y_local
+    return y_local, yc - y_local, i_cv
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _update_errors(row, off, w, e, e_cv, lam, nd, R, n):
+    """Twin of ``update_errors``: the error sums (once there are data); returns trust."""
     ose = off[F_SUM_E2]
+    oSEC = off[F_SEC]
     if nd[0] * (1.0 - lam[0]) > 0.1:
-        row[ose] = lam_last * row[ose] + w * e * e
+        row[ose] = lam[R - 1] * row[ose] + w * e * e
         for j in range(R):
             row[oSEC + j] = lam[j] * row[oSEC + j] + w * e_cv[j] * e_cv[j]
     otr = off[F_TRUST]
     trust = row[otr] > 0.5 or nd[0] > 2 * n
     row[otr] = 1.0 if trust else 0.0
-    y_local += beta0
+    return trust
 
-    # distance metric
-    if update_D and nd[0] * (1.0 - lam[0]) > 0.1:
-        pen = penalty / n
-        lev = 0.0
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _metric_cost_derivatives(row, off, w, s, e, ecv, i_cv, lam, nd, R, meta, Ps, Pse):
+    """Twin of ``metric_cost_derivatives``: ``(lev, T, dJ1dw, d2J1dw2, W)``.
+
+    The leverage ``lev``, the error-ratio weight ``T``, and the derivatives of the
+    leave-one-out cost by the activation (``d2J1dw2`` only with ``meta``, else 0);
+    ``W = sum_w[0]``. Writes ``Ps`` and ``Pse`` ``(>= R,)``.
+    """
+    oSS2 = off[F_SSS2]
+    oH = off[F_HH]
+    oR = off[F_R]
+    lev = 0.0
+    for j in range(R):
+        Ps[j] = 0.0
+        Pse[j] = 0.0
+        if nd[j] * (1.0 - lam[0]) > 0.1:
+            Ps[j] = s[j] / row[oSS2 + j]
+            Pse[j] = e * Ps[j]
+            lev += Ps[j] * s[j]
+    lev *= w
+    W = row[off[F_SUM_W]]
+    E = row[off[F_SEC] + i_cv]
+    T = min(1.0, row[off[F_SUM_E2]] / (E + 1e-10)) ** 4
+    acc = 0.0
+    for j in range(R):
+        acc += 2.0 * Pse[j] * row[oH + j] + 2.0 * Ps[j] * Ps[j] * row[oR + j]
+    dJ1dw = (-E / W + ecv * ecv - acc) / W
+    d2J1dw2 = 0.0
+    if meta:
+        sPse = 0.0
         for j in range(R):
-            Ps[j] = 0.0
-            Pse[j] = 0.0
-            if nd[j] * (1.0 - lam[0]) > 0.1:
-                Ps[j] = s[j] / row[oSS2 + j]
-                Pse[j] = e * Ps[j]
-                lev += Ps[j] * s[j]
-        lev *= w
-        W = row[oSW]
-        E = row[oSEC + i_cv]
-        T = min(1.0, row[ose] / (E + 1e-10)) ** 4
+            sPse += s[j] * Pse[j]
         acc = 0.0
         for j in range(R):
-            acc += 2.0 * Pse[j] * row[oH + j] + 2.0 * Ps[j] * Ps[j] * row[oR + j]
-        dJ1dw = (-E / W + ecv * ecv - acc) / W
-        d2J1dw2 = 0.0
+            acc += (Pse[j] / W + Ps[j] * sPse) * row[oH + j]
+        d2J1dw2 = (2.0 * (e * e * lev / w - ecv * ecv / W) + E / (W * W) + 4.0 * acc) / W
+    return lev, T, dJ1dw, d2J1dw2, W
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _metric_step_diag(
+    row, off, dx, wW, dwdq, d2wdq2, dJ1dw, d2J1dw2, T, pen, meta, meta_rate, n,
+    M_new, a_new, b_new, h_new,
+):  # fmt: skip
+    """Twin of ``metric_step`` for a diagonal metric: the proposed M, alpha, b, h.
+
+    ``dx`` ``(n,)`` is the input minus the centre, ``wW = w / W``, ``pen = penalty / n``.
+    A step larger than a tenth of the largest ``|M|`` halves the learning rate instead.
+    Writes ``M_new``, ``a_new``, ``b_new``, ``h_new`` ``(n,)``; returns whether every step
+    is finite.
+    """
+    oM = off[F_M]
+    oD = off[F_D]
+    oA = off[F_ALPHA]
+    ob = off[F_B]
+    oh = off[F_H]
+    max_m = 0.0
+    for t in range(n):
+        max_m = max(max_m, abs(row[oM + t]))
+    good = True
+    for i in range(n):
+        m = row[oM + i]
+        dd = row[oD + i]
+        dqdM = 2.0 * m * dx[i] * dx[i]
+        dwdM = dwdq * dqdM
+        dJdM = wW * (4.0 * pen * dd * m) + dwdM * dJ1dw
+        alpha = row[oA + i]
+        b_new[i] = row[ob + i]
+        h_new[i] = row[oh + i]
         if meta:
-            sPse = 0.0
-            for j in range(R):
-                sPse += s[j] * Pse[j]
-            acc = 0.0
-            for j in range(R):
-                acc += (Pse[j] / W + Ps[j] * sPse) * row[oH + j]
-            d2J1dw2 = (2.0 * (e * e * lev / w - ecv * ecv / W) + E / (W * W) + 4.0 * acc) / W
-        wW = w / W
-        oc = off[F_C]
+            d2wdM2 = d2wdq2 * dqdM * dqdM + 2.0 * dwdq * dx[i] * dx[i]
+            d2J2dM2 = 2.0 * pen * (2.0 * dd + 4.0 * m * m)
+            d2JdM2 = wW * d2J2dM2 + d2wdM2 * dJ1dw + dwdM * dwdM * d2J1dw2
+            step = min(0.1, max(-0.1, meta_rate * T * dJdM * row[oh + i]))
+            bb = min(10.0, max(-10.0, row[ob + i] - step))
+            alpha = math.exp(bb)
+            b_new[i] = bb
+            h_new[i] = row[oh + i] * max(0.0, 1.0 - alpha * d2JdM2 * T) - alpha * T * dJdM
+        dM = alpha * T * dJdM
+        if not math.isfinite(dM):
+            good = False
+        if dM > 0.1 * max_m:
+            a_new[i] = 0.5 * alpha
+            M_new[i] = m
+        else:
+            a_new[i] = alpha
+            M_new[i] = m - dM
+    return good
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _metric_step_full(
+    row, off, dx, wW, dwdq, d2wdq2, dJ1dw, d2J1dw2, T, pen, meta, meta_rate, n,
+    M_new, a_new, b_new, h_new, mdx, rowsq,
+):  # fmt: skip
+    """Twin of ``metric_step`` for a full metric (M upper triangular, row-major ``n * n``).
+
+    As :func:`_metric_step_diag`; the lower triangle keeps its values. ``mdx``,
+    ``rowsq`` ``(n,)`` are scratch (``M dx`` and the squared norms of M's rows).
+    """
+    oM = off[F_M]
+    oD = off[F_D]
+    oA = off[F_ALPHA]
+    ob = off[F_B]
+    oh = off[F_H]
+    max_m = 0.0
+    for t in range(n * n):
+        max_m = max(max_m, abs(row[oM + t]))
+    good = True
+    for a in range(n):
+        acc = 0.0
+        acc2 = 0.0
+        for b in range(a, n):
+            acc += row[oM + a * n + b] * dx[b]
+            acc2 += row[oM + a * n + b] ** 2
+        mdx[a] = acc
+        rowsq[a] = acc2
+    for a in range(n):
+        for b in range(n):
+            t = a * n + b
+            m = row[oM + t]
+            alpha = row[oA + t]
+            b_new[t] = row[ob + t]
+            h_new[t] = row[oh + t]
+            if b < a:
+                a_new[t] = alpha
+                M_new[t] = m
+                continue
+            md = 0.0  # (M D)_ab
+            for i in range(a, n):
+                md += row[oM + a * n + i] * row[oD + i * n + b]
+            dqdM = 2.0 * mdx[a] * dx[b]
+            dwdM = dwdq * dqdM
+            dJdM = wW * (4.0 * pen * md) + dwdM * dJ1dw
+            if meta:
+                d2wdM2 = d2wdq2 * dqdM * dqdM + 2.0 * dwdq * dx[b] * dx[b]
+                d2J2dM2 = 4.0 * pen * (row[oD + b * n + b] + rowsq[a] + m * m)
+                d2JdM2 = wW * d2J2dM2 + d2wdM2 * dJ1dw + dwdM * dwdM * d2J1dw2
+                step = min(0.1, max(-0.1, meta_rate * T * dJdM * row[oh + t]))
+                bb = min(10.0, max(-10.0, row[ob + t] - step))
+                alpha = math.exp(bb)
+                b_new[t] = bb
+                h_new[t] = row[oh + t] * max(0.0, 1.0 - alpha * d2JdM2 * T) - (alpha * T * dJdM)
+            dM = alpha * T * dJdM
+            if not math.isfinite(dM):
+                good = False
+            if dM > 0.1 * max_m:
+                a_new[t] = 0.5 * alpha
+                M_new[t] = m
+            else:
+                a_new[t] = alpha
+                M_new[t] = m - dM
+    return good
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _metric_from_factor(M_new, n, diag, D_new):
+    """Twin of ``metric_from_factor``: ``D = M^T M`` into ``D_new``; whether it is finite."""
+    if diag:
+        for i in range(n):
+            D_new[i] = M_new[i] * M_new[i]
+    else:
+        for i in range(n):
+            for k in range(n):
+                acc = 0.0
+                for t in range(min(i, k) + 1):
+                    acc += M_new[t * n + i] * M_new[t * n + k]
+                D_new[i * n + k] = acc
+    good = True
+    for t in range(n if diag else n * n):
+        if not math.isfinite(D_new[t]):
+            good = False
+    return good
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _update_traces(row, off, w, s, ecv, lev, T, lam, nd, R):
+    """Twin of ``update_traces``: the memory terms H and r of the cost's gradient."""
+    oH = off[F_HH]
+    oR = off[F_R]
+    denom = 1.0 - lev
+    if abs(denom) <= 1e-12:
+        denom = 1e-12
+    gain = w / denom * T
+    for j in range(R):
+        if nd[j] * (1.0 - lam[0]) > 0.1:
+            row[oH + j] = lam[j] * row[oH + j] + gain * s[j] * ecv
+            row[oR + j] = lam[j] * row[oR + j] + gain * w * (ecv * ecv) * s[j] * s[j]
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _update_metric(
+    row, off, xn, w, dwdq, d2wdq2, s, e, ecv, i_cv, lam, nd, R, n, diag, meta, meta_rate,
+    penalty, Ps, Pse, dx, mdx, rowsq, M_new, a_new, b_new, h_new, D_new,
+):  # fmt: skip
+    """Twin of ``update_metric``: a gradient step on M (``update_distance_metric``).
+
+    Taken only if it and the new D are finite everywhere.
+    """
+    # first, as in the monolith this was split from: with reassociation, LLVM orders the
+    # operands of a product by where they are defined, so moving it changes the rounding
+    pen = penalty / n
+    lev, T, dJ1dw, d2J1dw2, W = _metric_cost_derivatives(
+        row, off, w, s, e, ecv, i_cv, lam, nd, R, meta, Ps, Pse
+    )
+    wW = w / W
+    oc = off[F_C]
+    for i in range(n):
+        dx[i] = xn[i] - row[oc + i]
+    if diag:
+        good = _metric_step_diag(
+            row, off, dx, wW, dwdq, d2wdq2, dJ1dw, d2J1dw2, T, pen, meta, meta_rate, n,
+            M_new, a_new, b_new, h_new,
+        )  # fmt: skip
+    else:
+        good = _metric_step_full(
+            row, off, dx, wW, dwdq, d2wdq2, dJ1dw, d2J1dw2, T, pen, meta, meta_rate, n,
+            M_new, a_new, b_new, h_new, mdx, rowsq,
+        )  # fmt: skip
+    if not _metric_from_factor(M_new, n, diag, D_new):
+        good = False
+    if good:
         oM = off[F_M]
         oD = off[F_D]
         oA = off[F_ALPHA]
         ob = off[F_B]
         oh = off[F_H]
-        for i in range(n):
-            dx[i] = xn[i] - row[oc + i]
-        msize = n if diag else n * n
-        max_m = 0.0
-        for t in range(msize):
-            max_m = max(max_m, abs(row[oM + t]))
-        good = True
-        if diag:
-            for i in range(n):
-                m = row[oM + i]
-                dd = row[oD + i]
-                dqdM = 2.0 * m * dx[i] * dx[i]
-                dwdM = dwdq * dqdM
-                dJdM = wW * (4.0 * pen * dd * m) + dwdM * dJ1dw
-                alpha = row[oA + i]
-                b_new[i] = row[ob + i]
-                h_new[i] = row[oh + i]
-                if meta:
-                    d2wdM2 = d2wdq2 * dqdM * dqdM + 2.0 * dwdq * dx[i] * dx[i]
-                    d2J2dM2 = 2.0 * pen * (2.0 * dd + 4.0 * m * m)
-                    d2JdM2 = wW * d2J2dM2 + d2wdM2 * dJ1dw + dwdM * dwdM * d2J1dw2
-                    step = min(0.1, max(-0.1, meta_rate * T * dJdM * row[oh + i]))
-                    bb = min(10.0, max(-10.0, row[ob + i] - step))
-                    alpha = math.exp(bb)
-                    b_new[i] = bb
-                    h_new[i] = row[oh + i] * max(0.0, 1.0 - alpha * d2JdM2 * T) - alpha * T * dJdM
-                dM = alpha * T * dJdM
-                if not math.isfinite(dM):
-                    good = False
-                if dM > 0.1 * max_m:
-                    a_new[i] = 0.5 * alpha
-                    M_new[i] = m
-                else:
-                    a_new[i] = alpha
-                    M_new[i] = m - dM
-        else:
-            for a in range(n):
-                acc = 0.0
-                acc2 = 0.0
-                for b in range(a, n):
-                    acc += row[oM + a * n + b] * dx[b]
-                    acc2 += row[oM + a * n + b] ** 2
-                mdx[a] = acc
-                rowsq[a] = acc2
-            for a in range(n):
-                for b in range(n):
-                    t = a * n + b
-                    m = row[oM + t]
-                    alpha = row[oA + t]
-                    b_new[t] = row[ob + t]
-                    h_new[t] = row[oh + t]
-                    if b < a:
-                        a_new[t] = alpha
-                        M_new[t] = m
-                        continue
-                    md = 0.0  # (M D)_ab
-                    for i in range(a, n):
-                        md += row[oM + a * n + i] * row[oD + i * n + b]
-                    dqdM = 2.0 * mdx[a] * dx[b]
-                    dwdM = dwdq * dqdM
-                    dJdM = wW * (4.0 * pen * md) + dwdM * dJ1dw
-                    if meta:
-                        d2wdM2 = d2wdq2 * dqdM * dqdM + 2.0 * dwdq * dx[b] * dx[b]
-                        d2J2dM2 = 4.0 * pen * (row[oD + b * n + b] + rowsq[a] + m * m)
-                        d2JdM2 = wW * d2J2dM2 + d2wdM2 * dJ1dw + dwdM * dwdM * d2J1dw2
-                        step = min(0.1, max(-0.1, meta_rate * T * dJdM * row[oh + t]))
-                        bb = min(10.0, max(-10.0, row[ob + t] - step))
-                        alpha = math.exp(bb)
-                        b_new[t] = bb
-                        h_new[t] = row[oh + t] * max(0.0, 1.0 - alpha * d2JdM2 * T) - (
-                            alpha * T * dJdM
-                        )
-                    dM = alpha * T * dJdM
-                    if not math.isfinite(dM):
-                        good = False
-                    if dM > 0.1 * max_m:
-                        a_new[t] = 0.5 * alpha
-                        M_new[t] = m
-                    else:
-                        a_new[t] = alpha
-                        M_new[t] = m - dM
-        if diag:
-            for i in range(n):
-                D_new[i] = M_new[i] * M_new[i]
-        else:
-            for i in range(n):
-                for k in range(n):
-                    acc = 0.0
-                    for t in range(min(i, k) + 1):
-                        acc += M_new[t * n + i] * M_new[t * n + k]
-                    D_new[i * n + k] = acc
-        for t in range(msize):
-            if not math.isfinite(D_new[t]):
-                good = False
-        if good:
-            for t in range(msize):
-                row[oM + t] = M_new[t]
-                row[oD + t] = D_new[t]
-                row[oA + t] = a_new[t]
-                if meta:
-                    row[ob + t] = b_new[t]
-                    row[oh + t] = h_new[t]
-            denom = 1.0 - lev
-            if abs(denom) <= 1e-12:
-                denom = 1e-12
-            gain = w / denom * T
-            for j in range(R):
-                if nd[j] * (1.0 - lam[0]) > 0.1:
-                    row[oH + j] = lam[j] * row[oH + j] + gain * s[j] * ecv
-                    row[oR + j] = lam[j] * row[oR + j] + gain * w * (ecv * ecv) * s[j] * s[j]
+        for t in range(n if diag else n * n):
+            row[oM + t] = M_new[t]
+            row[oD + t] = D_new[t]
+            row[oA + t] = a_new[t]
+            if meta:
+                row[ob + t] = b_new[t]
+                row[oh + t] = h_new[t]
+        _update_traces(row, off, w, s, ecv, lev, T, lam, nd, R)
 
-    # test for one more projection direction (old n_data, lambda)
-    add = False
-    if R < n and R >= 2 and R < rcap:
-        mse_last = row[oSEC + R - 1] / row[oSW + R - 1] + 1e-10
-        mse_prev = row[oSEC + R - 2] / row[oSW + R - 2] + 1e-10
-        add = (
-            mse_last < add_threshold * mse_prev
-            and nd[R - 1] > 0.99 * nd[0]
-            and nd[R - 1] * (1.0 - lam_last) > 0.5
-        )
-    # forgetting-factor schedule
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _wants_projection(row, off, lam, nd, R, n, rcap, add_threshold):
+    """Twin of ``wants_projection``: whether to add a PLS direction (old n_data, lambda).
+
+    The last direction must have cut the leave-one-out error to below ``add_threshold``
+    of the previous one's, with enough data; and the table must have a free column.
+    """
+    if not (R < n and R >= 2 and R < rcap):
+        return False
+    oSEC = off[F_SEC]
+    oSW = off[F_SUM_W]
+    lam_last = lam[R - 1]
+    mse_last = row[oSEC + R - 1] / row[oSW + R - 1] + 1e-10
+    mse_prev = row[oSEC + R - 2] / row[oSW + R - 2] + 1e-10
+    return (
+        mse_last < add_threshold * mse_prev
+        and nd[R - 1] > 0.99 * nd[0]
+        and nd[R - 1] * (1.0 - lam_last) > 0.5
+    )
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _forget(row, off, lam, nd, R, tau_lambda, final_lambda):
+    """Twin of ``forget``: count the sample into n_data, move lambda along its schedule."""
+    oND = off[F_N_DATA]
+    oLAM = off[F_LAM]
     for j in range(R):
         row[oND + j] = lam[j] * nd[j] + 1.0
         row[oLAM + j] = tau_lambda * lam[j] + final_lambda * (1.0 - tau_lambda)
+
+
+@njit(cache=True, inline="always", fastmath=_FAST)
+def _append_projection(row, off, R, n, init_lambda):
+    """Twin of ``append_projection``: a new PLS direction ``e_{R+1}`` in column ``R``."""
+    j = R
+    oU = off[F_U]
+    oP = off[F_P]
+    oSXY = off[F_SXY]
+    oSSX = off[F_SSX]
+    for i in range(n):
+        row[oU + j * n + i] = 0.0
+        row[oP + j * n + i] = 0.0
+        row[oSXY + j * n + i] = 0.0
+        row[oSSX + j * n + i] = 0.0
+    row[oU + j * n + j] = 1.0
+    row[oP + j * n + j] = 1.0
+    row[off[F_BETA] + j] = 0.0
+    row[off[F_SSY] + j] = 0.0
+    row[off[F_HH] + j] = 0.0
+    row[off[F_R] + j] = 0.0
+    row[off[F_SEC] + j] = 0.0
+    row[off[F_N_DATA] + j] = 0.0
+    row[off[F_SSS2] + j] = INIT_S2
+    row[off[F_SUM_W] + j] = 1e-10
+    row[off[F_LAM] + j] = init_lambda
+    row[off[F_SSP]] = 0.0
+    row[off[F_NPROJ]] = R + 1
+
+
+@njit(cache=True, fastmath=_FAST)
+def _update_rf(
+    row, xn, y, w, dwdq, d2wdq2, off, n, rcap, diag, update_D, meta,
+    meta_rate, penalty, init_lambda, final_lambda, tau_lambda, add_threshold, work,
+):  # fmt: skip
+    """Update one RF row in place (twin of ``update_rfs``); returns (y_local, trustworthy).
+
+    The steps are those of :func:`.rf_update.update_rfs`, in its order, each an
+    inlined helper above. ``work`` is a scratch buffer of :func:`work_size` floats (no
+    allocation per RF).
+    """
+    R = int(row[off[F_NPROJ]])
+    lam = work[0:rcap]
+    nd = work[rcap : 2 * rcap]
+    s = work[2 * rcap : 3 * rcap]
+    e_cv = work[3 * rcap : 4 * rcap]
+    Ps = work[4 * rcap : 5 * rcap]
+    Pse = work[5 * rcap : 6 * rcap]
+    p = 8 * rcap
+    xres = work[p : p + rcap * n].reshape((rcap, n))
+    p += rcap * n
+    dxm = work[p : p + n]
+    z = work[p + n : p + 2 * n]
+    dx = work[p + 2 * n : p + 3 * n]
+    mdx = work[p + 3 * n : p + 4 * n]
+    rowsq = work[p + 4 * n : p + 5 * n]
+    p += 5 * n
+    nn = n * n
+    M_new = work[p : p + nn]
+    a_new = work[p + nn : p + 2 * nn]
+    b_new = work[p + 2 * nn : p + 3 * nn]
+    h_new = work[p + 3 * nn : p + 4 * nn]
+    D_new = work[p + 4 * nn : p + 5 * nn]
+    oLAM = off[F_LAM]
+    oND = off[F_N_DATA]
+    for j in range(R):
+        lam[j] = row[oLAM + j]
+        nd[j] = row[oND + j]
+
+    beta0 = _update_means(row, off, xn, y, w, lam[0], n, dxm)
+    yc = y - beta0
+    # PLS regression update, with the projections by the old U, P
+    _project(row, off, dxm, R, n, s, z, xres, True)
+    _cv_errors(row, off, s, yc, R, e_cv)
+    _update_regression(row, off, xres, s, e_cv, yc, w, lam, R, n)
+    # prediction with the new U, P
+    _project(row, off, dxm, R, n, s, z, xres, False)
+    y_local, e, i_cv = _local_prediction(row, off, s, nd, yc, R, n)
+    ecv = e_cv[i_cv]
+    trust = _update_errors(row, off, w, e, e_cv, lam, nd, R, n)
+    y_local += beta0
+    if update_D and nd[0] * (1.0 - lam[0]) > 0.1:
+        _update_metric(
+            row, off, xn, w, dwdq, d2wdq2, s, e, ecv, i_cv, lam, nd, R, n, diag, meta,
+            meta_rate, penalty, Ps, Pse, dx, mdx, rowsq, M_new, a_new, b_new, h_new, D_new,
+        )  # fmt: skip
+    add = _wants_projection(row, off, lam, nd, R, n, rcap, add_threshold)
+    _forget(row, off, lam, nd, R, tau_lambda, final_lambda)
     if add:
-        j = R
-        for i in range(n):
-            row[oU + j * n + i] = 0.0
-            row[oP + j * n + i] = 0.0
-            row[oSXY + j * n + i] = 0.0
-            row[oSSX + j * n + i] = 0.0
-        row[oU + j * n + j] = 1.0
-        row[oP + j * n + j] = 1.0
-        row[oBETA + j] = 0.0
-        row[oSSY + j] = 0.0
-        row[oH + j] = 0.0
-        row[oR + j] = 0.0
-        row[oSEC + j] = 0.0
-        row[oND + j] = 0.0
-        row[oSS2 + j] = INIT_S2
-        row[oSW + j] = 1e-10
-        row[oLAM + j] = init_lambda
-        row[osp] = 0.0
-        row[off[F_NPROJ]] = R + 1
+        _append_projection(row, off, R, n, init_lambda)
     return y_local, trust
 
 

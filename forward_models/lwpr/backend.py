@@ -7,7 +7,7 @@ update asks for a structure change, which the caller makes) and predicts from a
 
 - :class:`NumbaBackend` (``"numba"``, the default): the compiled kernels of :mod:`._jit`;
 - :class:`NumpyBackend` (``"numpy"``): numpy vectorised over the active RFs
-  (:func:`.receptive_field.update_rfs`), the reference twin the tests hold the kernels
+  (:func:`.rf_update.update_rfs`), the reference twin the tests hold the kernels
   to. It is several times slower (docs/design-notes.md, "LWPR compiled kernels").
 
 Both learn the same algorithm in the same order of steps; their models agree to rounding.
@@ -29,9 +29,9 @@ from .receptive_field import (
     activation_q,
     far_distance,
     kernel_weights,
-    update_rfs,
 )
 from .rf_table import RFTable
+from .rf_update import update_rfs
 
 __all__ = [
     "BACKENDS",
