@@ -31,8 +31,9 @@ from push_envs.validation import check_scalar
 
 from .backend import KERNELS, NO_CONFIDENCE, UpdateOutcome, UpdateParams, make_backend
 from .predict_cache import PredictCache
-from .receptive_field import FIELD_NAMES, LocalParams, RFLayout
+from .receptive_field import FIELD_NAMES, LocalParams
 from .rf_table import NewRFParams, RFTable
+from .saved_state import FORMAT, read_params, read_state
 from .validation import (
     as_alpha,
     as_metric_matrix,
@@ -44,8 +45,6 @@ from .validation import (
 
 __all__ = ["FILE_FORMAT", "FORMAT", "LWPR", "NO_CONFIDENCE"]
 
-#: Format tag written into :meth:`LWPR.to_arrays` output.
-FORMAT = "lwpr-arrays-v1"
 #: Format tag of the metadata of a file written by :meth:`LWPR.save`.
 FILE_FORMAT = "forward_models.lwpr"
 FILE_VERSION = 1
@@ -434,59 +433,16 @@ class LWPR:
         Raises:
             ValueError: naming the key, if a key is missing or an array is malformed.
         """
-
-        def get(key: str) -> NDArray:
-            if prefix + key not in arrays:
-                raise ValueError(f"missing array {prefix + key!r}")
-            return np.asarray(arrays[prefix + key])
-
-        raw = get("params")
-        if raw.dtype.kind != "U" or raw.ndim != 0:
-            raise ValueError(f"{prefix}params must be a 0-d unicode array")
-        try:
-            params = json.loads(str(raw))
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{prefix}params is not valid JSON: {exc}") from None
-        if not isinstance(params, dict) or params.pop("format", None) != FORMAT:
-            raise ValueError(f"{prefix}params is not in format {FORMAT!r}")
-        r_cap = params.pop("r_cap", None)
+        params, r_cap = read_params(arrays, prefix)
         try:
             model = cls(**params, backend=backend)
         except TypeError as exc:
             raise ValueError(f"{prefix}params: {exc}") from None
-        n = model.n_in
-        if not isinstance(r_cap, int) or not 1 <= r_cap <= n:
-            raise ValueError(f"{prefix}params: r_cap must be an integer in [1, {n}]")
-        lay = RFLayout(n, r_cap, model.diag_only)
-        count = get("rf_count")
-        if count.shape != (model.n_out,) or count.dtype.kind not in "iu" or np.any(count < 0):
-            raise ValueError(f"{prefix}rf_count must be {model.n_out} non-negative integers")
-        total = int(count.sum())
-        rows = np.zeros((total, lay.width))
-        for name in FIELD_NAMES:
-            arr = get("rf." + name)
-            if arr.shape != (total, *lay.shapes[name]) or arr.dtype.kind != "f":
-                raise ValueError(
-                    f"{prefix}rf.{name} must be float of shape {(total, *lay.shapes[name])}, "
-                    f"got {arr.dtype} {arr.shape}"
-                )
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"{prefix}rf.{name} contains NaN or inf")
-            lay.view(rows, name)[...] = arr
-        R = lay.view(rows, "R")
-        if np.any((R != np.round(R)) | (R < 1) | (R > r_cap)):
-            raise ValueError(f"{prefix}rf.R must hold integers in [1, {r_cap}]")
-        n_data = get("n_data")
-        mean_x, m2_x = get("mean_x"), get("m2_x")
-        if n_data.shape != () or n_data.dtype.kind not in "iu" or n_data < 0:
-            raise ValueError(f"{prefix}n_data must be a non-negative 0-d integer")
-        for key, arr in (("mean_x", mean_x), ("m2_x", m2_x)):
-            if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-                raise ValueError(f"{prefix}{key} must be {n} finite numbers")
-        model._rfs.load_rows(lay, count, rows)
-        model._n_data = int(n_data)
-        model._mean_x = mean_x.astype(np.float64)
-        model._m2_x = m2_x.astype(np.float64)
+        state = read_state(arrays, prefix, model.n_in, model.n_out, model.diag_only, r_cap)
+        model._rfs.load_rows(state.layout, state.rf_count, state.rows)
+        model._n_data = state.n_data
+        model._mean_x = state.mean_x
+        model._m2_x = state.m2_x
         return model
 
     def save(self, path: str | os.PathLike[str]) -> None:
