@@ -57,7 +57,14 @@ F_NPROJ = _I["R"]
 W_UPDATE_MIN = 0.001
 INIT_S2 = 1e-10
 #: LLVM fast-math flags: reassociation (vectorised sums) but no assumption of finiteness,
-#: so that NaN/inf checks keep working.
+#: so that NaN/inf checks keep working. numba compiles a function called from a fast-math
+#: function with the caller's flags, whatever the callee's own decorator says (numba's
+#: flag propagation): a helper "compiled without fast-math" is not so inside the update,
+#: which is why the input moments are counted in numpy (``LWPR._learn``) and why
+#: :func:`_all_finite` tests each entry rather than a sum. With reassociation LLVM also
+#: orders the operands of a product by where they are defined: moving a definition (a
+#: helper's argument computed elsewhere) changes the rounding, so the helpers below keep
+#: the order of the statements they were split from.
 _FAST = {"reassoc", "contract", "nsz", "arcp"}
 
 
@@ -798,7 +805,7 @@ def predict_rows(
     Xn, c, metric, mean_x, Wp, beta, beta0, SSs2, sigma2, n_used, g, g0, start, diag, kernel,
     cutoff, want_conf, Y, C,
 ):  # fmt: skip
-    """Batched prediction from the compacted trustworthy RFs (see ``_PredictCache``).
+    """Batched prediction from the compacted trustworthy RFs (see :class:`.predict_cache.PredictCache`).
 
     ``Wp`` (T, rm, n) are the effective projection directions (``s_j = Wp_j . (x - mean_x)``),
     ``start`` (n_out + 1,) the first RF of each output, ``metric`` (T, 1, n) the diagonals

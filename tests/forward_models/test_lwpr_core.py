@@ -448,6 +448,16 @@ def test_constructor_validation(kw, match):
         LWPR(2, 1, **kw)
 
 
+def test_backend_argument_selects_the_implementation():
+    """``"auto"`` and ``"numba"`` are the compiled kernels, ``"numpy"`` the twin; not saved."""
+    assert LWPR(2, 1).backend_name == "numba"
+    assert LWPR(2, 1, backend="numba").backend_name == "numba"
+    model = LWPR(2, 1, backend="numpy")
+    assert model.backend_name == "numpy"
+    assert LWPR.from_arrays(model.to_arrays()).backend_name == "numba"
+    assert LWPR.from_arrays(model.to_arrays(), backend="numpy").backend_name == "numpy"
+
+
 def test_constructor_accepts_metric_forms():
     for init_D in (9.0, [9.0, 4.0], [[9.0, 0.0], [0.0, 4.0]]):
         model = LWPR(2, 1, init_D=init_D)
