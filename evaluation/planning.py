@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation.blocks import GROUPS, block
-from evaluation.presets import PRESETS, VARIANTS, model_settings
+from evaluation.presets import PRESETS, VARIANTS, model_settings, preset_named
 from evaluation.store import Store, result_key
 from forward_models.metrics import standard_error
 from push_envs import ENV_OF_OBJECT, GOAL_ENV_OF_OBJECT
@@ -270,12 +270,7 @@ def run_plan(
         raise ValueError(f"unknown reality {reality!r}; valid: ['ideal', 'realistic']")
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; valid: {list(PLANNERS)}")
-    if isinstance(preset, str):
-        if preset not in PLAN_PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; valid: {list(PLAN_PRESETS)}")
-        name, settings = preset, PLAN_PRESETS[preset]
-    else:
-        name, settings = "custom", preset
+    name, settings = preset_named(preset, PLAN_PRESETS)
     known = {*forward_models.available(), *VARIANTS}
     unknown = [m for m in models if m not in known]
     if unknown:

@@ -36,6 +36,7 @@ __all__ = [
     "model_settings",
     "only_models",
     "pool_size",
+    "preset_named",
 ]
 
 
@@ -106,25 +107,18 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 PICTURE_MODELS = ("KDEF-Gq", "KDEF-GAq", "KDEF-GAEq", "LWPR-G", ENGINE, ORACLE)
 """The predictors drawn in the pictures (those a block has), to keep them readable."""
 
-_TABLE3 = (
-    "Stationary",
-    *(f"{a}-{i}{r}" for a in ("KDE", "KDEF") for i in ("G", "GA", "GAE") for r in "eqv"),
-    "LWPR-G",
-    "LWPR-GA",
-    "LWPR-GAE",
-    ENGINE,
-    ORACLE,
-)
+_LWPR = ("LWPR-G", "LWPR-GA", "LWPR-GAE")
+
+
+def _table3(rotations: str) -> tuple[str, ...]:
+    """Table 3's predictors with the density models' ``rotations`` (``"eqv"``, ``"q"``)."""
+    kde = (f"{a}-{i}{r}" for a in ("KDE", "KDEF") for i in ("G", "GA", "GAE") for r in rotations)
+    return ("Stationary", *kde, *_LWPR, ENGINE, ORACLE)
+
+
+_TABLE3 = _table3("eqv")
 # P2 and P3: every algorithm x information with P1's best rotation (Gauss-quaternion)
-_TRANSFER = (
-    "Stationary",
-    *(f"{a}-{i}q" for a in ("KDE", "KDEF") for i in ("G", "GA", "GAE")),
-    "LWPR-G",
-    "LWPR-GA",
-    "LWPR-GAE",
-    ENGINE,
-    ORACLE,
-)
+_TRANSFER = _table3("q")
 _UNEVEN = ("Stationary", "KDEF-GAq", ENGINE, ORACLE)
 _CURVE = ("KDEF-GAq", "LWPR-G", ENGINE)
 _QUICK_PHYSICS_GRID = {  # 2 x 2 x 2 of Table 2's 5 x 5 x 5 (the paper preset's)
@@ -132,7 +126,6 @@ _QUICK_PHYSICS_GRID = {  # 2 x 2 x 2 of Table 2's 5 x 5 x 5 (the paper preset's)
     "friction_grid": (0.25, 0.5),
     "finger_friction_grid": (0.25, 0.5),
 }
-_LWPR = ("LWPR-G", "LWPR-GA", "LWPR-GAE")
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(6, 2, ("Stationary", "KDEF-Gq", ORACLE), model_params={"LWPR-G": {"epochs": 1}}),
     "quick": Preset(
@@ -179,6 +172,19 @@ PRESETS: dict[str, Preset] = {
         curve=(25, 50, 100, 200),
     ),
 }
+
+
+def preset_named(preset: str | Any, table: Mapping[str, Any]) -> tuple[str, Any]:
+    """``(name, preset)`` of a name of ``table``, or ``("custom", preset)`` of a preset object.
+
+    Raises:
+        ValueError: for a name ``table`` does not hold, listing the valid ones.
+    """
+    if not isinstance(preset, str):
+        return "custom", preset
+    if preset not in table:
+        raise ValueError(f"unknown preset {preset!r}; valid: {list(table)}")
+    return preset, table[preset]
 
 
 def check_preset(preset: Preset) -> None:

@@ -39,7 +39,14 @@ from evaluation.data import BlockData, collect_block, terrain_of
 from evaluation.executors import Executor, make_executor
 from evaluation.grid import Cell, Job, cell_key, cells_of
 from evaluation.jobs import JobOutput, fit_and_predict
-from evaluation.presets import PICTURE_MODELS, PRESETS, Preset, check_preset, only_models
+from evaluation.presets import (
+    PICTURE_MODELS,
+    PRESETS,
+    Preset,
+    check_preset,
+    only_models,
+    preset_named,
+)
 from evaluation.results import (
     ResultRow,
     kept_still_fraction,
@@ -98,12 +105,7 @@ def run(
         ValueError: for an unknown preset, experiment, predictor or ``model_params``
             predictor, or an unreadable result file (naming it).
     """
-    if isinstance(preset, str):
-        if preset not in PRESETS:
-            raise ValueError(f"unknown preset {preset!r}; valid: {list(PRESETS)}")
-        label, spec = preset, PRESETS[preset]
-    else:
-        label, spec = "custom", preset
+    label, spec = preset_named(preset, PRESETS)
     blocks = expand_experiments(experiments)
     check_preset(spec)
     if models is not None:
