@@ -92,8 +92,8 @@ def project(
     data = collect_block(exp, spec, data_dir, 0, workers)
     n_pool = pool_size(spec, exp)
     per_push = (time.perf_counter() - t0) * workers / n_pool
-    fold_train, fold_test = _fold0(spec, exp, data)
-    sizes = (len(fold_train), len(fold_test))
+    sample_train, sample_test = _fold0(spec, exp, data)
+    sizes = (len(sample_train), len(sample_test))
     fit: dict[str, float] = {}
     fixed: dict[str, float] = {}
     predict: dict[str, float] = {}

@@ -123,7 +123,8 @@ class Store:
     def write_arrays(self, name: str, arrays: Mapping[str, NDArray[Any]]) -> None:
         """Write named ``arrays`` to ``name`` (``.npz``), atomically."""
         with atomic_write(self.path(name), suffix=".npz") as tmp:
-            np.savez(tmp, **{k: np.asarray(v) for k, v in arrays.items()})
+            named = {k: np.asarray(v) for k, v in arrays.items()}
+            np.savez(tmp, **named)  # type: ignore[arg-type]  # (numpy's stubs: allow_pickle)
 
     def read_arrays(
         self, name: str, *, what: str = "result file"
