@@ -288,6 +288,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         _COMMANDS[args.command][1](args)
+    except (ValueError, FileNotFoundError) as err:  # bad input: one line that names it
+        print(f"{parser.prog} {args.command}: error: {err}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         # every finished job is on disk already: say so instead of a traceback
         where = f"{args.out}/" if getattr(args, "out", None) else "the results folder"

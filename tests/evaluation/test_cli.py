@@ -1,0 +1,39 @@
+"""The command line: bad arguments answered in one line, before any work."""
+
+from __future__ import annotations
+
+import pytest
+
+from evaluation.cli import main
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["run", "--preset", "tiny", "--models", "Bogus"], "unknown predictors ['Bogus']"),
+        (["seeds", "--models", "Bogus"], "unknown predictors ['Bogus']"),
+        (["plan", "--models", "Bogus", "--preset", "tiny"], "unknown models ['Bogus']"),
+        (["report", "--table", "missing.csv"], "missing.csv"),
+        (["project", "--preset", "huge"], "unknown preset 'huge'"),
+    ],
+)
+def test_a_bad_argument_is_one_line_and_no_files(tmp_path, monkeypatch, capsys, args, message):
+    monkeypatch.chdir(tmp_path)
+    out = ["--out", str(tmp_path / "results")] if args[0] != "report" else []
+    assert main([*args, *out]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    assert err.startswith(f"python -m evaluation {args[0]}: error: ") and message in err
+    assert list(tmp_path.iterdir()) == []  # nothing collected, nothing written
+
+
+def test_every_command_has_help_for_every_argument(capsys):
+    for command in ("run", "seeds", "plan", "report", "project"):
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = capsys.readouterr().out
+        options = [w for w in text.split() if w.startswith("--") and w != "--help"]
+        assert options, command
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    assert "experiments P1 P1U P2 P3 P3B P1C" in " ".join(capsys.readouterr().out.split())
