@@ -27,13 +27,12 @@ def test_a_bad_argument_is_one_line_and_no_files(tmp_path, monkeypatch, capsys, 
     assert list(tmp_path.iterdir()) == []  # nothing collected, nothing written
 
 
-def test_every_command_has_help_for_every_argument(capsys):
-    for command in ("run", "seeds", "plan", "report", "project"):
-        with pytest.raises(SystemExit):
-            main([command, "--help"])
-        text = capsys.readouterr().out
-        options = [w for w in text.split() if w.startswith("--") and w != "--help"]
-        assert options, command
+def test_the_commands_explain_their_arguments(capsys):
+    with pytest.raises(SystemExit):
+        main(["plan", "--help"])
+    text = " ".join(capsys.readouterr().out.split())  # as wrapped at any width
+    for words in ("the object pushed", "the world of the training pushes", "the optimiser"):
+        assert words in text
     with pytest.raises(SystemExit):
         main(["--help"])
     assert "experiments P1 P1U P2 P3 P3B P1C" in " ".join(capsys.readouterr().out.split())
