@@ -29,7 +29,14 @@ from numpy.typing import ArrayLike, NDArray
 from forward_models import io
 from push_envs.validation import check_scalar
 
-from .backend import KERNELS, NO_CONFIDENCE, UpdateOutcome, UpdateParams, make_backend
+from .backend import (
+    BACKENDS,
+    KERNELS,
+    NO_CONFIDENCE,
+    UpdateOutcome,
+    UpdateParams,
+    make_backend,
+)
 from .predict_cache import PredictCache
 from .receptive_field import FIELD_NAMES, LocalParams
 from .rf_table import NewRFParams, RFTable
@@ -134,6 +141,8 @@ class LWPR:
         check_scalar(n_out, "n_out", int, min_val=1)
         if kernel not in KERNELS:
             raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be 'auto', 'numba' or 'numpy', got {backend!r}")
         self.backend = backend
         self.n_in = n = int(n_in)
         self.n_out = int(n_out)
