@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from push_envs.files import atomic_write
 from push_envs.objects import ObjectSpec
 from push_envs.terrain import Terrain
 
@@ -118,7 +119,7 @@ def write_archive(
 ) -> None:
     """Write a model file: ``meta`` as the JSON entry ``__meta__`` beside ``arrays``.
 
-    Atomic (a temporary file beside ``path`` is renamed); the parent folder is created.
+    Atomic (:func:`push_envs.files.atomic_write`); the parent folder is created.
 
     Args:
         path: the ``.npz`` file to write.
@@ -133,12 +134,9 @@ def write_archive(
     for key, value in arrays.items():
         if np.asarray(value).dtype.hasobject:
             raise ValueError(f"array {key!r} holds Python objects; a model file holds none")
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
     entries: dict[str, Any] = {"__meta__": np.array(json.dumps(dict(meta))), **arrays}
-    np.savez(tmp, **entries)
-    tmp.replace(path)
+    with atomic_write(path, suffix=".npz") as tmp:
+        np.savez(tmp, **entries)
 
 
 def read_archive(
