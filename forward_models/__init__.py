@@ -7,13 +7,21 @@ Every predictor keeps the :class:`ForwardModel` contract (``fit`` and
     model = forward_models.make("Stationary").fit(dataset)
     poses = model.predict_rollout(pose0, finger_poses)      # (T+1, 7)
     model.save("model.npz"); same = forward_models.load("model.npz")
+
+Predicting never changes a model; steps it could not predict are counted
+(``return_info=True``) and warned (:class:`KeptStillWarning`). What ``fit`` chose is
+``model.selected_params_`` (and a tuned engine's ``model.tuned_params_``). A predictor of
+one's own is checked against the contract by
+:func:`forward_models.testing.check_forward_model`.
 """
 
 from forward_models.base import (
     BaseForwardModel,
     ForwardModel,
+    KeptStillWarning,
     NotFittedError,
     RolloutInfo,
+    StepResult,
     clone,
 )
 from forward_models.baselines import Stationary
@@ -23,6 +31,7 @@ from forward_models.lwpr.model import LWPRModel
 from forward_models.model_env import ModelEnv
 from forward_models.modular import ModularPredictor
 from forward_models.registry import aliases, available, make, register
+from forward_models.rollout import RolloutStepper
 from forward_models.tuned_pybullet import TunedPyBullet
 
 __all__ = [
@@ -30,12 +39,15 @@ __all__ = [
     "KDEF",
     "BaseForwardModel",
     "ForwardModel",
+    "KeptStillWarning",
     "LWPRModel",
     "ModelEnv",
     "ModularPredictor",
     "NotFittedError",
     "RolloutInfo",
+    "RolloutStepper",
     "Stationary",
+    "StepResult",
     "TunedPyBullet",
     "aliases",
     "available",

@@ -4,38 +4,68 @@ Consumers depend on the :class:`ForwardModel` protocol only. :class:`BaseForward
 is an optional base class that gives a predictor, scikit-learn style,
 
 - ``get_params`` / ``set_params`` / :func:`clone` from the keyword-only arguments of its
-  ``__init__`` (which only stores them); validation happens in ``fit``;
+  ``__init__`` (which only stores them), checked against a declarative constraints table
+  (:mod:`forward_models.constraints`) when built, in ``set_params`` and in ``fit``;
 - input checking and batching of ``predict_rollout`` (``(7,)`` or ``(B, 7)`` start poses,
   ``(T+1, 7)`` or ``(B, T+1, 7)`` finger trajectories), seeded randomness, a clear error
   before fitting;
 - the multi-step rollout by feeding each one-step prediction back (paper Section 5.2),
   batched over rollouts, with no prediction before the first finger-object contact (the
-  object stays put until then, paper Section 8.3), for models that implement ``_step``;
+  object stays put until then, paper Section 8.3), for models that implement ``_step``
+  (:mod:`forward_models.rollout`); predicting never changes the model, and steps it
+  could not predict are counted (``return_info``) and warned (:class:`KeptStillWarning`);
+- what ``fit`` chose and tuned (``selected_params_``, ``tuned_params_``);
 - ``save`` / :func:`forward_models.load` without pickle (:mod:`forward_models.io`).
 """
 
 from __future__ import annotations
 
-import inspect
 import warnings
 from dataclasses import dataclass
-from typing import Any, ClassVar, Literal, Protocol, TypeVar, overload, runtime_checkable
+from typing import (
+    Any,
+    ClassVar,
+    Literal,
+    NamedTuple,
+    Protocol,
+    TypeVar,
+    overload,
+    runtime_checkable,
+)
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from forward_models.consistency import separate_finger
-from forward_models.metrics import DEFAULT_CONTACT_DISTANCE
+from forward_models.params import Hyperparameters
+from forward_models.rollout import (
+    KeptStillWarning,
+    RolloutResult,
+    RolloutStepper,
+    StepResult,
+    as_rollout_result,
+    as_step_result,
+    batch_rollout_inputs,
+    first_contact_mask,
+    kept_still_message,
+    roll_out,
+)
 from push_envs.data import PushDataset
-from push_envs.geometry import closest_points
 from push_envs.objects import ObjectSpec
 from push_envs.objects import get as get_object
-from push_envs.poses import normalise_quaternions, relative, validate_poses
-from push_envs.scene import FINGER_TIP_RADIUS
+from push_envs.poses import normalise_quaternions, validate_poses
 from push_envs.terrain import Terrain
 from push_envs.validation import check_scalar
 
-__all__ = ["BaseForwardModel", "ForwardModel", "NotFittedError", "RolloutInfo", "clone"]
+__all__ = [
+    "BaseForwardModel",
+    "ForwardModel",
+    "KeptStillWarning",
+    "NotFittedError",
+    "RolloutInfo",
+    "StepResult",
+    "clone",
+    "first_contact_mask",
+]
 
 
 _Model = TypeVar("_Model", bound="BaseForwardModel")
@@ -120,26 +150,23 @@ def clone(model: _Model) -> _Model:
     return type(model)(**model.get_params())
 
 
-def first_contact_mask(
-    obj: ObjectSpec,
-    object_poses: NDArray[np.float64],
-    finger_poses: NDArray[np.float64],
-    *,
-    tip_radius: float = FINGER_TIP_RADIUS,
-    contact_distance: float = DEFAULT_CONTACT_DISTANCE,
-) -> NDArray[np.bool_]:
-    """Whether the finger sphere touches the object, for poses ``(..., 7)``."""
-    local = relative(object_poses, finger_poses)[..., :3]
-    _, distance, _ = closest_points(obj.parts, local)
-    return distance <= tip_radius + contact_distance
+class _Prediction(NamedTuple):
+    """A checked rollout: poses, kept-still counts and the model that stepped them."""
+
+    poses: NDArray[np.float64]
+    unsupported_steps: NDArray[np.int64]
+    predictor: BaseForwardModel
 
 
-class BaseForwardModel:
+class BaseForwardModel(Hyperparameters):
     """Shared machinery; subclasses implement ``_fit`` and ``_step`` (or ``_rollout``).
 
     Class attributes:
         is_density: draws ``n_samples`` stochastic rollouts.
         accepts_several_objects: ``fit`` takes a dataset of several objects (pooled).
+        _parameter_constraints: ``{hyperparameter: constraint}``
+            (:mod:`forward_models.constraints`), checked when the model is built, in
+            ``set_params`` and in ``fit``.
     """
 
     is_density: ClassVar[bool] = False
@@ -149,29 +176,6 @@ class BaseForwardModel:
     accepts_several_objects: ClassVar[bool] = False
     accepts_several_terrains: ClassVar[bool] = False
 
-    # ----------------------------------------------------------------- parameters
-    @classmethod
-    def _param_names(cls) -> list[str]:
-        sig = inspect.signature(cls.__init__)
-        return [p.name for p in sig.parameters.values() if p.kind is p.KEYWORD_ONLY]
-
-    def get_params(self, deep: bool = True) -> dict[str, Any]:
-        """The hyperparameters, as passed to ``__init__``."""
-        return {name: getattr(self, name) for name in self._param_names()}
-
-    def set_params(self: _Model, **params: Any) -> _Model:
-        """Change hyperparameters (unknown names raise ``ValueError``); returns ``self``."""
-        valid = self._param_names()
-        for name, value in params.items():
-            if name not in valid:
-                raise ValueError(f"{type(self).__name__} has no parameter {name!r}; valid: {valid}")
-            setattr(self, name, value)
-        return self
-
-    def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
-        return f"{type(self).__name__}({args})"
-
     @property
     def name(self) -> str:
         """The paper's name of this variant (e.g. ``"KDEF-GAEq"``)."""
@@ -180,6 +184,7 @@ class BaseForwardModel:
     # ----------------------------------------------------------------- fitting
     def fit(self: _Model, dataset: PushDataset) -> _Model:
         """Learn from the pushes of ``dataset``; returns ``self``."""
+        self._validate_params()  # attributes may have been assigned directly
         if not isinstance(dataset, PushDataset):
             raise ValueError(
                 f"fit expects a push_envs.data.PushDataset, got {type(dataset).__name__}"
@@ -199,7 +204,6 @@ class BaseForwardModel:
                 f"{self.name}: the dataset mixes terrains {sorted(terrains)}; fit one model per terrain"
             )
         self._fit(dataset)
-        self._still_warned: set[str] = set()  # a new fit warns anew (_warn_still)
         self.objects_ = objects
         self.terrain_ = Terrain(sorted(terrains)[0])
         self.n_train_pushes_ = len(dataset)
@@ -238,6 +242,32 @@ class BaseForwardModel:
             )
         return obj
 
+    # ----------------------------------------------------------------- choices
+    @property
+    def selects_hyperparameters(self) -> bool:
+        """Whether ``fit`` chooses anything on held-out pushes (a ``"select"`` value).
+
+        Readable before fitting; a refit with :attr:`selected_params_` chooses nothing.
+        """
+        return False
+
+    @property
+    def selected_params_(self) -> dict[str, Any]:
+        """The hyperparameters that fix what ``fit`` chose on held-out pushes.
+
+        Values to pass back to ``make`` (or ``set_params``) so that a refit chooses
+        nothing: a ``"select"`` value becomes the chosen number. ``{}`` when nothing was
+        chosen.
+        """
+        self._check_fitted()
+        return {}
+
+    @property
+    def tuned_params_(self) -> dict[str, Any] | None:
+        """The surface parameters a tuned physics engine found by grid search, else ``None``."""
+        self._check_fitted()
+        return None
+
     # ----------------------------------------------------------------- prediction
     @overload
     def predict_rollout(
@@ -275,6 +305,8 @@ class BaseForwardModel:
     ) -> NDArray[np.float64] | tuple[NDArray[np.float64], RolloutInfo]:
         """Predict the object's trajectory under a known finger trajectory.
 
+        Predicting leaves the model unchanged (what a call finds out is returned).
+
         Args:
             object_pose0: ``(7,)`` or ``(B, 7)`` initial object poses (frame O).
             finger_poses: ``(T+1, 7)`` or ``(B, T+1, 7)`` finger poses including the start.
@@ -293,54 +325,64 @@ class BaseForwardModel:
             ``(poses, info)``.
 
         Warns:
-            RuntimeWarning: the first time this fitted model kept the object still at an
-            unsupported step, with the count of that call (once per fitted model, so a
-            planner's replanning does not repeat it; ``return_info`` gives every count).
+            KeptStillWarning: the call kept the object still at unsupported steps (the
+            count of the call; ``return_info`` gives the count of every rollout).
         """
-        self._check_fitted()
-        pose0 = validate_poses(object_pose0, "object_pose0")
-        finger = validate_poses(finger_poses, "finger_poses")
-        if finger.ndim not in (2, 3) or finger.shape[-2] < 2:
-            raise ValueError(
-                f"finger_poses has shape {finger.shape}, expected (T+1, 7) or (B, T+1, 7) with T >= 1"
+        prediction = self._predict(
+            object_pose0, finger_poses, obj=obj, n_samples=n_samples, random_state=random_state
+        )
+        return self._report(prediction, return_info)
+
+    def _report(
+        self, prediction: _Prediction, return_info: bool
+    ) -> NDArray[np.float64] | tuple[NDArray[np.float64], RolloutInfo]:
+        """The public result of :meth:`_predict`, warning at the caller of ``predict_rollout``."""
+        n = int(prediction.unsupported_steps.sum())
+        if n:
+            source = prediction.predictor
+            warnings.warn(
+                kept_still_message(source.name, source._still_reason, "rollout", n),
+                KeptStillWarning,
+                stacklevel=3,  # _report < predict_rollout < caller
             )
-        if pose0.ndim not in (1, 2):
-            raise ValueError(f"object_pose0 has shape {pose0.shape}, expected (7,) or (B, 7)")
-        batched = pose0.ndim == 2 or finger.ndim == 3
-        b0 = pose0.reshape(-1, 7)
-        f0 = finger.reshape(-1, *finger.shape[-2:])
-        if len(b0) != len(f0):
-            if len(b0) == 1:
-                b0 = np.repeat(b0, len(f0), axis=0)
-            elif len(f0) == 1:
-                f0 = np.repeat(f0, len(b0), axis=0)
-            else:
-                raise ValueError(
-                    f"object_pose0 holds {len(b0)} poses but finger_poses {len(f0)} trajectories"
-                )
+        if return_info:
+            return prediction.poses, RolloutInfo(unsupported_steps=prediction.unsupported_steps)
+        return prediction.poses
+
+    def _predict(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | str | None = None,
+        n_samples: int | None = None,
+        random_state: int | np.random.Generator | None = None,
+    ) -> _Prediction:
+        """``predict_rollout`` without the warning (hold-out scoring counts, not warns)."""
+        self._check_fitted()
+        b0, f0, batched = batch_rollout_inputs(object_pose0, finger_poses)
         if n_samples is not None:
             if not self.is_density:
                 raise ValueError(
                     f"{self.name} is not a density model: n_samples is for KDE and KDEF models"
                 )
             check_scalar(n_samples, "n_samples", int, min_val=1)
-        obj = self._resolve_object(obj)
+        spec = self._resolve_object(obj)
         k = n_samples or 1
-        self._unsupported = np.zeros(len(b0) * k, dtype=np.int64)
-        out = self._rollout(b0, f0, obj, n_samples, self._rng(random_state))
-        unsupported = self._unsupported
-        self._warn_still("rollout", int(unsupported.sum()))
+        out, unsupported = as_rollout_result(
+            self._rollout(b0, f0, spec, n_samples, self._rng(random_state)), len(b0) * k
+        )
         out = normalise_quaternions(out)
         if n_samples is None:
             out[:, 0] = b0
         else:
             out[:, :, 0] = b0[:, None]
-        counts = unsupported.reshape(len(b0), k) if n_samples is not None else unsupported
+        counts = np.asarray(unsupported, dtype=np.int64)
+        if n_samples is not None:
+            counts = counts.reshape(len(b0), n_samples)
         if not batched:
             out, counts = out[0], counts[0]
-        if return_info:
-            return out, RolloutInfo(unsupported_steps=np.asarray(counts))
-        return out
+        return _Prediction(out, np.asarray(counts), self)
 
     def predict_step(
         self,
@@ -354,6 +396,9 @@ class BaseForwardModel:
         """One step ``B_t -> B_t+1`` for planners, batched: poses ``(7,)`` or ``(B, 7)``.
 
         No contact gating: this is the learned one-step model itself.
+
+        Warns:
+            KeptStillWarning: the model could not predict some of the states.
         """
         self._check_fitted()
         b = validate_poses(object_pose, "object_pose")
@@ -366,46 +411,51 @@ class BaseForwardModel:
             )
         b, a, a1 = (np.broadcast_to(v, shape).reshape(-1, 7) for v in (b, a, a1))
         spec = self._resolve_object(obj)
-        self._still_rows: NDArray[np.bool_] | None = None
-        out = normalise_quaternions(self._step(b, a, a1, spec, self._rng(random_state), False))
-        still = self._take_still(len(b))
-        self._warn_still("predict_step", int(still.sum()))
-        return out.reshape(shape)
-
-    # why a model keeps the object still at a step it cannot predict (see _warn_still)
-    _still_reason: str = "could not be predicted"
-
-    def _count_still(self, still: NDArray[np.bool_]) -> None:
-        """Mark the rows of the current ``_step`` call at which the object was kept still."""
-        self._still_rows = np.asarray(still, dtype=bool)
-
-    def _take_still(self, n: int) -> NDArray[np.bool_]:
-        """The rows ``(n,)`` the last ``_step`` kept still (none if it marked none)."""
-        still: NDArray[np.bool_] | None = getattr(self, "_still_rows", None)
-        self._still_rows = None
-        if still is None:
-            return np.zeros(n, dtype=bool)
-        if still.shape != (n,):
-            raise RuntimeError(
-                f"{self.name}._step marked {still.shape} still rows for a batch of {n}"
-            )
-        return still
-
-    def _warn_still(self, what: str, n: int) -> None:
-        """Warn at the user's line when ``n > 0`` steps of a ``what`` were kept still.
-
-        Once per fitted model and ``what`` (``"rollout"`` or ``"predict_step"``).
-        """
-        warned = self.__dict__.setdefault("_still_warned", set())
-        if n and what not in warned:
-            warned.add(what)
+        result = as_step_result(self._step(b, a, a1, spec, self._rng(random_state), False), len(b))
+        n = int(np.count_nonzero(result.still))
+        if n:
             warnings.warn(
-                f"{self.name}: {n} predicted step(s) of this {what} {self._still_reason}; "
-                "the object was kept still there (warned once per fitted model; "
-                "predict_rollout(..., return_info=True) counts them per rollout)",
-                RuntimeWarning,
-                stacklevel=3,  # _warn_still < predict_rollout / predict_step < caller
+                kept_still_message(self.name, self._still_reason, "predict_step", n),
+                KeptStillWarning,
+                stacklevel=2,  # predict_step < caller
             )
+        return normalise_quaternions(result.poses).reshape(shape)
+
+    def stepper(
+        self,
+        obj: ObjectSpec | str | None = None,
+        *,
+        n: int = 1,
+        sample: bool = False,
+        random_state: int | np.random.Generator | None = None,
+    ) -> RolloutStepper | None:
+        """A stepper that advances ``n`` rollouts one step at a time as ``predict_rollout`` does.
+
+        Stepping it from ``object_pose0`` along a finger trajectory gives exactly (before
+        quaternion renormalisation) what ``predict_rollout`` returns for it with the same
+        ``random_state`` (``sample``: with ``n_samples=1``). ``None`` for a model whose
+        rollouts are not fed-back single steps: one with a ``_rollout`` of its own (the
+        physics engine's simulation carries velocities), unless that is only a shortcut
+        of the loop (``_rollout_is_fed_back``).
+        """
+        self._check_fitted()
+        if type(self)._rollout is not BaseForwardModel._rollout and not self._rollout_is_fed_back:
+            return None
+        return RolloutStepper(
+            self._step,
+            self._resolve_object(obj),
+            self._rng(random_state),
+            n=n,
+            sample=sample,
+            separate=bool(self.separate_finger),
+            label=self.name,
+            reason=self._still_reason,
+        )
+
+    # why a model keeps the object still at a step it cannot predict (the warning's text)
+    _still_reason: str = "could not be predicted"
+    # a _rollout of a subclass's own is a shortcut of the fed-back loop of its _step
+    _rollout_is_fed_back: ClassVar[bool] = False
 
     def _rng(self, random_state: int | np.random.Generator | None) -> np.random.Generator:
         """The generator of one call; ``None`` falls back on the model's own seed, if any."""
@@ -421,8 +471,12 @@ class BaseForwardModel:
         obj: ObjectSpec,
         rng: np.random.Generator,
         sample: bool,
-    ) -> NDArray[np.float64]:
-        """Next object poses ``(n, 7)`` for ``n`` states (``sample``: draw, else arg-max)."""
+    ) -> StepResult | NDArray[np.float64]:
+        """Next object poses ``(n, 7)`` for ``n`` states and the rows kept still ``(n,)``.
+
+        ``sample``: draw from the density, else its arg-max. Must not change ``self``. A
+        plain ``(n, 7)`` array means that no row was kept still.
+        """
         raise NotImplementedError
 
     def _rollout(
@@ -432,38 +486,28 @@ class BaseForwardModel:
         obj: ObjectSpec,
         n_samples: int | None,
         rng: np.random.Generator,
-    ) -> NDArray[np.float64]:
-        """Feed one-step predictions back, batched; the object waits for first contact."""
+    ) -> RolloutResult | NDArray[np.float64]:
+        """Rollouts ``(B, T+1, 7)`` (``(B, k, T+1, 7)``) and kept-still counts ``(B * k,)``.
+
+        One-step predictions fed back by :func:`forward_models.rollout.roll_out`. An
+        override may return the poses alone (no step kept still).
+        """
         k = n_samples or 1
         batch, steps = finger.shape[0], finger.shape[1]
-        b0 = np.repeat(pose0, k, axis=0)
-        fing = np.repeat(finger, k, axis=0)
-        poses = np.empty((batch * k, steps, 7))
-        poses[:, 0] = b0
-        touched = np.zeros(batch * k, dtype=bool)
-        for t in range(steps - 1):
-            current = poses[:, t]
-            waiting = ~touched
-            if waiting.any():
-                touched[waiting] = first_contact_mask(obj, current[waiting], fing[waiting, t])
-            nxt = current.copy()
-            if touched.any():
-                self._still_rows = None
-                nxt[touched] = self._step(
-                    current[touched],
-                    fing[touched, t],
-                    fing[touched, t + 1],
-                    obj,
-                    rng,
-                    n_samples is not None,
-                )
-                self._unsupported[touched] += self._take_still(int(touched.sum()))
-                if self.separate_finger:
-                    nxt[touched] = separate_finger(obj, nxt[touched], fing[touched, t + 1])
-            poses[:, t + 1] = nxt
-        if n_samples is None:
-            return poses
-        return poses.reshape(batch, k, steps, 7)
+        stepper = RolloutStepper(
+            self._step,
+            obj,
+            rng,
+            n=batch * k,
+            sample=n_samples is not None,
+            separate=bool(self.separate_finger),
+        )
+        poses, unsupported = roll_out(
+            stepper, np.repeat(pose0, k, axis=0), np.repeat(finger, k, axis=0)
+        )
+        if n_samples is not None:
+            poses = poses.reshape(batch, k, steps, 7)
+        return RolloutResult(poses, unsupported)
 
     # ----------------------------------------------------------------- storage
     def _get_state(self) -> dict[str, NDArray]:

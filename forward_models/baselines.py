@@ -7,6 +7,7 @@ from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
 from forward_models.registry import register
+from forward_models.rollout import RolloutResult, StepResult
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 
@@ -24,6 +25,7 @@ class Stationary(BaseForwardModel):
     """
 
     accepts_several_objects = True
+    _rollout_is_fed_back = True  # _rollout is the loop of _step, without the steps
 
     def __init__(self) -> None:
         pass
@@ -39,8 +41,8 @@ class Stationary(BaseForwardModel):
         obj: ObjectSpec,
         rng: np.random.Generator,
         sample: bool,
-    ) -> NDArray[np.float64]:
-        return object_pose.copy()
+    ) -> StepResult:
+        return StepResult(object_pose.copy(), np.zeros(len(object_pose), dtype=bool))
 
     def _rollout(
         self,
@@ -49,5 +51,7 @@ class Stationary(BaseForwardModel):
         obj: ObjectSpec,
         n_samples: int | None,
         rng: np.random.Generator,
-    ) -> NDArray[np.float64]:
-        return np.repeat(pose0[:, None], finger.shape[1], axis=1)
+    ) -> RolloutResult:
+        # the fed-back rollout of _step, without the steps
+        poses = np.repeat(pose0[:, None], finger.shape[1], axis=1)
+        return RolloutResult(poses, np.zeros(len(pose0), dtype=np.int64))

@@ -77,6 +77,7 @@ __all__ = [
     "agent_local_frames",
     "env_points",
     "heading_global_inputs",
+    "shared_env_points",
     "step_information",
 ]
 
@@ -200,6 +201,29 @@ def env_points(obj: ObjectSpec, n: int) -> NDArray[np.float64]:
         chosen.append(nxt)
         dist = np.minimum(dist, np.linalg.norm(candidates - candidates[nxt], axis=1))
     return candidates[chosen].copy()
+
+
+_ENV_POINTS: dict[tuple[int, int], tuple[ObjectSpec, NDArray[np.float64]]] = {}
+_ENV_POINTS_KEPT = 32  # objects remembered (a process predicts for a handful)
+
+
+def shared_env_points(obj: ObjectSpec, n: int) -> NDArray[np.float64]:
+    """:func:`env_points` of ``obj``, computed once per object and ``n`` (read-only ``(n, 3)``).
+
+    Predictors ask for the points of the object at every rollout step; the memo lives
+    here, outside any model, so that predicting leaves the model unchanged. An entry is
+    keyed by the object's identity and holds the object, so it is never another's.
+    """
+    key = (id(obj), n)
+    hit = _ENV_POINTS.get(key)
+    if hit is None or hit[0] is not obj:
+        points = env_points(obj, n)
+        points.setflags(write=False)
+        if len(_ENV_POINTS) >= _ENV_POINTS_KEPT:
+            _ENV_POINTS.clear()
+        hit = (obj, points)
+        _ENV_POINTS[key] = hit
+    return hit[1]
 
 
 def agent_local_frames(

@@ -12,7 +12,6 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from forward_models.base import first_contact_mask
 from forward_models.contacts import (
     ContactConfig,
     StepInformation,
@@ -21,6 +20,7 @@ from forward_models.contacts import (
     object_motion_targets,
     step_information,
 )
+from forward_models.rollout import first_contact_mask
 from push_envs.data import PushDataset, PushEpisode
 
 __all__ = ["Transitions", "first_contact_index", "training_transitions"]

@@ -8,6 +8,7 @@ the simulated push env.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -16,10 +17,12 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
-from forward_models.base import ForwardModel, NotFittedError
+from forward_models.base import ForwardModel, KeptStillWarning, NotFittedError, kept_still_message
+from forward_models.rollout import RolloutStepper
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 from push_envs.objects import get as get_object
+from push_envs.poses import normalise_quaternions
 from push_envs.validation import check_finger_action, check_scalar
 
 __all__ = ["ModelEnv"]
@@ -34,15 +37,17 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Description
     The learned counterpart of :class:`push_envs.PushEnv`: the finger moves exactly by the
     actions, and the object's next pose is the forward model's one-step prediction from
-    its current pose. Each step calls ``model.predict_rollout`` on the two-row finger
-    trajectory ``[finger_t, finger_t+1]`` from the current object pose, so the step gets
-    the same contact gating and finger separation as the model's own rollouts: the object
-    does not move at a step that starts without finger-object contact (paper Section 8.3),
-    and models with ``separate_finger`` move it out of the finger afterwards. The gating
-    is decided afresh at every step, whereas a multi-step ``predict_rollout`` keeps
-    predicting once the finger has touched the object; the two agree for as long as the
-    finger stays in contact after its first touch (the usual push). Nothing is simulated:
-    no PyBullet scene is created.
+    its current pose. The env steps the model with its rollout stepper
+    (``model.stepper``, :class:`forward_models.rollout.RolloutStepper`), the one that
+    ``predict_rollout`` uses: the object waits for the finger's first contact (paper
+    Section 8.3) and is predicted at every step after it, models with ``separate_finger``
+    move it out of the finger, and one generator serves the whole episode. An episode
+    therefore equals ``model.predict_rollout`` of its finger trajectory from its start
+    pose (point estimates: with the model's own seed, ``random_state=None``; with
+    ``sample``: ``n_samples=1`` and a seed the env draws from ``np_random`` at reset). A model without a stepper (the tuned physics
+    engine, or any other :class:`~forward_models.ForwardModel`) is stepped by
+    ``predict_rollout`` on the two-row finger trajectory ``[finger_t, finger_t+1]``.
+    Nothing is simulated by the env itself: no PyBullet scene is created.
 
     ## Action Space
     ``Box(-0.01, 0.01, (3,), float64)``, as :class:`push_envs.PushEnv`.
@@ -164,6 +169,8 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         self._finger: np.ndarray | None = None
         self._object = np.zeros(7)
+        self._state = np.zeros(7)  # the pose fed back (its quaternion not renormalised)
+        self._stepper: RolloutStepper | None = None
         self._t = 0
         self._episode = -1
         self._finite = True
@@ -204,16 +211,37 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
         pose = obs[7:]
         return bool(abs(pose[:2]).max() > self.WORKSPACE or pose[2] < self.FLOOR)
 
+    def _new_stepper(self) -> RolloutStepper | None:
+        """The model's stepper for one episode (``None``: the model has none)."""
+        make_stepper = getattr(self.model, "stepper", None)
+        if not callable(make_stepper):
+            return None
+        # as predict_rollout: point estimates with the model's own seed (random_state=None),
+        # draws (sample) with a seed of the env's
+        seed = int(self.np_random.integers(2**63 - 1)) if self.sample else None
+        stepper = make_stepper(self.obj, n=1, sample=self.sample, random_state=seed)
+        return stepper if isinstance(stepper, RolloutStepper) else None
+
     def _predict(self, finger: np.ndarray, finger_next: np.ndarray) -> np.ndarray:
-        """The model's next object pose ``(7,)`` after the finger moves ``finger -> finger_next``."""
-        # a seed from np_random at every step, used or not, keeps seeded episodes
-        # reproducible and the env's random stream independent of the model
+        """The next fed-back object pose ``(7,)`` after the finger moves ``finger -> finger_next``."""
+        if self._stepper is not None:
+            stepper = self._stepper
+            before = int(stepper.unsupported_steps[0])
+            nxt = stepper.advance(self._state[None], finger[None], finger_next[None])[0]
+            if stepper.unsupported_steps[0] > before:
+                warnings.warn(
+                    kept_still_message(stepper.label, stepper.reason, "ModelEnv step", 1),
+                    KeptStillWarning,
+                    stacklevel=3,  # _predict < step < caller
+                )
+            return nxt
+        # a model without a stepper: a two-row rollout, seeded from np_random at every
+        # step (used or not), so the env's random stream is independent of the model
         seed = int(self.np_random.integers(2**63 - 1))
-        # point estimates keep the model's own fixed seed, if it has one
         own_seed = getattr(self.model, "random_state", None)
         random_state = seed if self.sample or own_seed is None else None
         out = self.model.predict_rollout(
-            self._object,
+            self._state,
             np.stack([finger, finger_next]),
             obj=self.obj,
             n_samples=1 if self.sample else None,
@@ -254,6 +282,8 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._episode = index
         self._finger = np.array(episode.finger_poses[0], dtype=np.float64)
         self._object = np.array(episode.object_poses[0], dtype=np.float64)
+        self._state = self._object.copy()
+        self._stepper = self._new_stepper()
         self._t = 0
         self._finite = True
         return self._observation(), self._info()
@@ -262,6 +292,9 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
         """Move the finger by ``action`` ``(3,)`` (m) and predict the object's next pose.
 
         Returns ``(observation (14,), reward, terminated, truncated, info)``.
+
+        Warns:
+            KeptStillWarning: the model could not predict this step and kept the object still.
         """
         if self._finger is None:
             raise RuntimeError("call reset() before step()")
@@ -273,7 +306,8 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
         self._finite = bool(np.isfinite(predicted).all())
         self._finger = finger_next
         if self._finite:
-            self._object = predicted
+            self._state = predicted
+            self._object = normalise_quaternions(predicted)
         self._t += 1
         next_obs = self._observation()
         if self.termination_fn is None:

@@ -8,13 +8,20 @@ from typing import Any, Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from forward_models.base import BaseForwardModel, RolloutInfo
+from forward_models.base import BaseForwardModel, RolloutInfo, _Prediction
+from forward_models.constraints import Options, Satisfies
 from forward_models.io import model_arrays, model_from_arrays
-from forward_models.registry import make, register
+from forward_models.registry import make, register, spec
+from forward_models.rollout import RolloutStepper, StepResult
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 
 __all__ = ["ModularPredictor"]
+
+
+def _dict_or_none(value: Any, name: str) -> None:
+    if value is not None and not isinstance(value, dict):
+        raise ValueError(f"{name} must be a dict of hyperparameters or None, got {value!r}")
 
 
 @register("Modular")
@@ -36,6 +43,11 @@ class ModularPredictor(BaseForwardModel):
 
     accepts_several_objects = True
     accepts_several_terrains = True
+    _parameter_constraints = {  # noqa: RUF012 (read-only table)
+        "base": Satisfies(lambda value, name: spec(value)),
+        "base_params": Satisfies(_dict_or_none),
+        "transfer": Options((True, False)),
+    }
 
     def __init__(
         self,
@@ -137,21 +149,76 @@ class ModularPredictor(BaseForwardModel):
         return_info: bool = False,
         terrain: str | None = None,
     ) -> NDArray[np.float64] | tuple[NDArray[np.float64], RolloutInfo]:
-        """As :meth:`BaseForwardModel.predict_rollout`, choosing the context by ``obj`` and ``terrain``."""
-        self._check_fitted()
-        spec = self._resolve_object(obj)
-        model = self.predictor_for(spec, terrain)
-        kwargs: dict[str, Any] = {"obj": spec, "n_samples": n_samples, "random_state": random_state}
-        if return_info:
-            return model.predict_rollout(object_pose0, finger_poses, return_info=True, **kwargs)
-        return model.predict_rollout(object_pose0, finger_poses, **kwargs)
+        """As :meth:`BaseForwardModel.predict_rollout`, choosing the context by ``obj`` and ``terrain``.
 
-    def _step(self, object_pose, finger_pose, finger_next, obj, rng, sample):
-        model = self.predictor_for(obj)
-        model._still_rows = None
-        out = model._step(object_pose, finger_pose, finger_next, obj, rng, sample)
-        self._count_still(model._take_still(len(object_pose)))
-        return out
+        The context's predictor rolls out (with its own seed and contact gating); its
+        kept-still warning names it.
+        """
+        prediction = self._predict(
+            object_pose0,
+            finger_poses,
+            obj=obj,
+            n_samples=n_samples,
+            random_state=random_state,
+            terrain=terrain,
+        )
+        return self._report(prediction, return_info)
+
+    def _predict(
+        self,
+        object_pose0: ArrayLike,
+        finger_poses: ArrayLike,
+        *,
+        obj: ObjectSpec | str | None = None,
+        n_samples: int | None = None,
+        random_state: int | np.random.Generator | None = None,
+        terrain: str | None = None,
+    ) -> _Prediction:
+        self._check_fitted()
+        obj_spec = self._resolve_object(obj)
+        model = self.predictor_for(obj_spec, terrain)
+        return model._predict(
+            object_pose0,
+            finger_poses,
+            obj=obj_spec,
+            n_samples=n_samples,
+            random_state=random_state,
+        )
+
+    def _step(
+        self,
+        object_pose: NDArray[np.float64],
+        finger_pose: NDArray[np.float64],
+        finger_next: NDArray[np.float64],
+        obj: ObjectSpec,
+        rng: np.random.Generator,
+        sample: bool,
+    ) -> StepResult | NDArray[np.float64]:
+        return self.predictor_for(obj)._step(
+            object_pose, finger_pose, finger_next, obj, rng, sample
+        )
+
+    def stepper(
+        self,
+        obj: ObjectSpec | str | None = None,
+        *,
+        n: int = 1,
+        sample: bool = False,
+        random_state: int | np.random.Generator | None = None,
+    ) -> RolloutStepper | None:
+        """The stepper of the context's predictor (see :meth:`BaseForwardModel.stepper`)."""
+        self._check_fitted()
+        obj_spec = self._resolve_object(obj)
+        return self.predictor_for(obj_spec).stepper(
+            obj_spec, n=n, sample=sample, random_state=random_state
+        )
+
+    @property
+    def tuned_params_(self) -> dict[str, Any] | None:
+        """``{object name: tuned parameters}`` if every context's predictor has them, else ``None``."""
+        self._check_fitted()
+        parts = {key[0]: m.tuned_params_ for key, m in self.predictors_.items()}
+        return parts if all(p is not None for p in parts.values()) else None
 
     @property
     def is_density(self) -> bool:  # type: ignore[override]

@@ -16,11 +16,12 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
+from forward_models.base import BaseForwardModel
 from forward_models.io import register_model_class
 
 __all__ = ["aliases", "available", "make", "register", "resolved_params", "spec"]
 
-_T = TypeVar("_T", bound=type)
+_T = TypeVar("_T", bound=type[BaseForwardModel])
 
 
 @dataclass(frozen=True)
@@ -28,7 +29,7 @@ class PredictorSpec:
     """A registered name: the class it builds and the hyperparameters the name fixes."""
 
     name: str
-    cls: type
+    cls: type[BaseForwardModel]
     fixed: Mapping[str, Any] = field(default_factory=dict)
 
 
@@ -117,13 +118,18 @@ def resolved_params(name: str, **kwargs: Any) -> dict[str, Any]:
     return {**defaults, **entry.fixed, **kwargs}
 
 
-def make(name: str, **kwargs: Any) -> Any:
+def make(name: str, **kwargs: Any) -> BaseForwardModel:
     """A new, unfitted predictor by its paper name; ``kwargs`` set other hyperparameters.
+
+    Returns:
+        The registered class's instance (:class:`~forward_models.BaseForwardModel`); its
+        hyperparameters are checked against the class's constraints as it is built.
 
     Raises:
         ValueError: the name is unknown, a keyword is not a hyperparameter of the
             predictor (the valid ones are listed), a keyword contradicts what the name
-            fixes (the name that would fit is suggested), or a required one is missing.
+            fixes (the name that would fit is suggested), a required one is missing, or
+            a value breaks its constraint (the message names it and what is allowed).
     """
     entry = spec(name)
     valid = _param_names(entry.cls)

@@ -6,7 +6,9 @@ predictor; :func:`holdout_error` is its criterion: the normalised error E_av^nor
 (:func:`forward_models.metrics.normalised_error`) of the model's rollouts of the hold-out
 pushes, from each push's first observed pose and its finger trajectory, against the
 *observed* object poses (all a real experiment has; the physics engine is tuned against
-the same) on the hold-out pushes' own terrain.
+the same) on the hold-out pushes' own terrain. Steps a candidate keeps still on hold-out
+pushes count in its error; they raise no :class:`~forward_models.KeptStillWarning`, as
+these rollouts are not the user's.
 """
 
 from __future__ import annotations
@@ -19,11 +21,9 @@ import numpy as np
 from forward_models.base import BaseForwardModel, clone
 from forward_models.metrics import normalised_error
 from push_envs.data import PushDataset
-from push_envs.validation import check_scalar
 
 __all__ = [
     "Selection",
-    "check_selectable",
     "holdout_error",
     "select_hyperparameter",
     "select_within",
@@ -75,7 +75,9 @@ def holdout_error(
         group = holdout.subset([i for i, ep in enumerate(holdout) if ep.obj is obj])
         pose0 = np.stack([ep.object_poses[0] for ep in group])
         finger = group.stack("finger_poses")
-        predicted = model.predict_rollout(pose0, finger, obj=obj, random_state=random_state)
+        # scored, not warned: steps kept still at a hold-out push are the model's error
+        # there, and this is no call of the user's (fit's selection, say)
+        predicted = model._predict(pose0, finger, obj=obj, random_state=random_state).poses
         result = normalised_error(
             group.stack("object_poses"), predicted, obj=obj, finger_poses=finger, terrain=terrain
         )
@@ -132,27 +134,6 @@ def select_hyperparameter(
         raise ValueError(f"no candidate {param} gave a finite hold-out error: {scores}")
     best = min(finite, key=lambda v: scores[v])  # min keeps the first of equal scores
     return Selection(best, scores, fitted[best])
-
-
-def check_selectable(value: Any, name: str, fraction: Any) -> None:
-    """Check a hyperparameter that is a positive number or ``"select"``, and its fraction.
-
-    Args:
-        value: the hyperparameter's value.
-        name: its name, for the error message.
-        fraction: the ``select_fraction`` that goes with it, in (0, 1).
-
-    Raises:
-        ValueError: naming the parameter, for any other value.
-    """
-    if value != "select":
-        try:
-            check_scalar(value, name, float, min_val=0.0, include_boundaries="neither")
-        except ValueError as exc:
-            raise ValueError(f"{exc} (or 'select')") from None
-    check_scalar(
-        fraction, "select_fraction", float, min_val=0.0, max_val=1.0, include_boundaries="neither"
-    )
 
 
 def split_holdout(

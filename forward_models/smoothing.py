@@ -32,6 +32,7 @@ from push_envs.data import PushDataset
 __all__ = [
     "AUTO_WINDOW",
     "NOISE_THRESHOLD",
+    "check_smoothing",
     "resolve_window",
     "smooth_dataset",
     "smooth_poses",
@@ -109,18 +110,28 @@ def smooth_dataset(dataset: PushDataset, window: int) -> PushDataset:
     )
 
 
+def check_smoothing(smoothing: object, name: str = "smoothing") -> None:
+    """Check a model's ``smoothing`` setting: ``"auto"``, an odd window (frames) or ``None``.
+
+    Raises:
+        ValueError: naming the setting, for any other value.
+    """
+    if smoothing is None or (isinstance(smoothing, str) and smoothing == "auto"):
+        return
+    if isinstance(smoothing, bool) or not isinstance(smoothing, (int, np.integer)):
+        raise ValueError(f"{name} must be 'auto', an odd window or None, got {smoothing!r}")
+    _checked_window(int(smoothing))
+
+
 def resolve_window(smoothing: int | str | None, dataset: PushDataset) -> int | None:
     """The window a model's ``smoothing`` setting means for ``dataset`` (``None``: none)."""
+    check_smoothing(smoothing)
     if smoothing is None:
         return None
     if isinstance(smoothing, str):
-        if smoothing != "auto":
-            raise ValueError(f"smoothing must be 'auto', an odd window or None, got {smoothing!r}")
         position, rotation = tracking_noise(dataset)
         noisy = position > NOISE_THRESHOLD[0] or rotation > NOISE_THRESHOLD[1]
         return AUTO_WINDOW if noisy else None
-    if isinstance(smoothing, bool) or not isinstance(smoothing, (int, np.integer)):
-        raise ValueError(f"smoothing must be 'auto', an odd window or None, got {smoothing!r}")
     return _checked_window(smoothing)
 
 

@@ -49,8 +49,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
+from forward_models.constraints import Interval, NumberGrid
 from forward_models.metrics import normalised_error
 from forward_models.registry import register
+from forward_models.rollout import RolloutResult, StepResult
 from push_envs.data import PushDataset
 from push_envs.objects import FRICTION_GRID, RESTITUTION_GRID, ObjectSpec
 from push_envs.scene import PhysicalObject, PushScene
@@ -62,40 +64,38 @@ from push_envs.simulation import (
     simulate_rollout,
 )
 from push_envs.terrain import Terrain
-from push_envs.validation import check_scalar
 
 __all__ = ["TunedPyBullet"]
 
 
 # --------------------------------------------------------------------- tuning
-def _grid(
-    values: Sequence[float] | None,
-    default: Sequence[float],
-    name: str,
-    *,
-    low: float,
-    high: float,
-    low_open: bool,
-    why: str,
-) -> NDArray[np.float64]:
-    """``values`` (``None``: ``default``) as a validated 1-D float array."""
-    raw = default if values is None else values
-    if isinstance(raw, (str, bytes)):
-        raise ValueError(f"{name} must be a sequence of numbers, got {raw!r}")
-    try:
-        grid = np.asarray(raw, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be a sequence of numbers, got {raw!r}") from exc
-    if grid.ndim != 1 or len(grid) == 0:
-        raise ValueError(f"{name} must be a non-empty 1-D sequence of numbers, got {raw!r}")
-    bad = ~np.isfinite(grid) | (grid > high) | ((grid <= low) if low_open else (grid < low))
-    if bad.any():
-        interval = f"{'(' if low_open else '['}{low:g}, {high:g}]"
-        raise ValueError(
-            f"{name} holds non-physical values {grid[bad].tolist()}: each must lie in "
-            f"{interval} ({why})"
-        )
-    return grid
+_GRIDS = {
+    "restitution_grid": NumberGrid(
+        0.0, 1.0, why="a coefficient of restitution lies between 0 and 1"
+    ),
+    "friction_grid": NumberGrid(
+        0.0,
+        MAX_FRICTION,
+        low_open=True,
+        why="object-table friction must be positive, since the scene gives the finger "
+        "mu_f / mu_t, and Bullet clamps a pair's friction at 10",
+    ),
+    "finger_friction_grid": NumberGrid(
+        0.0, MAX_FRICTION, why="friction is non-negative and Bullet clamps a pair's friction at 10"
+    ),
+}
+"""The searched grids' constraints; ``None`` stands for Table 2's grid."""
+_TABLE_2 = {
+    "restitution_grid": RESTITUTION_GRID,
+    "friction_grid": FRICTION_GRID,
+    "finger_friction_grid": FRICTION_GRID,
+}
+_TUNED = {
+    "restitution_grid": "restitution_",
+    "friction_grid": "friction_",
+    "finger_friction_grid": "finger_friction_",
+}
+"""Each grid and the fitted attribute that holds its tuned value."""
 
 
 class _TuningPushes:
@@ -195,6 +195,14 @@ class TunedPyBullet(BaseForwardModel):
         tuning_seconds_: wall-clock time of the grid search.
     """
 
+    _parameter_constraints = {  # noqa: RUF012 (read-only table)
+        **_GRIDS,
+        "max_tuning_pushes": Interval(int, 1),
+        "workers": Interval(int, 1, allow_none=True),
+        "solver_iterations": Interval(int, 1),
+        "random_state": Interval(int, allow_none=True),
+    }
+
     def __init__(
         self,
         *,
@@ -221,54 +229,47 @@ class TunedPyBullet(BaseForwardModel):
 
     # ----------------------------------------------------------------- fitting
     def _validated_grids(self) -> tuple[NDArray[np.float64], ...]:
-        restitution = _grid(
-            self.restitution_grid,
-            RESTITUTION_GRID,
-            "restitution_grid",
-            low=0.0,
-            high=1.0,
-            low_open=False,
-            why="a coefficient of restitution lies between 0 and 1",
+        """The three grids searched, as float arrays (``None``: Table 2's)."""
+        return tuple(
+            constraint.values(
+                _TABLE_2[name] if getattr(self, name) is None else getattr(self, name), name
+            )
+            for name, constraint in _GRIDS.items()
         )
-        friction = _grid(
-            self.friction_grid,
-            FRICTION_GRID,
-            "friction_grid",
-            low=0.0,
-            high=MAX_FRICTION,
-            low_open=True,
-            why="object-table friction must be positive, since the scene gives the finger "
-            "mu_f / mu_t, and Bullet clamps a pair's friction at 10",
-        )
-        finger = _grid(
-            self.finger_friction_grid,
-            FRICTION_GRID,
-            "finger_friction_grid",
-            low=0.0,
-            high=MAX_FRICTION,
-            low_open=False,
-            why="friction is non-negative and Bullet clamps a pair's friction at 10",
-        )
-        return restitution, friction, finger
+
+    # ----------------------------------------------------------------- choices
+    @property
+    def selects_hyperparameters(self) -> bool:
+        """Whether ``fit`` searches a grid of more than one point (``None``: Table 2's)."""
+        grids = [getattr(self, name) for name in _GRIDS]
+        return any(grid is None or len(grid) > 1 for grid in grids)
+
+    @property
+    def selected_params_(self) -> dict[str, Any]:
+        """The three grids as one-point tuples of the tuned values (a refit searches nothing)."""
+        self._check_fitted()
+        return {name: (float(getattr(self, attr)),) for name, attr in _TUNED.items()}
+
+    @property
+    def tuned_params_(self) -> dict[str, Any]:
+        """``{"restitution", "friction", "finger_friction"}``: the grid search's choice."""
+        self._check_fitted()
+        return {
+            "restitution": self.restitution_,
+            "friction": self.friction_,
+            "finger_friction": self.finger_friction_,
+        }
 
     def _fit(self, dataset: PushDataset) -> None:
-        # everything is checked before the first simulation step
+        # every hyperparameter is checked (fit) before the first simulation step
         grids = self._validated_grids()
-        n_max = check_scalar(self.max_tuning_pushes, "max_tuning_pushes", int, min_val=1)
-        if self.workers is None:
-            workers = os.cpu_count() or 1
-        else:
-            workers = check_scalar(self.workers, "workers", int, min_val=1)
-        iterations = check_scalar(self.solver_iterations, "solver_iterations", int, min_val=1)
+        n_max = int(self.max_tuning_pushes)
+        workers = (os.cpu_count() or 1) if self.workers is None else int(self.workers)
+        iterations = int(self.solver_iterations)
         terrain = Terrain(dataset.contexts[0].terrain)
         obj = dataset.obj
         check_buildable(obj, shared_scene(terrain, iterations))
-        try:
-            rng = np.random.default_rng(self.random_state)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(
-                f"random_state must be an int or None, got {self.random_state!r}"
-            ) from exc
+        rng = np.random.default_rng(self.random_state)
         n = min(n_max, len(dataset))
         indices = np.sort(rng.choice(len(dataset), size=n, replace=False))
         tuning = dataset.subset(indices)
@@ -345,17 +346,17 @@ class TunedPyBullet(BaseForwardModel):
         obj: ObjectSpec,
         n_samples: int | None,
         rng: np.random.Generator,
-    ) -> NDArray[np.float64]:
-        iterations = check_scalar(self.solver_iterations, "solver_iterations", int, min_val=1)
-        scene = shared_scene(self.terrain_, iterations)
+    ) -> RolloutResult:
+        scene = shared_scene(self.terrain_, int(self.solver_iterations))
         check_buildable(obj, scene)
         physical = self.physical_
-        return np.stack(
+        poses = np.stack(
             [
                 simulate_rollout(scene, obj, p, f, physical)
                 for p, f in zip(pose0, finger, strict=True)
             ]
         )
+        return RolloutResult(poses, np.zeros(len(pose0), dtype=np.int64))  # always predicts
 
     def _step(
         self,
@@ -365,22 +366,22 @@ class TunedPyBullet(BaseForwardModel):
         obj: ObjectSpec,
         rng: np.random.Generator,
         sample: bool,
-    ) -> NDArray[np.float64]:
+    ) -> StepResult:
         """One control step from rest (``predict_step``, for planners).
 
         A pose carries no velocity, so each state starts at rest (lifted out of the ground,
         no settling); a rollout keeps the simulator's velocities and is more faithful.
         """
-        iterations = check_scalar(self.solver_iterations, "solver_iterations", int, min_val=1)
-        scene = shared_scene(self.terrain_, iterations)
+        scene = shared_scene(self.terrain_, int(self.solver_iterations))
         check_buildable(obj, scene)
         physical = self.physical_
-        return np.stack(
+        poses = np.stack(
             [
                 simulate_push(scene, obj, b, np.stack([a, a1]), physical, settle_steps=0)[1]
                 for b, a, a1 in zip(object_pose, finger_pose, finger_next, strict=True)
             ]
         )
+        return StepResult(poses, np.zeros(len(poses), dtype=bool))
 
     # ----------------------------------------------------------------- storage
     def _get_state(self) -> dict[str, NDArray]:

@@ -18,11 +18,13 @@ import resource
 import time
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
+from forward_models.kde.model import _KernelModel
 from push_envs.data import PushDataset, collect
 
 TARGETS = {"batch1_ms": 10.0, "batch64_ms_per_rollout_step": 2.0, "peak_gb": 2.0}
@@ -50,7 +52,10 @@ def bench_kdef(
     print(f"{name}: {n_pushes} pushes x 150 steps ({recorded} recorded polyflap pushes repeated)")
 
     t0 = time.perf_counter()
-    model = forward_models.make(name).fit(big)
+    model = forward_models.make(name)
+    if not isinstance(model, _KernelModel):
+        raise ValueError(f"{name} is not a KDE or KDEF variant")
+    model.fit(big)
     figures["fit_s"] = time.perf_counter() - t0
     sizes = {k: len(v) for k, v in model._kernel_sets().items()}
     print(f"  fit {figures['fit_s']:.1f} s (incl. G/A/E features); kernels per factor {sizes}")
@@ -135,7 +140,7 @@ def bench_kdef(
     prob = model._problem(model._factors(si, 64), 64)
     objective = model._objective(prob)
     pop = model._draw(prob, model.population, np.random.default_rng(0))
-    options = {"generations": model.generations, "crossover": model.crossover}
+    options: dict[str, Any] = {"generations": model.generations, "crossover": model.crossover}
     kind = kind_of(model.param_)
 
     def run(variant: str, n: int) -> tuple[NDArray[np.float64], NDArray[np.float64], int]:

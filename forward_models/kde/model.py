@@ -59,8 +59,16 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from forward_models.base import BaseForwardModel
-from forward_models.contacts import INFO_SETS, ContactConfig, env_points, step_information
-from forward_models.features import training_transitions
+from forward_models.constraints import Interval, Options, Satisfies, Selectable
+from forward_models.contacts import (
+    GLOBAL_FRAMES,
+    INFO_SETS,
+    ContactConfig,
+    StepInformation,
+    shared_env_points,
+    step_information,
+)
+from forward_models.features import Transitions, training_transitions
 from forward_models.kde.density import (
     KernelSet,
     inverse_variances,
@@ -80,17 +88,12 @@ from forward_models.parameterisation import (
     get_parameterisation,
 )
 from forward_models.registry import make, register
-from forward_models.selection import (
-    Selection,
-    check_selectable,
-    select_hyperparameter,
-    select_within,
-)
-from forward_models.smoothing import resolve_window
+from forward_models.rollout import StepResult
+from forward_models.selection import Selection, select_hyperparameter, select_within
+from forward_models.smoothing import check_smoothing, resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 from push_envs.poses import compose, mean_pose
-from push_envs.validation import check_choice, check_scalar
 
 __all__ = [
     "BANDWIDTH_CANDIDATES",
@@ -159,6 +162,30 @@ class _KernelModel(BaseForwardModel):
     is_density: ClassVar[bool] = True
     _algorithm: ClassVar[str] = ""
     _still_reason = "had no training kernel near the query in any factor"
+    _positive = Interval(float, 0.0, closed="neither")
+    _parameter_constraints = {  # noqa: RUF012 (read-only table)
+        "info": Options(INFO_SETS),
+        "rotation": Satisfies(lambda value, name: get_parameterisation(value)),
+        "bandwidth_scale": Selectable(),
+        "select_fraction": Interval(float, 0.0, 1.0, closed="neither"),
+        "n_kernels": Interval(int, 1),
+        "population": Interval(int, 4),
+        "generations": Interval(int, 0),
+        "support_radius": Interval(float, 0.0, closed="neither", allow_none=True),
+        "contact_weighting": Options(CONTACT_WEIGHTINGS),
+        "point_estimate": Options(POINT_ESTIMATES),
+        "crossover": Interval(float, 0.0, 1.0),
+        "kernel_weight_floor": Interval(float, 0.0, 1.0),
+        "de_tol": Interval(float, 0.0),
+        "optimiser": Options(OPTIMISERS),
+        "separate_finger": Options((True, False)),
+        "random_state": Interval(int, allow_none=True),
+        "n_env_points": Interval(int, 1),
+        "agent_distance": _positive,
+        "env_distance": _positive,
+        "global_frame": Options(GLOBAL_FRAMES),
+        "smoothing": Satisfies(check_smoothing),
+    }
 
     def __init__(
         self,
@@ -216,33 +243,6 @@ class _KernelModel(BaseForwardModel):
             letter = "?"
         return f"{self._algorithm}-{self.info}{letter}"
 
-    def _validate(self) -> None:
-        check_choice(self.info, "info", INFO_SETS)
-        get_parameterisation(self.rotation)
-        check_selectable(self.bandwidth_scale, "bandwidth_scale", self.select_fraction)
-        check_scalar(self.n_kernels, "n_kernels", int, min_val=1)
-        check_scalar(self.population, "population", int, min_val=4)
-        check_scalar(self.generations, "generations", int, min_val=0)
-        check_scalar(
-            self.support_radius,
-            "support_radius",
-            float,
-            min_val=0.0,
-            include_boundaries="neither",
-            allow_none=True,
-        )
-        check_choice(self.contact_weighting, "contact_weighting", CONTACT_WEIGHTINGS)
-        check_choice(self.point_estimate, "point_estimate", POINT_ESTIMATES)
-        check_scalar(self.crossover, "crossover", float, min_val=0.0, max_val=1.0)
-        check_scalar(
-            self.kernel_weight_floor, "kernel_weight_floor", float, min_val=0.0, max_val=1.0
-        )
-        check_scalar(self.de_tol, "de_tol", float, min_val=0.0)
-        check_choice(self.optimiser, "optimiser", OPTIMISERS)
-        check_choice(self.separate_finger, "separate_finger", (True, False))
-        check_scalar(self.random_state, "random_state", int, allow_none=True)
-        self._config()
-
     def _config(self) -> ContactConfig:
         return ContactConfig(
             n_env_points=self.n_env_points,
@@ -256,8 +256,18 @@ class _KernelModel(BaseForwardModel):
         return get_parameterisation(self.rotation)
 
     # ------------------------------------------------------------------ fitting
+    @property
+    def selects_hyperparameters(self) -> bool:
+        """Whether ``fit`` chooses ``bandwidth_scale`` on held-out pushes."""
+        return isinstance(self.bandwidth_scale, str) and self.bandwidth_scale == "select"
+
+    @property
+    def selected_params_(self) -> dict[str, Any]:
+        """``{"bandwidth_scale": the chosen scale}`` if it was ``"select"``, else ``{}``."""
+        self._check_fitted()
+        return {"bandwidth_scale": self.bandwidth_scale_} if self.selects_hyperparameters else {}
+
     def _fit(self, dataset: PushDataset) -> None:
-        self._validate()
         self.bandwidth_scale_ = (
             float(
                 select_within(
@@ -277,9 +287,8 @@ class _KernelModel(BaseForwardModel):
             dataset, info=self.info, config=self._config(), smoothing=self.smoothing_window_
         )
         self._build(tr)
-        self._points_cache: dict[int, tuple[ObjectSpec, NDArray]] = {}
 
-    def _build(self, tr: Any) -> None:
+    def _build(self, tr: Transitions) -> None:
         raise NotImplementedError
 
     def _kernel_sets(self) -> dict[str, KernelSet]:
@@ -300,7 +309,6 @@ class _KernelModel(BaseForwardModel):
         self.bandwidth_scale_ = float(arrays.pop("bandwidth_scale"))
         keys = {k.split("_")[0] for k in arrays}
         self._restore({k: KernelSet.from_arrays(self.param_, arrays, f"{k}_") for k in keys})
-        self._points_cache = {}
 
     def _restore(self, sets: dict[str, KernelSet]) -> None:
         raise NotImplementedError
@@ -309,15 +317,9 @@ class _KernelModel(BaseForwardModel):
     def _points(self, obj: ObjectSpec) -> NDArray[np.float64] | None:
         if "E" not in self.info:
             return None
-        if not hasattr(self, "_points_cache"):
-            self._points_cache = {}
-        hit = self._points_cache.get(id(obj))
-        if hit is None or hit[0] is not obj:
-            hit = (obj, env_points(obj, self.n_env_points))
-            self._points_cache[id(obj)] = hit
-        return hit[1]
+        return shared_env_points(obj, self.n_env_points)
 
-    def _factors(self, si: Any, n: int) -> list[_Factor]:
+    def _factors(self, si: StepInformation, n: int) -> list[_Factor]:
         raise NotImplementedError
 
     def _problem(self, factors: list[_Factor], n: int) -> _StepProblem:
@@ -463,7 +465,15 @@ class _KernelModel(BaseForwardModel):
         logr = logp - logq
         return pool, np.where(np.isfinite(logr), logr, -np.inf)
 
-    def _step(self, object_pose, finger_pose, finger_next, obj, rng, sample):
+    def _step(
+        self,
+        object_pose: NDArray[np.float64],
+        finger_pose: NDArray[np.float64],
+        finger_next: NDArray[np.float64],
+        obj: ObjectSpec,
+        rng: np.random.Generator,
+        sample: bool,
+    ) -> StepResult:
         n = len(object_pose)
         param = self.param_
         si = step_information(
@@ -479,9 +489,9 @@ class _KernelModel(BaseForwardModel):
         prob = self._problem(self._factors(si, n), n)
         usable = np.asarray((prob.counts > 0).any(axis=1))
         out = object_pose.copy()
-        self._count_still(~usable)
+        still = ~usable
         if not usable.any():
-            return out
+            return StepResult(out, still)
         if not usable.all():
             prob = prob.rows(usable)
         objective = self._objective(prob)
@@ -502,18 +512,17 @@ class _KernelModel(BaseForwardModel):
             }
             if self.optimiser == "numba":
                 fit = objective(np.arange(m), pop)
-                pop, fit, ran = numba_differential_evolution(
+                pop, fit, _ = numba_differential_evolution(
                     pop, fit, prob.kernel_args, kind_of(param), rng, **options
                 )
             else:
                 de = {"numpy": batch_differential_evolution, "scipy": scipy_differential_evolution}
-                pop, fit, ran = de[self.optimiser](
+                pop, fit, _ = de[self.optimiser](
                     objective, pop, rng, project=self._project, **options
                 )
-            self._last_generations = ran
             motion = param.decode(pop[np.arange(m), np.argmax(fit, axis=1)])
         out[usable] = compose(object_pose[usable], motion)
-        return out
+        return StepResult(out, still)
 
     def _mean_motion(
         self, pool: NDArray[np.float64], logr: NDArray[np.float64]
@@ -524,7 +533,10 @@ class _KernelModel(BaseForwardModel):
         plain mean of its proposal draws.
         """
         top = logr.max(axis=1, keepdims=True)
-        weights = np.where(np.isfinite(top), np.exp(logr - top), 1.0)
+        finite = np.isfinite(top)
+        # a row of all -inf has no finite top to subtract (-inf - -inf is NaN): its
+        # weights are the plain mean's
+        weights = np.where(finite, np.exp(logr - np.where(finite, top, 0.0)), 1.0)
         return mean_pose(self.param_.decode(pool), weights)
 
     # ------------------------------------------------------------------ densities
@@ -663,7 +675,7 @@ class KDEF(_KernelModel):
         """Models with contact experts pool several objects."""
         return self.info in ("GA", "GAE")
 
-    def _build(self, tr: Any) -> None:
+    def _build(self, tr: Transitions) -> None:
         param, theta = self.param_, self.bandwidth_scale_
         self.global_ = KernelSet.fit(param, tr.info.global_x, tr.global_y[:, None], theta)
         self.agent_ = None
@@ -693,7 +705,7 @@ class KDEF(_KernelModel):
         if self.env_ is not None:
             self.env_.y_mask = env_output_mask(self.param_)
 
-    def _factors(self, si: Any, n: int) -> list[_Factor]:
+    def _factors(self, si: StepInformation, n: int) -> list[_Factor]:
         factors = [_Factor(self.global_, si.global_x, _identity_frames(n), np.ones(n, bool))]
         if self.agent_ is not None:
             factors.append(_Factor(self.agent_, si.agent_x, si.agent_frame[:, None], si.agent_on))
@@ -716,7 +728,7 @@ class KDE(_KernelModel):
 
     _algorithm = "KDE"
 
-    def _build(self, tr: Any) -> None:
+    def _build(self, tr: Transitions) -> None:
         si = tr.info
         x = np.concatenate([si.global_x, si.agent_x, si.env_x], axis=1)
         y = np.concatenate([tr.global_y[:, None], tr.agent_y[:, None], tr.env_y], axis=1)
@@ -730,7 +742,7 @@ class KDE(_KernelModel):
     def _restore(self, sets: dict[str, KernelSet]) -> None:
         self.joint_ = sets["joint"]
 
-    def _factors(self, si: Any, n: int) -> list[_Factor]:
+    def _factors(self, si: StepInformation, n: int) -> list[_Factor]:
         x = np.concatenate([si.global_x, si.agent_x, si.env_x], axis=1)
         frames = [_identity_frames(n)]
         if "A" in self.info:

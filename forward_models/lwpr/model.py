@@ -58,28 +58,25 @@ import numpy as np
 from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
+from forward_models.constraints import Interval, Options, Satisfies, Selectable, positive_numbers
 from forward_models.contacts import (
+    GLOBAL_FRAMES,
     INFO_SETS,
     ContactConfig,
     StepInformation,
-    env_points,
+    shared_env_points,
     step_information,
 )
 from forward_models.features import training_transitions
 from forward_models.lwpr.core import LWPR
 from forward_models.parameterisation import EULER
 from forward_models.registry import register
-from forward_models.selection import (
-    Selection,
-    check_selectable,
-    select_hyperparameter,
-    select_within,
-)
-from forward_models.smoothing import resolve_window
+from forward_models.rollout import StepResult
+from forward_models.selection import Selection, select_hyperparameter, select_within
+from forward_models.smoothing import check_smoothing, resolve_window
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 from push_envs.poses import compose
-from push_envs.validation import check_choice, check_scalar
 
 __all__ = ["INIT_D_CANDIDATES", "LWPRModel", "input_dim", "lwpr_inputs", "select_init_D"]
 
@@ -219,42 +216,32 @@ class LWPRModel(BaseForwardModel):
     # ----------------------------------------------------------------- validation
     _RESERVED = ("n_in", "n_out", "init_D", "init_alpha", "norm_in", "norm_out")
 
-    def _validate(self) -> None:
-        check_choice(self.info, "info", INFO_SETS)
-        check_selectable(self.init_D, "init_D", self.select_fraction)
-        _candidates(self.init_D_candidates)
-        check_scalar(
-            self.init_alpha, "init_alpha", float, min_val=0.0, include_boundaries="neither"
-        )
-        check_scalar(self.epochs, "epochs", int, min_val=1)
-        check_scalar(self.n_env_points, "n_env_points", int, min_val=1)
-        check_scalar(
-            self.confidence_limit,
-            "confidence_limit",
-            float,
-            min_val=0.0,
-            include_boundaries="neither",
-            allow_none=True,
-        )
-        check_scalar(self.random_state, "random_state", int, allow_none=True)
-        _ = self._config  # checks n_env_points and global_frame
-        check_choice(self.separate_finger, "separate_finger", (True, False))
-        extra = self.lwpr_kwargs or {}
-        if not isinstance(extra, dict):
-            raise ValueError(f"lwpr_kwargs must be a dict, got {type(extra).__name__}")
-        clash = sorted(set(extra) & set(self._RESERVED))
-        if clash:
-            raise ValueError(
-                f"lwpr_kwargs may not set {clash}: LWPRModel sets them (use its own "
-                "init_D / init_alpha arguments)"
-            )
-        known = set(inspect.signature(LWPR.__init__).parameters) - {"self"}
-        unknown = sorted(set(extra) - known)
-        if unknown:
-            raise ValueError(
-                f"lwpr_kwargs has unknown LWPR arguments {unknown}; valid: "
-                f"{sorted(known - set(self._RESERVED))}"
-            )
+    _parameter_constraints = {  # noqa: RUF012 (read-only table)
+        "info": Options(INFO_SETS),
+        "init_D": Selectable(),
+        "init_D_candidates": Satisfies(positive_numbers),
+        "init_alpha": Interval(float, 0.0, closed="neither"),
+        "epochs": Interval(int, 1),
+        "n_env_points": Interval(int, 1),
+        "select_fraction": Interval(float, 0.0, 1.0, closed="neither"),
+        "confidence_limit": Interval(float, 0.0, closed="neither", allow_none=True),
+        "smoothing": Satisfies(check_smoothing),
+        "global_frame": Options(GLOBAL_FRAMES),
+        "separate_finger": Options((True, False)),
+        "random_state": Interval(int, allow_none=True),
+        "lwpr_kwargs": Satisfies(lambda value, name: _check_lwpr_kwargs(value)),
+    }
+
+    @property
+    def selects_hyperparameters(self) -> bool:
+        """Whether ``fit`` chooses ``init_D`` on held-out pushes."""
+        return isinstance(self.init_D, str) and self.init_D == "select"
+
+    @property
+    def selected_params_(self) -> dict[str, Any]:
+        """``{"init_D": the chosen value}`` if it was ``"select"``, else ``{}``."""
+        self._check_fitted()
+        return {"init_D": self.init_D_} if self.selects_hyperparameters else {}
 
     @property
     def _config(self) -> ContactConfig:
@@ -269,7 +256,6 @@ class LWPRModel(BaseForwardModel):
 
     # ----------------------------------------------------------------- fitting
     def _fit(self, dataset: PushDataset) -> None:
-        self._validate()
         init_D = self.init_D
         if init_D == "select":
             init_D = self._select(dataset)
@@ -307,7 +293,6 @@ class LWPRModel(BaseForwardModel):
         self.lwpr_ = model
         self.init_D_ = float(init_D)
         self.n_transitions_ = len(X)
-        self._points_for: tuple[ObjectSpec, NDArray[np.float64]] | None = None
 
     def _select(self, dataset: PushDataset) -> float:
         return float(
@@ -329,11 +314,7 @@ class LWPRModel(BaseForwardModel):
         finger_pose: NDArray[np.float64],
         finger_next: NDArray[np.float64],
     ) -> NDArray[np.float64]:
-        points = None
-        if "E" in self.info:
-            if self._points_for is None or self._points_for[0] is not obj:
-                self._points_for = (obj, env_points(obj, self.n_env_points))
-            points = self._points_for[1]
+        points = shared_env_points(obj, self.n_env_points) if "E" in self.info else None
         si = step_information(
             obj,
             object_pose,
@@ -354,7 +335,7 @@ class LWPRModel(BaseForwardModel):
         obj: ObjectSpec,
         rng: np.random.Generator,
         sample: bool,
-    ) -> NDArray[np.float64]:
+    ) -> StepResult:
         X = self._features(obj, object_pose, finger_pose, finger_next)
         # a degenerate contact frame could give NaN features: such a state gets no motion,
         # as does any state no receptive field covers (LWPR predicts 0 there)
@@ -370,8 +351,7 @@ class LWPRModel(BaseForwardModel):
                 y[untrusted] = 0.0
                 Y[finite] = y
                 still[np.flatnonzero(finite)[untrusted]] = True
-        self._count_still(still)
-        return compose(object_pose, EULER.decode(Y))
+        return StepResult(compose(object_pose, EULER.decode(Y)), still)
 
     # ----------------------------------------------------------------- storage
     def _get_state(self) -> dict[str, NDArray]:
@@ -387,7 +367,6 @@ class LWPRModel(BaseForwardModel):
         self.init_D_ = float(arrays["init_D"])
         self.n_transitions_ = int(arrays["n_transitions"])
         self.smoothing_window_ = int(arrays.get("smoothing_window", 0)) or None
-        self._points_for = None
 
 
 def _scales(values: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -421,18 +400,30 @@ def _candidates(
         ValueError: ``values`` is empty, not a sequence, or holds a non-positive or
             non-finite number.
     """
-    if values is None:
-        return INIT_D_CANDIDATES
-    problem = f"{name} must be a non-empty sequence of positive numbers, got {values!r}"
-    if isinstance(values, str):
-        raise ValueError(problem)
-    try:
-        grid = tuple(float(v) for v in values)
-    except (TypeError, ValueError):
-        raise ValueError(problem) from None
-    if not grid or not all(np.isfinite(v) and v > 0 for v in grid):
-        raise ValueError(problem)
-    return grid
+    grid = positive_numbers(values, name)
+    return INIT_D_CANDIDATES if grid is None else grid
+
+
+def _check_lwpr_kwargs(extra: Any) -> None:
+    """Refuse ``lwpr_kwargs`` that are not a dict of further :class:`LWPR` arguments."""
+    if not extra:  # None or empty
+        return
+    if not isinstance(extra, dict):
+        raise ValueError(f"lwpr_kwargs must be a dict, got {type(extra).__name__}")
+    reserved = LWPRModel._RESERVED
+    clash = sorted(set(extra) & set(reserved))
+    if clash:
+        raise ValueError(
+            f"lwpr_kwargs may not set {clash}: LWPRModel sets them (use its own "
+            "init_D / init_alpha arguments)"
+        )
+    known = set(inspect.signature(LWPR.__init__).parameters) - {"self"}
+    unknown = sorted(set(extra) - known)
+    if unknown:
+        raise ValueError(
+            f"lwpr_kwargs has unknown LWPR arguments {unknown}; valid: "
+            f"{sorted(known - set(reserved))}"
+        )
 
 
 def select_init_D(

@@ -187,8 +187,9 @@ def test_warnings_name_the_row_and_the_metric_gets_the_terrain(tmp_path, monkeyp
     rollout = forward_models.Stationary._rollout
 
     def still(self, *args, **kwargs):
-        self._unsupported[0] += 3  # the base class warns "<paper name>: 3 predicted step(s) ..."
-        return rollout(self, *args, **kwargs)
+        poses, unsupported = rollout(self, *args, **kwargs)
+        unsupported[0] += 3  # the base class warns "<paper name>: 3 predicted step(s) ..."
+        return poses, unsupported
 
     monkeypatch.setattr(forward_models.Stationary, "_rollout", still)
     preset = experiments.Preset(3, 1, ("Stationary", "Stationary-b"))

@@ -1,10 +1,23 @@
-"""Shared data for the forward-model tests: a few simulated pushes, collected once."""
+"""Shared data for the forward-model tests: a few simulated pushes, collected once.
+
+A :class:`~forward_models.KeptStillWarning` fails a test here unless the test expects it
+(``pytest.warns``) or silences it on purpose: a test that keeps objects still by accident
+should say so.
+"""
 
 from __future__ import annotations
 
 import pytest
 
 from push_envs.data import PushDataset, collect
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        if "tests/forward_models/" in str(item.path).replace("\\", "/"):
+            item.add_marker(
+                pytest.mark.filterwarnings("error::forward_models.KeptStillWarning"), append=False
+            )
 
 
 @pytest.fixture(scope="session")

@@ -54,6 +54,8 @@ def test_an_edge_overlap_leaves_no_overlap():
     assert gap >= R - 1e-12
 
 
+# kept still on purpose: test pushes leave the kernels of 4 training pushes
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 def test_kdef_rollouts_keep_the_finger_out_only_with_the_projection(box_pushes):
     train, test = box_pushes[:5], box_pushes[5:]
     pose0 = np.stack([e.object_poses[0] for e in test])

@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 import forward_models
-from forward_models import NotFittedError, clone
+from evaluation import jobs
+from forward_models.io import register_model_class
+from forward_models.testing import check_forward_model
 from push_envs import objects
 
 NAMES = forward_models.available()
@@ -25,130 +27,15 @@ QUICK_FIT = {
 }
 
 
-@pytest.fixture(scope="module", params=NAMES)
-def fitted(request, box_pushes):
-    model = forward_models.make(request.param, **QUICK_FIT.get(request.param, {}))
-    returned = model.fit(box_pushes)
-    assert returned is model, "fit must return self"
-    return model
-
-
-def _query(dataset, n=2):
-    eps = dataset[:n]
-    return np.stack([e.object_poses[0] for e in eps]), np.stack([e.finger_poses for e in eps])
-
-
-def test_output_shape_first_row_and_unit_quaternions(fitted, box_pushes):
-    pose0, finger = _query(box_pushes)
-    out = fitted.predict_rollout(pose0, finger, random_state=0)
-    assert out.shape == finger.shape
-    np.testing.assert_array_equal(out[:, 0], pose0)
-    np.testing.assert_allclose(np.linalg.norm(out[..., 3:], axis=-1), 1.0, atol=1e-9)
-    assert np.all(np.isfinite(out))
-
-
-def test_return_info_counts_unsupported_steps_per_rollout(fitted, box_pushes):
-    pose0, finger = _query(box_pushes)
-    plain = fitted.predict_rollout(pose0, finger, random_state=0)
-    out, info = fitted.predict_rollout(pose0, finger, random_state=0, return_info=True)
-    np.testing.assert_array_equal(out, plain)
-    assert info.unsupported_steps.shape == (2,)
-    assert info.unsupported_steps.dtype.kind == "i"
-    assert np.all((info.unsupported_steps >= 0) & (info.unsupported_steps < finger.shape[1]))
-    _, single = fitted.predict_rollout(pose0[0], finger[0], random_state=0, return_info=True)
-    assert single.unsupported_steps.shape == ()
-    if fitted.is_density:
-        _, drawn = fitted.predict_rollout(
-            pose0, finger, n_samples=3, random_state=0, return_info=True
-        )
-        assert drawn.unsupported_steps.shape == (2, 3)
-
-
-def test_same_random_state_same_output(fitted, box_pushes):
-    pose0, finger = _query(box_pushes)
-    a = fitted.predict_rollout(pose0, finger, random_state=3)
-    b = fitted.predict_rollout(pose0, finger, random_state=3)
-    np.testing.assert_array_equal(a, b)
-
-
-def test_batch_of_one_equals_unbatched(fitted, box_pushes):
-    pose0, finger = _query(box_pushes, 1)
-    batched = fitted.predict_rollout(pose0, finger, random_state=1)
-    single = fitted.predict_rollout(pose0[0], finger[0], random_state=1)
-    assert single.shape == finger[0].shape
-    np.testing.assert_array_equal(batched[0], single)
-
-
-def test_save_load_identical_predictions(fitted, box_pushes, tmp_path):
-    pose0, finger = _query(box_pushes)
-    path = tmp_path / "model.npz"
-    fitted.save(path)
-    loaded = forward_models.load(path)
-    assert type(loaded) is type(fitted)
-    assert loaded.get_params() == fitted.get_params()
-    np.testing.assert_array_equal(
-        loaded.predict_rollout(pose0, finger, random_state=5),
-        fitted.predict_rollout(pose0, finger, random_state=5),
-    )
-
-
-def test_params_clone_and_unfitted_error(fitted, box_pushes):
-    params = fitted.get_params()
-    fresh = clone(fitted)
-    assert fresh.get_params() == params and not fresh.is_fitted
-    pose0, finger = _query(box_pushes, 1)
-    with pytest.raises(NotFittedError, match="not fitted"):
-        fresh.predict_rollout(pose0[0], finger[0])
-    with pytest.raises(ValueError, match="no parameter"):
-        fresh.set_params(not_a_parameter=1)
-
-
-def test_n_samples_for_density_models_only(fitted, box_pushes):
-    pose0, finger = _query(box_pushes)
-    if fitted.is_density:
-        out = fitted.predict_rollout(pose0, finger, n_samples=3, random_state=0)
-        assert out.shape == (2, 3, *finger.shape[1:])
-    else:
-        with pytest.raises(ValueError, match="not a density model"):
-            fitted.predict_rollout(pose0, finger, n_samples=3)
-
-
-def test_bad_input_names_the_problem(fitted, box_pushes):
-    pose0, finger = _query(box_pushes)
-    with pytest.raises(ValueError, match="object_pose0"):
-        fitted.predict_rollout(pose0[:, :3], finger)
-    bad = finger.copy()
-    bad[0, 4, 2] = np.nan
-    with pytest.raises(ValueError, match="finger_poses"):
-        fitted.predict_rollout(pose0, bad)
-    with pytest.raises(ValueError, match="3 poses but finger_poses 2"):
-        fitted.predict_rollout(np.concatenate([pose0, pose0[:1]]), finger)
-    with pytest.raises(ValueError, match="ObjectSpec or an object name"):
-        fitted.predict_rollout(pose0, finger, obj=3)
-    with pytest.raises(ValueError, match="unknown object 'teapot'"):
-        fitted.predict_rollout(pose0, finger, obj="teapot")
-
-
-def test_obj_by_name_is_the_same_object(fitted, box_pushes):
-    pose0, finger = _query(box_pushes)
-    by_spec = fitted.predict_rollout(pose0, finger, obj=objects.get("box"), random_state=2)
-    np.testing.assert_array_equal(
-        fitted.predict_rollout(pose0, finger, obj="box", random_state=2), by_spec
-    )
-
-
-def test_fit_rejects_bad_datasets(box_pushes, cylinder_pushes):
-    from push_envs.data import PushDataset
-
-    for name in NAMES:
-        model = forward_models.make(name, **QUICK_FIT.get(name, {}))
-        with pytest.raises(ValueError, match="empty"):
-            model.fit(PushDataset(()))
-        with pytest.raises(ValueError, match="PushDataset"):
-            model.fit([box_pushes[0]])
-        if not model.accepts_several_objects:
-            with pytest.raises(ValueError, match="single-context"):
-                model.fit(PushDataset.concatenate([box_pushes, cylinder_pushes]))
+@pytest.mark.parametrize("name", NAMES)
+def test_every_registered_predictor_keeps_the_contract(name, box_pushes):
+    """check_forward_model: shapes, seeds, errors, save/load, no state change, ModelEnv."""
+    params = QUICK_FIT.get(name, {})
+    fitted = check_forward_model(forward_models.make(name, **params), box_pushes)
+    # what the evaluation reads of a fitted model, as it computes it today
+    assert fitted.selects_hyperparameters == jobs.selectable(name, params)
+    assert fitted.selected_params_ == jobs.selected_params(fitted)
+    assert fitted.tuned_params_ == jobs.tuned_parameters(fitted)
 
 
 def test_make_lists_valid_names_and_knows_table_4_aliases():
@@ -245,15 +132,6 @@ def test_every_registered_class_is_loadable():
     assert classes <= set(MODEL_CLASSES.values())
 
 
-def test_no_random_state_is_still_deterministic(fitted, box_pushes):
-    """Without random_state the same call gives the same prediction (default seed 0)."""
-    pose0, finger = _query(box_pushes)
-    a = fitted.predict_rollout(pose0, finger)
-    np.testing.assert_array_equal(fitted.predict_rollout(pose0, finger), a)
-    if fitted.is_density:
-        np.testing.assert_array_equal(fitted.predict_rollout(pose0, finger, random_state=0), a)
-
-
 def test_a_file_of_another_format_version_is_refused(box_pushes, tmp_path):
     import json
 
@@ -275,3 +153,110 @@ def test_resolved_params_are_what_make_builds(name):
     kwargs = QUICK_FIT.get(name, {})
     params = forward_models.make(name, **kwargs).get_params()
     assert forward_models.registry.resolved_params(name, **kwargs) == params
+
+
+# ------------------------------------------------------------------ the checker itself
+@register_model_class  # loadable (check_forward_model saves and loads), not make-able
+class _Remembers(forward_models.Stationary):
+    """Breaks the contract: predicting parks what it saw on the model."""
+
+    def _step(self, object_pose, finger_pose, finger_next, obj, rng, sample):
+        self.last_query_ = object_pose.copy()
+        return super()._step(object_pose, finger_pose, finger_next, obj, rng, sample)
+
+    def _rollout(self, pose0, finger, obj, n_samples, rng):
+        self.calls_ = getattr(self, "calls_", 0) + 1
+        return super()._rollout(pose0, finger, obj, n_samples, rng)
+
+
+@register_model_class
+class _ForgetsTheStart(forward_models.Stationary):
+    """Breaks the contract: every row (the start included) moved by 1 mm."""
+
+    _rollout_is_fed_back = False  # its rollouts are not those of its steps
+
+    def _rollout(self, pose0, finger, obj, n_samples, rng):
+        poses, unsupported = super()._rollout(pose0, finger, obj, n_samples, rng)
+        poses = poses.copy()
+        poses[..., 0] += 1e-3
+        return poses, unsupported
+
+
+def test_check_forward_model_catches_a_model_that_changes_when_it_predicts(box_pushes):
+    with pytest.raises(AssertionError, match=r"predict_rollout changed the model: model\.calls_"):
+        check_forward_model(_Remembers(), box_pushes)
+
+
+def test_predict_rollout_keeps_the_start_row_whatever_the_model_returns(box_pushes):
+    # the base class writes the start pose into row 0, so the check holds even here
+    fitted = check_forward_model(_ForgetsTheStart(), box_pushes)
+    ep = box_pushes[0]
+    out = fitted.predict_rollout(ep.object_poses[0], ep.finger_poses)
+    np.testing.assert_array_equal(out[0], ep.object_poses[0])
+    assert np.all(out[1:, 0] != ep.object_poses[0, 0])
+
+
+def test_model_state_compares_arrays_bitwise_and_finds_new_attributes():
+    from forward_models.testing import model_state, state_difference
+
+    class Holder:
+        pass
+
+    a = Holder()
+    a.values = np.array([0.0, np.nan])
+    before = model_state(a)
+    assert state_difference(before, model_state(a)) is None  # NaN is itself, bitwise
+    a.values[0] = -0.0  # == 0.0, other bits
+    assert state_difference(before, model_state(a)).startswith("model.values: ('array'")
+    b = Holder()
+    b.cache = {}
+    empty = model_state(b)
+    b.cache["key"] = 1
+    assert state_difference(empty, model_state(b)) == "model.cache.'key' was added"
+
+
+def test_modular_reports_the_tuned_parameters_of_every_context(box_pushes, cylinder_pushes):
+    from push_envs.data import PushDataset
+
+    both = PushDataset.concatenate([box_pushes, cylinder_pushes])
+    quick = {**QUICK_FIT["PyBullet"], "workers": 1}
+    modular = forward_models.ModularPredictor(base="PyBullet", base_params=quick).fit(both)
+    tuned = modular.tuned_params_
+    assert sorted(tuned) == ["box", "cylinder"]
+    assert tuned == jobs.tuned_parameters(modular)
+    assert tuned["box"] == modular.predictor_for(objects.get("box")).tuned_params_
+    assert modular.selected_params_ == jobs.selected_params(modular) == {}
+    assert modular.selects_hyperparameters is jobs.selectable("Modular", {"base": "PyBullet"})
+    stationary = forward_models.ModularPredictor(base="Stationary").fit(both)
+    assert stationary.tuned_params_ is None is jobs.tuned_parameters(stationary)
+
+
+@pytest.mark.parametrize(
+    ("name", "params"),
+    [
+        ("KDEF-GAq", {}),
+        ("KDEF-GAq", {"bandwidth_scale": 0.5}),
+        ("LWPR-G", {"init_D": "select"}),
+        ("LWPR-G", {}),
+        ("PyBullet", {}),
+        ("PyBullet", {"restitution_grid": [0.25], "friction_grid": [0.5]}),
+        (
+            "PyBullet",
+            {"restitution_grid": [0.25], "friction_grid": [0.5], "finger_friction_grid": [0.5]},
+        ),
+        ("Stationary", {}),
+        ("Modular", {"base": "KDEF-Gq"}),
+    ],
+)
+def test_selects_hyperparameters_is_what_the_evaluation_computes(name, params):
+    model = forward_models.make(name, **params)
+    assert model.selects_hyperparameters is jobs.selectable(name, params)
+
+
+def test_a_refit_with_the_selected_params_chooses_nothing(box_pushes):
+    model = forward_models.make("KDEF-Gq").fit(box_pushes)
+    assert set(model.selected_params_) == {"bandwidth_scale"}
+    again = forward_models.make("KDEF-Gq", **model.selected_params_)
+    assert not again.selects_hyperparameters
+    assert again.fit(box_pushes).bandwidth_scale_ == model.bandwidth_scale_
+    assert again.selected_params_ == {}

@@ -9,6 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import forward_models
+from forward_models import BaseForwardModel, KeptStillWarning, StepResult
 from forward_models.contacts import factor_outputs
 from forward_models.kde import KDE, KDEF, select_bandwidth_scale
 from forward_models.kde.density import (
@@ -20,6 +21,7 @@ from forward_models.kde.density import (
     log_product,
     map_to_object,
 )
+from forward_models.kde.model import BANDWIDTH_CANDIDATES
 from forward_models.kde.optimise import (
     batch_differential_evolution,
     numba_differential_evolution,
@@ -291,6 +293,7 @@ def test_differential_evolution_stops_early_when_converged():
     assert ran < 200
 
 
+@pytest.mark.filterwarnings("error::RuntimeWarning")  # a row of -inf weights is no NaN
 def test_mean_point_estimate_is_the_mean_of_the_product(monkeypatch):
     """The importance-weighted mean of the draws against the product's mean by hand.
 
@@ -324,6 +327,8 @@ def test_mean_point_estimate_is_the_mean_of_the_product(monkeypatch):
     np.testing.assert_array_equal(fallback[0], estimate[0])
 
 
+# kept still on purpose: six training pushes: some steps have no kernel
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 def test_point_estimate_mean_rollouts_are_seeded_and_validated(box_pushes):
     model = forward_models.make("KDEF-GAq", point_estimate="mean").fit(box_pushes)
     pose0, finger = _query(box_pushes)
@@ -492,7 +497,7 @@ def test_transfer_to_another_object_runs_and_is_deterministic(name, box_pushes):
     pose0 = pose0.copy()
     pose0[:, 2] = cylinder.half_extents[2]
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", KeptStillWarning)
         a = model.predict_rollout(pose0, finger, obj=cylinder)
         b = model.predict_rollout(pose0, finger, obj=cylinder)
     assert a.shape == finger.shape and np.all(np.isfinite(a))
@@ -503,12 +508,12 @@ def test_models_without_contact_information_transfer_on_global_information(box_p
     model = forward_models.make("KDE-Gq").fit(box_pushes)
     pose0, finger = _query(box_pushes, 1)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", KeptStillWarning)
         out = model.predict_rollout(pose0, finger, obj=objects.get("cylinder"), random_state=0)
     assert np.all(np.isfinite(out))
 
 
-def test_far_query_keeps_still_and_warns_once_with_count(box_pushes):
+def test_far_query_keeps_still_and_warns_with_the_count(box_pushes):
     # global information only, literal eq. 3 input: ten metres away nothing is near
     # (contact experts would still apply there, see
     # test_contact_experts_carry_a_push_the_global_factor_never_saw)
@@ -525,36 +530,65 @@ def test_far_query_keeps_still_and_warns_once_with_count(box_pushes):
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         out = model.predict_rollout(far0, far_finger, random_state=0)
-    runtime = [w for w in caught if issubclass(w.category, RuntimeWarning)]
-    messages = [str(w.message) for w in runtime]
+    messages = [str(w.message) for w in caught]
     assert len(messages) == 1 and "no training kernel" in messages[0]
+    assert caught[0].category is KeptStillWarning
     assert int(messages[0].split(": ")[1].split()[0]) > 0
-    assert runtime[0].filename == __file__  # it points at the caller's line
+    assert caught[0].filename == __file__  # it points at the caller's line
     assert np.all(np.isfinite(out))
     np.testing.assert_allclose(out, np.broadcast_to(far0, out.shape), atol=1e-9)
     t = box_pushes[0].first_contact + 2
-    with pytest.warns(RuntimeWarning, match="1 predicted step.* predict_step") as step_warning:
+    with pytest.warns(KeptStillWarning, match="1 predicted step.* predict_step") as step_warning:
         model.predict_step(far0, far_finger[t], far_finger[t + 1])
     assert step_warning[0].filename == __file__
 
-    # per rollout: the far push's count is the warning's, the near one's is smaller; a
-    # planner's repeated calls do not warn again
+    # per rollout: the far push's count is the first warning's, the near one's smaller;
+    # every call warns with its own count (the model keeps no record of having warned)
     counted = int(messages[0].split(": ")[1].split()[0])
-    with warnings.catch_warnings(record=True) as again:
-        warnings.simplefilter("always")
+    with pytest.warns(KeptStillWarning) as again:
         _, info = model.predict_rollout(
             np.stack([far0, pose0[0]]),
             np.stack([far_finger, finger[0]]),
             random_state=0,
             return_info=True,
         )
-    assert not [w for w in again if issubclass(w.category, RuntimeWarning)]
     assert info.unsupported_steps[0] == counted
     assert info.unsupported_steps[1] < counted
-    # a new fit warns anew
-    model.fit(box_pushes)
-    with pytest.warns(RuntimeWarning, match="no training kernel"):
-        model.predict_rollout(far0, far_finger, random_state=0)
+    total = int(info.unsupported_steps.sum())
+    assert [str(w.message).split(": ")[1].split()[0] for w in again] == [str(total)]
+    # the default filter shows a text once per calling line: a loop warns once
+    with warnings.catch_warnings(record=True) as looped:
+        warnings.simplefilter("default")
+        for _ in range(3):
+            model.predict_rollout(far0, far_finger, random_state=0)
+    assert len(looped) == 1
+
+
+def test_hold_out_scoring_inside_fit_does_not_warn(box_pushes, monkeypatch):
+    """The selection inside fit rolls out hold-out pushes: kept-still steps are scored, not warned."""
+    step = KDEF._step
+
+    def every_row_still(self, *args):  # the prediction, but every row counted as kept still
+        return StepResult(step(self, *args).poses, np.ones(len(args[0]), dtype=bool))
+
+    monkeypatch.setattr(KDEF, "_step", every_row_still)
+    counted = []
+    predict = BaseForwardModel._predict
+
+    def counting(self, *args, **kwargs):
+        prediction = predict(self, *args, **kwargs)
+        counted.append(int(prediction.unsupported_steps.sum()))
+        return prediction
+
+    monkeypatch.setattr(BaseForwardModel, "_predict", counting)
+    model = forward_models.make("KDEF-Gq")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", KeptStillWarning)
+        model.fit(box_pushes)  # bandwidth_scale="select": three candidates scored
+    assert len(counted) == len(BANDWIDTH_CANDIDATES) and min(counted) > 0
+    pose0, finger = _query(box_pushes, 1)
+    with pytest.warns(KeptStillWarning):  # the user's own call does warn
+        model.predict_rollout(pose0, finger)
 
 
 def test_n_samples_shape_and_spread_grows_with_bandwidth(box_pushes):
@@ -563,7 +597,7 @@ def test_n_samples_shape_and_spread_grows_with_bandwidth(box_pushes):
     for theta in (0.5, 3.0):
         model = forward_models.make("KDEF-Gq", bandwidth_scale=theta).fit(box_pushes)
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
+            warnings.simplefilter("ignore", KeptStillWarning)
             out = model.predict_rollout(pose0, finger, n_samples=8, random_state=0)
         assert out.shape == (1, 8, *finger.shape[1:])
         np.testing.assert_array_equal(out[0, :, 0], np.broadcast_to(pose0[0], (8, 7)))
@@ -571,6 +605,8 @@ def test_n_samples_shape_and_spread_grows_with_bandwidth(box_pushes):
     assert spreads[1] > spreads[0]
 
 
+# kept still on purpose: six training pushes: some steps have no kernel
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 @pytest.mark.parametrize("name", ["KDEF-GAEv", "KDE-GAe"])
 def test_save_load_identical_and_trees_rebuilt(name, box_pushes, tmp_path):
     model = forward_models.make(name).fit(box_pushes)
@@ -634,7 +670,7 @@ def _score(model, test):
     finger = np.stack([e.finger_poses for e in test])
     truth = np.stack([e.object_poses_true for e in test])
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", KeptStillWarning)
         pred = model.predict_rollout(pose0, finger, obj=test.obj, random_state=0)
     return normalised_error(truth, pred, obj=test.obj, finger_poses=finger)
 
@@ -698,6 +734,8 @@ def test_p2_lflap_action_transfer_ordering(tmp_path_factory):
     assert scores["KDEF-GAq"].table_penetration_fraction > 0.05, scores["KDEF-GAq"]
 
 
+# kept still on purpose: six training pushes: some steps have no kernel
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 @pytest.mark.parametrize("name", ["KDEF-GAq", "KDE-Gq"])
 def test_the_same_push_anywhere_on_the_table_is_predicted_the_same(name, box_pushes):
     """Heading-frame input: a moved push is predicted moved.

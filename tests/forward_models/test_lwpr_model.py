@@ -122,6 +122,8 @@ def test_learns_a_straight_slide_better_than_stationary():
     "name",
     [n for n in forward_models.available() if forward_models.registry.spec(n).cls is LWPRModel],
 )
+# kept still on purpose: transfer leaves the confidence bounds of the box data
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 def test_transfer_to_another_object_runs(name, box_pushes):
     model = forward_models.make(name, epochs=1, n_env_points=4).fit(box_pushes)
     ep = box_pushes[1]
@@ -132,6 +134,8 @@ def test_transfer_to_another_object_runs(name, box_pushes):
     np.testing.assert_array_equal(out[0], ep.object_poses[0])
 
 
+# kept still on purpose: transfer leaves the confidence bounds of the box data
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 def test_save_load_identical_with_transfer(box_pushes, tmp_path):
     model = LWPRModel(info="GAE", n_env_points=4, epochs=1, init_D=3.0).fit(box_pushes)
     model.save(tmp_path / "lwpr.npz")
@@ -187,11 +191,12 @@ def test_non_finite_features_never_reach_lwpr(box_pushes, monkeypatch, confidenc
     for method in ("predict", "predict_conf"):
         original = getattr(model.lwpr_, method)
         monkeypatch.setattr(model.lwpr_, method, lambda X, f=original: seen.append(X) or f(X))
-    out = model._step(b, a, a1, ep.obj, np.random.default_rng(0), False)
+    out, still = model._step(b, a, a1, ep.obj, np.random.default_rng(0), False)
     assert len(seen) == 1 and len(seen[0]) == 2  # the two finite rows, in one call
     assert np.isfinite(seen[0]).all()
     np.testing.assert_allclose(out[1], b[1], atol=1e-12)  # no information: no motion
     assert np.all(np.isfinite(out))
+    assert still[1]  # and counted as kept still
 
 
 def test_steps_beyond_the_confidence_limit_keep_the_object_still(box_pushes, monkeypatch):
@@ -215,7 +220,7 @@ def test_steps_beyond_the_confidence_limit_keep_the_object_still(box_pushes, mon
 
 
 # --------------------------------------------------------------------------- parameters
-def test_bad_hyperparameters_raise_in_fit(box_pushes):
+def test_bad_hyperparameters_raise_when_built_set_or_fitted(box_pushes):
     cases = [
         ({"info": "GX"}, "info"),
         ({"init_D": 0.0}, "init_D"),
@@ -232,10 +237,17 @@ def test_bad_hyperparameters_raise_in_fit(box_pushes):
         ({"lwpr_kwargs": {"not_an_lwpr_argument": 1.0}}, "not_an_lwpr_argument"),
     ]
     for params, match in cases:
-        model = LWPRModel(**params)  # __init__ only stores
-        assert model.get_params()[next(iter(params))] == next(iter(params.values()))
+        with pytest.raises(ValueError, match=match):
+            LWPRModel(**params)
+        model = LWPRModel()
+        with pytest.raises(ValueError, match=match):
+            model.set_params(**params)
+        assert model.get_params() == LWPRModel().get_params()  # a refused value is not set
+        for name, value in params.items():
+            setattr(model, name, value)  # assigned directly: fit still checks
         with pytest.raises(ValueError, match=match):
             model.fit(box_pushes[:1])
+    assert LWPRModel(init_D="select").get_params()["init_D"] == "select"  # stored unchanged
 
 
 def test_variant_names_refuse_another_information_set():

@@ -11,7 +11,7 @@ from gymnasium.utils.env_checker import check_env as gym_check_env
 from numpy.typing import NDArray
 
 import forward_models
-from forward_models import BaseForwardModel, ModelEnv, NotFittedError, Stationary
+from forward_models import BaseForwardModel, ModelEnv, NotFittedError, Stationary, StepResult
 from forward_models.base import first_contact_mask
 from push_envs import objects
 from push_envs.data import PushContext, PushDataset
@@ -104,7 +104,8 @@ def test_env_checkers_pass_stationary(stationary, box_pushes):
         sb3_check_env(ModelEnv(stationary, box_pushes))
 
 
-@pytest.mark.filterwarnings("ignore:KDEF-Gq.*kept still:RuntimeWarning")
+# kept still on purpose: KDEF far from kernels
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 @pytest.mark.parametrize("sample", [False, True])
 def test_env_checkers_pass_kdef(kdef, box_pushes, sample):
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -156,11 +157,12 @@ def test_follow_finger_matches_predict_rollout(box_pushes):
     np.testing.assert_allclose(moved, actions[first:].sum(axis=0), atol=1e-12)
 
 
-def test_gating_is_per_step(box_pushes):
-    """A step without contact keeps the object still, even after an earlier contact.
+def test_gating_is_the_rollouts(box_pushes):
+    """After the first contact every step is predicted, in ModelEnv as in predict_rollout.
 
     Pushed three times as far as the finger moves, the object loses the finger after its
-    first move: ModelEnv keeps it still then, a multi-step rollout keeps predicting.
+    first move; it keeps moving (the one-step model is asked at every step after the
+    first touch, paper Section 8.3), and the episode is the rollout of its finger.
     """
     model = FollowFinger(gain=3.0).fit(box_pushes)
     ep = box_pushes[0]
@@ -170,12 +172,65 @@ def test_gating_is_per_step(box_pushes):
     first = int(np.argmax(contact))
     assert 0 < first < 8 and not contact[first + 1]
     moved = np.linalg.norm(np.diff(observed[:, 7:10], axis=0), axis=1)
-    assert moved[first] > 0.02 and moved[first + 1] == 0.0
-    rollout = model.predict_rollout(ep.object_poses[0], finger)
-    assert np.linalg.norm(rollout[first + 2, :3] - rollout[first + 1, :3]) > 0.02
+    assert moved[first] > 0.02 and moved[first + 1] > 0.02
+    np.testing.assert_array_equal(
+        observed[:, 7:], model.predict_rollout(ep.object_poses[0], finger)
+    )
 
 
-@pytest.mark.filterwarnings("ignore:KDEF-Gq.*kept still:RuntimeWarning")
+@pytest.mark.parametrize("name", ["KDEF-Gq", "KDEF-GAEq", "LWPR-G", "Modular"])
+def test_episodes_are_predict_rollout_of_their_finger(name, box_pushes):
+    """Bitwise, with the contact gating, finger separation and one generator per episode."""
+    params = (
+        {"base": "KDEF-Gq", "base_params": {"bandwidth_scale": 1.0}} if name == "Modular" else {}
+    )
+    if name.startswith("KDEF"):
+        params = {"bandwidth_scale": 1.0}
+    if name.startswith("LWPR"):
+        params = {"epochs": 1}
+    model = forward_models.make(name, **params).fit(box_pushes)
+    ep = box_pushes[0]
+    actions = np.diff(ep.finger_poses[:41, :3], axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", forward_models.KeptStillWarning)  # far from kernels
+        observed = run(ModelEnv(model, box_pushes), actions, seed=3, options={"episode": 0})
+        expected = model.predict_rollout(observed[0, 7:], observed[:, :7])
+    assert not np.array_equal(observed[-1, 7:], observed[0, 7:])  # the object moved
+    np.testing.assert_array_equal(observed[:, 7:], expected)
+
+
+def test_sampled_episodes_are_one_sample_of_predict_rollout(kdef, box_pushes):
+    from gymnasium.utils import seeding
+
+    actions = np.diff(box_pushes[0].finger_poses[:41, :3], axis=0)
+    env = ModelEnv(kdef, box_pushes, sample=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", forward_models.KeptStillWarning)
+        observed = run(env, actions, seed=11, options={"episode": 0})
+        seed = int(seeding.np_random(11)[0].integers(2**63 - 1))  # the env's draw at reset
+        expected = kdef.predict_rollout(
+            observed[0, 7:], observed[:, :7], n_samples=1, random_state=seed
+        )
+    np.testing.assert_array_equal(observed[:, 7:], expected[0])
+
+
+def test_a_step_kept_still_warns_at_the_callers_line(box_pushes):
+    class Never(FollowFinger):
+        def _step(self, object_pose, finger_pose, finger_next, obj, rng, sample):
+            return StepResult(object_pose.copy(), np.ones(len(object_pose), dtype=bool))
+
+    model = Never().fit(box_pushes)
+    env = ModelEnv(model, box_pushes)
+    env.reset(options={"episode": 0})
+    actions = approach_actions(box_pushes[0], 12)
+    with pytest.warns(forward_models.KeptStillWarning, match="Never: 1 predicted step") as got:
+        for a in actions:
+            env.step(a)
+    assert {w.filename for w in got} == {__file__}
+
+
+# kept still on purpose: KDEF far from kernels
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 def test_seeded_episodes_are_identical(kdef, box_pushes):
     # the recorded finger displacements, where the kernels support sampling
     actions = np.diff(box_pushes[0].finger_poses[:41, :3], axis=0)

@@ -10,6 +10,8 @@ from forward_models.metrics import normalised_error
 from forward_models.selection import holdout_error, select_hyperparameter
 
 
+# kept still on purpose: the twin rolls out hold-out pushes by hand
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 def test_holdout_error_scores_observed_poses_on_the_holdout_terrain(box_pushes):
     model = forward_models.make("KDEF-Gq").fit(box_pushes[:4])
     hold = box_pushes[4:]
@@ -60,6 +62,8 @@ def test_bad_selections_name_the_problem(box_pushes):
         select_hyperparameter(proto, "bandwidth_scale", [1.0], box_pushes[:2], box_pushes[:0])
 
 
+# kept still on purpose: rollouts of the refit model, far from some kernels
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 def test_select_inside_fit_holds_out_training_pushes_only(box_pushes, monkeypatch):
     """``bandwidth_scale="select"`` sees the training pushes only.
 
@@ -92,6 +96,8 @@ def test_select_inside_fit_holds_out_training_pushes_only(box_pushes, monkeypatc
     )
 
 
+# kept still on purpose: the twin rolls out hold-out pushes by hand
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
 def test_holdout_of_several_objects_scores_each_on_its_own(box_pushes, cylinder_pushes):
     from push_envs.data import PushDataset
 

@@ -419,7 +419,11 @@ def test_object_the_engine_cannot_build(case, tuned, box_pushes, no_simulation):
     ],
 )
 def test_bad_hyperparameters_fail_before_simulating(params, match, box_pushes, no_simulation):
-    model = TunedPyBullet(**params)
+    with pytest.raises(ValueError, match=match):
+        TunedPyBullet(**params)
+    model = TunedPyBullet()
+    for name, value in params.items():
+        setattr(model, name, value)  # assigned directly: fit still checks, first
     with pytest.raises(ValueError, match=match):
         model.fit(box_pushes)
     assert not model.is_fitted
