@@ -19,6 +19,13 @@ from push_envs.objects import ObjectSpec
 __all__ = ["ModularPredictor"]
 
 
+def _registered_name(value: Any, name: str) -> None:
+    try:
+        spec(value)
+    except ValueError as exc:
+        raise ValueError(f"{name}: {exc}") from None
+
+
 def _dict_or_none(value: Any, name: str) -> None:
     if value is not None and not isinstance(value, dict):
         raise ValueError(f"{name} must be a dict of hyperparameters or None, got {value!r}")
@@ -44,7 +51,7 @@ class ModularPredictor(BaseForwardModel):
     accepts_several_objects = True
     accepts_several_terrains = True
     _parameter_constraints = {  # noqa: RUF012 (read-only table)
-        "base": Satisfies(lambda value, name: spec(value)),
+        "base": Satisfies(_registered_name),
         "base_params": Satisfies(_dict_or_none),
         "transfer": Options((True, False)),
     }

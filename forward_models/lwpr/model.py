@@ -137,7 +137,7 @@ class LWPRModel(BaseForwardModel):
         select_fraction: share of pushes held out when ``init_D="select"``.
         confidence_limit: a step whose confidence bound (:meth:`LWPR.predict_conf`) exceeds
             this many training spreads (``norm_out``) in any output is not trusted: the
-            object is kept still there, the step counted in one warning per rollout, as
+            object is kept still there, the step counted (a KeptStillWarning), as
             KDE does far from its kernels; ``None`` trusts every step. LWPR's local linear
             models extrapolate without bound, and a fed-back rollout that leaves the
             data (a box toppling too slowly, then sinking through the table) otherwise

@@ -260,3 +260,23 @@ def test_a_refit_with_the_selected_params_chooses_nothing(box_pushes):
     assert not again.selects_hyperparameters
     assert again.fit(box_pushes).bandwidth_scale_ == model.bandwidth_scale_
     assert again.selected_params_ == {}
+
+
+# ------------------------------------------------------------------ hyperparameter checks
+@pytest.mark.parametrize("name", NAMES)
+def test_every_hyperparameter_has_a_constraint_checked_when_built(name):
+    entry = forward_models.registry.spec(name)
+    constraints = entry.cls._parameter_constraints
+    assert set(constraints) == set(entry.cls._param_names())
+    for param in sorted(set(constraints) - set(entry.fixed)):
+        with pytest.raises(ValueError, match=param):
+            forward_models.make(name, **{**QUICK_FIT.get(name, {}), param: object()})
+
+
+def test_a_bad_bandwidth_scale_fails_when_built_and_set_params_changes_nothing():
+    with pytest.raises(ValueError, match=r"bandwidth_scale must be a number in \(0, inf\), got -1"):
+        forward_models.make("KDEF-GAq", bandwidth_scale=-1)
+    model = forward_models.make("KDEF-GAq", bandwidth_scale=0.5)
+    with pytest.raises(ValueError, match="n_kernels must be an integer in"):
+        model.set_params(bandwidth_scale=1.0, n_kernels=0)
+    assert model.bandwidth_scale == 0.5 and model.n_kernels == 24  # neither was set

@@ -564,6 +564,19 @@ def test_far_query_keeps_still_and_warns_with_the_count(box_pushes):
     assert len(looped) == 1
 
 
+def test_a_modular_predictor_warns_at_the_callers_line_in_its_parts_name(box_pushes):
+    model = forward_models.ModularPredictor(
+        base="KDEF-Gq", base_params={"global_frame": "world", "bandwidth_scale": 1.0}
+    ).fit(box_pushes)
+    pose0, finger = _query(box_pushes, 1)
+    far0, far_finger = pose0[0].copy(), finger[0].copy()
+    far0[:2] += 10.0  # ten metres from every training push
+    far_finger[:, :2] += 10.0
+    with pytest.warns(KeptStillWarning, match=r"^KDEF-Gq: \d+ predicted step") as got:
+        model.predict_rollout(far0, far_finger)
+    assert [w.filename for w in got] == [__file__]
+
+
 def test_hold_out_scoring_inside_fit_does_not_warn(box_pushes, monkeypatch):
     """The selection inside fit rolls out hold-out pushes: kept-still steps are scored, not warned."""
     step = KDEF._step

@@ -14,6 +14,7 @@ import pytest
 
 import forward_models
 from evaluation.metrics import normalised_error
+from forward_models import KeptStillWarning
 from forward_models.contacts import ContactConfig, heading_global_inputs, step_information
 from forward_models.features import training_transitions
 from forward_models.lwpr import model as lwpr_model
@@ -207,7 +208,7 @@ def test_steps_beyond_the_confidence_limit_keep_the_object_still(box_pushes, mon
     bound[1, 4] = 2.5 * spread[4]  # one output of one row less certain than 2 spreads
     monkeypatch.setattr(model.lwpr_, "predict_conf", lambda X: (motion[: len(X)].copy(), bound))
     monkeypatch.setattr(model.lwpr_, "predict", lambda X: motion[: len(X)].copy())
-    with pytest.warns(RuntimeWarning, match="1 predicted step.*confidence bound over 2.0"):
+    with pytest.warns(KeptStillWarning, match="1 predicted step.*confidence bound over 2.0"):
         out = model.predict_step(b, a, a1, obj=ep.obj)
     np.testing.assert_allclose(out[1], b[1], atol=1e-12)  # untrusted: no motion
     for i in (0, 2):
