@@ -767,3 +767,29 @@ def test_the_same_push_anywhere_on_the_table_is_predicted_the_same(name, box_pus
     np.testing.assert_allclose(
         np.abs(np.sum(there[:, 3:] * compose(move, here)[:, 3:], axis=1)), 1.0, atol=1e-9
     )
+
+
+def test_threads_predicting_with_one_model_get_their_own_counts(box_pushes):
+    """Nothing of a call is parked on the model, so concurrent calls cannot mix."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    model = forward_models.make("KDEF-Gq", global_frame="world", bandwidth_scale=1.0)
+    model.fit(box_pushes)
+    pose0, finger = _query(box_pushes, 2)
+    far0, far_finger = pose0.copy(), finger.copy()
+    far0[:, :2] += 10.0  # ten metres from every training push: every step kept still
+    far_finger[..., :2] += 10.0
+    queries = [(pose0, finger), (far0, far_finger)] * 3
+
+    def predict(query):
+        return model.predict_rollout(*query, random_state=0, return_info=True)
+
+    with warnings.catch_warnings():  # set once, here: the filters are process-wide
+        warnings.simplefilter("ignore", KeptStillWarning)
+        alone = [predict(q) for q in queries[:2]]
+        with ThreadPoolExecutor(2) as pool:
+            together = list(pool.map(predict, queries))
+    for i, (poses, info) in enumerate(together):
+        np.testing.assert_array_equal(poses, alone[i % 2][0])
+        np.testing.assert_array_equal(info.unsupported_steps, alone[i % 2][1].unsupported_steps)
+    assert alone[1][1].unsupported_steps.min() > alone[0][1].unsupported_steps.max()
