@@ -2,12 +2,12 @@
 
 The implementation lives in :mod:`forward_models.metrics`, below the predictors, because
 model selection inside ``fit`` (bandwidth scales, ``init_D``, the physics grid search)
-scores candidates with the same rollout error; this module is its public name for
-evaluation code.
+scores candidates with the same rollout error; this module is the evaluation layer's name
+for it, as the design documents it. The library's own code and tests import
+:mod:`forward_models.metrics`.
 """
 
 from forward_models.metrics import (
-    DEFAULT_CONTACT_DISTANCE,
     DEFAULT_INSIDE_TOLERANCE,
     ErrorResult,
     first_contact_steps,
@@ -15,7 +15,6 @@ from forward_models.metrics import (
 )
 
 __all__ = [
-    "DEFAULT_CONTACT_DISTANCE",
     "DEFAULT_INSIDE_TOLERANCE",
     "ErrorResult",
     "first_contact_steps",

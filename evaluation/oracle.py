@@ -31,11 +31,12 @@ from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel
 from forward_models.registry import register
+from forward_models.rollout import RolloutResult, StepResult
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 from push_envs.reality import RealityProfile, get_reality
 from push_envs.scene import PhysicalObject
-from push_envs.simulation import check_buildable, shared_scene, simulate_rollout
+from push_envs.simulation import check_buildable, shared_scene, simulate_push, simulate_rollout
 
 __all__ = ["TruePhysics", "oracle_rollouts", "true_physical_object"]
 
@@ -141,13 +142,35 @@ class TruePhysics(BaseForwardModel):
         obj: ObjectSpec,
         n_samples: int | None,
         rng: np.random.Generator,
-    ) -> NDArray[np.float64]:
+    ) -> RolloutResult:
         scene = shared_scene(self.terrain_)
         check_buildable(obj, scene)
         physical = true_physical_object(obj, self.reality_)
-        return np.stack(
+        poses = np.stack(
             [
                 simulate_rollout(scene, obj, p, f, physical)
                 for p, f in zip(pose0, finger, strict=True)
             ]
         )
+        return RolloutResult(poses, np.zeros(len(pose0), dtype=np.int64))  # always predicts
+
+    def _step(
+        self,
+        object_pose: NDArray[np.float64],
+        finger_pose: NDArray[np.float64],
+        finger_next: NDArray[np.float64],
+        obj: ObjectSpec,
+        rng: np.random.Generator,
+        sample: bool,
+    ) -> StepResult:
+        """One control step from rest (``predict_step``), as the tuned engine's."""
+        scene = shared_scene(self.terrain_)
+        check_buildable(obj, scene)
+        physical = true_physical_object(obj, self.reality_)
+        poses = np.stack(
+            [
+                simulate_push(scene, obj, b, np.stack([a, a1]), physical, settle_steps=0)[1]
+                for b, a, a1 in zip(object_pose, finger_pose, finger_next, strict=True)
+            ]
+        )
+        return StepResult(poses, np.zeros(len(poses), dtype=bool))

@@ -67,7 +67,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
-from push_envs.contact import finger_gap
+from push_envs.contact import CONTACT_DISTANCE, finger_gap
 from push_envs.objects import ObjectSpec
 from push_envs.objects import get as get_object
 from push_envs.poses import to_matrix, transform_points, validate_poses
@@ -76,16 +76,12 @@ from push_envs.terrain import Terrain, get_terrain
 from push_envs.validation import check_scalar
 
 __all__ = [
-    "DEFAULT_CONTACT_DISTANCE",
     "DEFAULT_INSIDE_TOLERANCE",
     "ErrorResult",
     "first_contact_steps",
     "normalised_error",
     "standard_error",
 ]
-
-DEFAULT_CONTACT_DISTANCE = 1e-3
-"""Gap (metres) between the tip sphere and the object surface that still counts as contact."""
 
 DEFAULT_INSIDE_TOLERANCE = 0.5e-3
 """Finger-sphere overlap (metres) with the object above which the finger is *inside* it.
@@ -223,7 +219,7 @@ def first_contact_steps(
     finger_poses: ArrayLike,
     *,
     tip_radius: float = FINGER_TIP_RADIUS,
-    contact_distance: float = DEFAULT_CONTACT_DISTANCE,
+    contact_distance: float = CONTACT_DISTANCE,
 ) -> NDArray[np.int64]:
     """First step of each push at which the finger tip touches the object at its true pose.
 
@@ -385,7 +381,7 @@ def normalised_error(
     min_range = _check_nonnegative(min_range, "min_range")
     tip_radius = _check_nonnegative(tip_radius, "tip_radius")
     contact_distance = _check_nonnegative(
-        DEFAULT_CONTACT_DISTANCE if contact_distance is None else contact_distance,
+        CONTACT_DISTANCE if contact_distance is None else contact_distance,
         "contact_distance",
     )
     penetration_threshold = _check_nonnegative(penetration_threshold, "penetration_threshold")

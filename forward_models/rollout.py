@@ -26,10 +26,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from forward_models.consistency import separate_finger
-from forward_models.metrics import DEFAULT_CONTACT_DISTANCE
-from push_envs.geometry import closest_points
+from push_envs.contact import CONTACT_DISTANCE, touching
 from push_envs.objects import ObjectSpec
-from push_envs.poses import relative, validate_poses
+from push_envs.poses import validate_poses
 from push_envs.scene import FINGER_TIP_RADIUS
 
 __all__ = [
@@ -178,12 +177,12 @@ def first_contact_mask(
     finger_poses: NDArray[np.float64],
     *,
     tip_radius: float = FINGER_TIP_RADIUS,
-    contact_distance: float = DEFAULT_CONTACT_DISTANCE,
+    contact_distance: float = CONTACT_DISTANCE,
 ) -> NDArray[np.bool_]:
-    """Whether the finger sphere touches the object, for poses ``(..., 7)``."""
-    local = relative(object_poses, finger_poses)[..., :3]
-    _, distance, _ = closest_points(obj.parts, local)
-    return distance <= tip_radius + contact_distance
+    """Whether the finger sphere touches the object, for poses ``(..., 7)`` (``touching``)."""
+    return touching(
+        obj, object_poses, finger_poses, contact_distance=contact_distance, tip_radius=tip_radius
+    )
 
 
 @dataclass

@@ -55,6 +55,7 @@ from forward_models.registry import register
 from forward_models.rollout import RolloutResult, StepResult
 from push_envs.data import PushDataset
 from push_envs.objects import FRICTION_GRID, RESTITUTION_GRID, ObjectSpec
+from push_envs.processes import pool_context
 from push_envs.scene import PhysicalObject, PushScene
 from push_envs.simulation import (
     MAX_FRICTION,
@@ -297,9 +298,8 @@ class TunedPyBullet(BaseForwardModel):
         else:
             # the workers write their mesh files into this process's folder (created with
             # the scene above), so a worker ending abruptly leaves nothing of its own
-            method = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
             initargs = (obj.to_arrays(), terrain.name, iterations, pushes)
-            pool = mp.get_context(method).Pool(n_proc, _worker_init, initargs)
+            pool = pool_context().Pool(n_proc, _worker_init, initargs)
             try:
                 for index, error in pool.imap_unordered(_worker_job, jobs):
                     errors[index] = error

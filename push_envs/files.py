@@ -17,7 +17,7 @@ __all__ = ["atomic_write"]
 
 
 @contextlib.contextmanager
-def atomic_write(path: str | Path, *, suffix: str = "") -> Iterator[Path]:
+def atomic_write(path: str | os.PathLike[str], *, suffix: str = "") -> Iterator[Path]:
     """A temporary path to write; it replaces ``path`` when the block ends cleanly.
 
     Args:

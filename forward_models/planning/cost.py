@@ -15,9 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from forward_models.base import RolloutInfo
-from push_envs.geometry import closest_points
+from push_envs.contact import finger_gap
 from push_envs.objects import ObjectSpec
-from push_envs.poses import planar_yaw, relative, to_matrix, wrap_angle
+from push_envs.poses import planar_yaw, to_matrix, wrap_angle
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 
@@ -202,9 +202,8 @@ class PushGoalCost:
         terms["action"] = self.action_weight * np.square(steps).sum(axis=(1, 2))
 
         final_obj, final_finger = poses[:, -1], finger[:, -1]
-        local = relative(final_obj, final_finger)[:, :3]
-        _, surface, _ = closest_points(obj.parts, local)
-        terms["contact"] = self.contact_weight * np.maximum(surface - self.tip_radius, 0.0)
+        apart = finger_gap(obj, final_obj, final_finger, tip_radius=self.tip_radius)
+        terms["contact"] = self.contact_weight * np.maximum(apart, 0.0)
 
         vertices_t = np.ascontiguousarray(np.asarray(obj.vertices).T)  # (3, V)
         to_goal = g[:2] - final_obj[:, :2]

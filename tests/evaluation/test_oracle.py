@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import forward_models
-from evaluation.metrics import normalised_error
 from evaluation.oracle import TruePhysics, oracle_rollouts
+from forward_models.metrics import normalised_error
 from push_envs.data import PushDataset, collect
 
 
@@ -110,3 +110,21 @@ def test_true_physics_model_is_the_oracle_as_a_predictor(realistic_pushes):
     np.testing.assert_allclose(predicted, oracle_rollouts(realistic_pushes), atol=1e-12, rtol=0)
     with pytest.raises(ValueError, match="unknown reality"):
         TruePhysics(reality="dreamy").fit(realistic_pushes)
+
+
+def test_the_oracle_is_a_registered_predictor_that_keeps_the_contract(realistic_pushes):
+    from forward_models.testing import check_forward_model
+
+    model = forward_models.make("oracle")
+    assert isinstance(model, TruePhysics) and model.reality is None
+    fitted = check_forward_model(model, realistic_pushes)
+    assert fitted.reality_.name == "realistic"  # the world of the pushes it was fitted on
+    assert not fitted.selects_hyperparameters and fitted.tuned_params_ is None
+
+
+def test_the_oracle_learns_its_world_from_the_pushes(ideal_pushes, realistic_pushes):
+    assert TruePhysics().fit(ideal_pushes).reality_.name == "ideal"
+    mixed = PushDataset.concatenate([ideal_pushes, realistic_pushes])
+    with pytest.raises(ValueError, match=r"mix the worlds \['ideal', 'realistic'\]; pass reality="):
+        TruePhysics().fit(mixed)
+    assert TruePhysics(reality="ideal").fit(mixed).reality_.name == "ideal"

@@ -6,12 +6,17 @@ import numpy as np
 import pytest
 
 import forward_models
-from evaluation import jobs
 from forward_models.io import register_model_class
 from forward_models.testing import check_forward_model
 from push_envs import objects
 
-NAMES = forward_models.available()
+# the library's own predictors (an upper layer's registered ones, such as the evaluation's
+# oracle, are checked in their own tests)
+NAMES = [
+    n
+    for n in forward_models.available()
+    if forward_models.registry.spec(n).cls.__module__.startswith("forward_models.")
+]
 
 # The contract is about the API, not accuracy: the physics baseline's full 125-combination
 # grid search costs minutes, so here it tunes over a 2 x 2 x 2 corner of the same grid
@@ -27,15 +32,52 @@ QUICK_FIT = {
 }
 
 
+# What a model chose, computed from the outside by its hyperparameters and fitted
+# attributes (as the evaluation did before models reported it): the twins of
+# selects_hyperparameters, selected_params_ and tuned_params_.
+_SELECT = {"bandwidth_scale": "bandwidth_scale_", "init_D": "init_D_"}
+_GRIDS = {
+    "restitution_grid": "restitution_",
+    "friction_grid": "friction_",
+    "finger_friction_grid": "finger_friction_",
+}
+
+
+def _reference_selects(name, params):
+    resolved = forward_models.registry.resolved_params(name, **params)
+    if any(resolved.get(p) == "select" for p in _SELECT):
+        return True
+    if not all(p in resolved for p in _GRIDS):
+        return False
+    return any(resolved[p] is None or len(resolved[p]) > 1 for p in _GRIDS)
+
+
+def _reference_selected(model):
+    params = model.get_params()
+    chosen = {p: float(getattr(model, a)) for p, a in _SELECT.items() if params.get(p) == "select"}
+    if isinstance(model, forward_models.TunedPyBullet):
+        chosen.update({p: (float(getattr(model, a)),) for p, a in _GRIDS.items()})
+    return chosen
+
+
+def _reference_tuned(model):
+    if isinstance(model, forward_models.ModularPredictor):
+        parts = {key[0]: _reference_tuned(m) for key, m in model.predictors_.items()}
+        return parts if all(p is not None for p in parts.values()) else None
+    if isinstance(model, forward_models.TunedPyBullet):
+        return {a[:-1]: getattr(model, a) for a in _GRIDS.values()}
+    return None
+
+
 @pytest.mark.parametrize("name", NAMES)
 def test_every_registered_predictor_keeps_the_contract(name, box_pushes):
     """check_forward_model: shapes, seeds, errors, save/load, no state change, ModelEnv."""
     params = QUICK_FIT.get(name, {})
     fitted = check_forward_model(forward_models.make(name, **params), box_pushes)
-    # what the evaluation reads of a fitted model, as it computes it today
-    assert fitted.selects_hyperparameters == jobs.selectable(name, params)
-    assert fitted.selected_params_ == jobs.selected_params(fitted)
-    assert fitted.tuned_params_ == jobs.tuned_parameters(fitted)
+    # what the evaluation reads of a fitted model, against the twins below
+    assert fitted.selects_hyperparameters == _reference_selects(name, params)
+    assert fitted.selected_params_ == _reference_selected(fitted)
+    assert fitted.tuned_params_ == _reference_tuned(fitted)
 
 
 def test_make_lists_valid_names_and_knows_table_4_aliases():
@@ -223,12 +265,12 @@ def test_modular_reports_the_tuned_parameters_of_every_context(box_pushes, cylin
     modular = forward_models.ModularPredictor(base="PyBullet", base_params=quick).fit(both)
     tuned = modular.tuned_params_
     assert sorted(tuned) == ["box", "cylinder"]
-    assert tuned == jobs.tuned_parameters(modular)
+    assert tuned == _reference_tuned(modular)
     assert tuned["box"] == modular.predictor_for(objects.get("box")).tuned_params_
-    assert modular.selected_params_ == jobs.selected_params(modular) == {}
-    assert modular.selects_hyperparameters is jobs.selectable("Modular", {"base": "PyBullet"})
+    assert modular.selected_params_ == _reference_selected(modular) == {}
+    assert modular.selects_hyperparameters is _reference_selects("Modular", {"base": "PyBullet"})
     stationary = forward_models.ModularPredictor(base="Stationary").fit(both)
-    assert stationary.tuned_params_ is None is jobs.tuned_parameters(stationary)
+    assert stationary.tuned_params_ is None is _reference_tuned(stationary)
 
 
 @pytest.mark.parametrize(
@@ -250,7 +292,7 @@ def test_modular_reports_the_tuned_parameters_of_every_context(box_pushes, cylin
 )
 def test_selects_hyperparameters_is_what_the_evaluation_computes(name, params):
     model = forward_models.make(name, **params)
-    assert model.selects_hyperparameters is jobs.selectable(name, params)
+    assert model.selects_hyperparameters is _reference_selects(name, params)
 
 
 def test_a_refit_with_the_selected_params_chooses_nothing(box_pushes):

@@ -677,7 +677,7 @@ def test_parameterisations_shared_instances():
 
 # ------------------------------------------------------------------------ paper-scale figures
 def _score(model, test):
-    from evaluation.metrics import normalised_error
+    from forward_models.metrics import normalised_error
 
     pose0 = np.stack([e.object_poses[0] for e in test])
     finger = np.stack([e.finger_poses for e in test])

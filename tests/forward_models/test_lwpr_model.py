@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 import forward_models
-from evaluation.metrics import normalised_error
 from forward_models import KeptStillWarning
 from forward_models.contacts import ContactConfig, heading_global_inputs, step_information
 from forward_models.features import training_transitions
 from forward_models.lwpr import model as lwpr_model
 from forward_models.lwpr.model import LWPRModel, input_dim, lwpr_inputs, select_init_D
+from forward_models.metrics import normalised_error
 from push_envs import objects
 from push_envs.data import PushContext, PushDataset, PushEpisode, collect
 

@@ -19,8 +19,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import forward_models
-from evaluation.metrics import normalised_error
 from forward_models import tuned_pybullet as tp
+from forward_models.metrics import normalised_error
 from forward_models.tuned_pybullet import TunedPyBullet
 from push_envs import objects
 from push_envs import simulation as sim
