@@ -63,8 +63,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from push_envs.geometry import closest_points, contains
+from push_envs.motions import body_motion
 from push_envs.objects import ObjectSpec
-from push_envs.poses import body_motion, compose, inverse, relative
+from push_envs.poses import compose, inverse, relative
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain, get_terrain
 from push_envs.validation import check_choice, check_scalar

@@ -22,10 +22,8 @@ The algebra functions check only the trailing dimension (naming the offending ar
 treat quaternions as rotations (scipy normalises them). Use :func:`validate_poses` at public
 API boundaries to reject NaN and non-unit quaternions with a clear message.
 
-Eq. (1) of Kopicki et al.: learning uses motions expressed in the body frame of the moving
-object, ``T_body^{X_t,X_{t+1}} = (T^{I,X_t})^{-1} T_in^{X_t,X_{t+1}} T^{I,X_t}``; see
-:func:`body_motion`, :func:`apply_body_motion`, :func:`similarity_transform` and
-:func:`inertial_from_body`.
+The motions of eq. (1) of Kopicki et al., expressed in the body frame of the moving
+object, are built on this algebra in :mod:`push_envs.motions`.
 """
 
 from __future__ import annotations
@@ -37,20 +35,16 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 __all__ = [
-    "apply_body_motion",
-    "body_motion",
+    "as_poses",
     "canonical_quaternion",
     "compose",
     "from_matrix",
     "identity_pose",
-    "inertial_from_body",
-    "inertial_motion",
     "inverse",
     "mean_pose",
     "normalise_quaternions",
     "planar_yaw",
     "relative",
-    "similarity_transform",
     "to_matrix",
     "transform_points",
     "validate_poses",
@@ -68,7 +62,7 @@ def _format_index(index: tuple[int, ...]) -> str:
     return str(index[0]) if len(index) == 1 else str(index)
 
 
-def _as_poses(poses: ArrayLike, name: str) -> NDArray[np.float64]:
+def as_poses(poses: ArrayLike, name: str) -> NDArray[np.float64]:
     """Convert to float64 and check the trailing dimension is 7 (no value checks)."""
     try:
         arr = np.asarray(poses, dtype=np.float64)
@@ -127,7 +121,7 @@ def _pose_pair(
     a: ArrayLike, b: ArrayLike
 ) -> tuple[tuple[int, ...], NDArray[np.float64], NDArray[np.float64]]:
     """Validated poses ``a`` and ``b`` broadcast together: batch shape and ``(N, 7)`` views."""
-    batch, (fa, fb) = _broadcast_flat(_as_poses(a, "a"), _as_poses(b, "b"))
+    batch, (fa, fb) = _broadcast_flat(as_poses(a, "a"), as_poses(b, "b"))
     return batch, fa, fb
 
 
@@ -168,7 +162,7 @@ def validate_poses(
             within ``atol``. The message names the argument and the first offending index,
             e.g. ``"finger_poses contains NaN at index (4, 2)"``.
     """
-    arr = _as_poses(poses, name)
+    arr = as_poses(poses, name)
     bad = ~np.isfinite(arr)
     if bad.any():
         index = tuple(int(i) for i in np.argwhere(bad)[0])
@@ -201,7 +195,7 @@ def normalise_quaternions(poses: ArrayLike) -> NDArray[np.float64]:
         ValueError: If the shape is not ``(..., 7)`` or a quaternion has zero (or non-finite)
             norm.
     """
-    arr = _as_poses(poses, "poses").copy()
+    arr = as_poses(poses, "poses").copy()
     norms = np.linalg.norm(arr[..., 3:], axis=-1, keepdims=True)
     bad = ~(np.isfinite(norms[..., 0]) & (norms[..., 0] > 0.0))
     if bad.any():
@@ -286,7 +280,7 @@ def inverse(a: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Poses ``(..., 7)`` with canonical quaternions.
     """
-    a = _as_poses(a, "a")
+    a = as_poses(a, "a")
     batch = a.shape[:-1]
     flat = a.reshape(-1, POSE_DIM)
     if flat.shape[0] == 0:
@@ -371,7 +365,7 @@ def transform_points(pose: ArrayLike, points: ArrayLike) -> NDArray[np.float64]:
         same ``B`` points (result ``(B, B, 3)``); pass ``points[:, None, :]`` to transform
         one point per pose.
     """
-    pose = _as_poses(pose, "pose")
+    pose = as_poses(pose, "pose")
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim == 0 or pts.shape[-1] != 3:
         raise ValueError(f"points has shape {pts.shape}, expected (..., N, 3) or (3,)")
@@ -401,7 +395,7 @@ def to_matrix(poses: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Array ``(..., 4, 4)`` with rotation block ``R`` and translation column ``p``.
     """
-    poses = _as_poses(poses, "poses")
+    poses = as_poses(poses, "poses")
     out = np.zeros((*poses.shape[:-1], 4, 4))
     out[..., :3, :3] = _rotation_matrices(poses[..., 3:])
     out[..., :3, 3] = poses[..., :3]
@@ -430,100 +424,6 @@ def from_matrix(matrices: ArrayLike) -> NDArray[np.float64]:
     return _join(flat[:, :3, 3], quats).reshape(*batch, POSE_DIM)
 
 
-# ----------------------------------------------------------------------------------------
-# Eq. (1): motions in the body frame
-# ----------------------------------------------------------------------------------------
-def body_motion(pose_t: ArrayLike, pose_t1: ArrayLike) -> NDArray[np.float64]:
-    """Motion ``T^{X_t,X_{t+1}}`` of a body between two poses, in the body frame at ``t``.
-
-    This is the learning representation of Kopicki et al. (Section 4, eq. 1):
-    ``T_body = (T^{I,X_t})^{-1} T_in T^{I,X_t} = (T^{I,X_t})^{-1} T^{I,X_{t+1}}``, i.e.
-    ``relative(pose_t, pose_t1)``. Because the inertial frame cancels, the same physical
-    motion seen from any world frame (a push here, or the same push shifted and turned on
-    the table) gives the same vector, which is what lets a learner generalise across
-    inertial frames.
-
-    Args:
-        pose_t: Poses ``(..., 7)`` of frame ``X_t`` in the inertial frame ``I``.
-        pose_t1: Poses ``(..., 7)`` of frame ``X_{t+1}`` in ``I``, broadcast against
-            ``pose_t``.
-
-    Returns:
-        Body-frame motions ``(..., 7)``; exact inverse of :func:`apply_body_motion`.
-    """
-    return relative(pose_t, pose_t1)
-
-
-def apply_body_motion(pose_t: ArrayLike, motion: ArrayLike) -> NDArray[np.float64]:
-    """Advance poses by a body-frame motion: ``T^{I,X_{t+1}} = T^{I,X_t} T^{X_t,X_{t+1}}``.
-
-    Args:
-        pose_t: Poses ``(..., 7)`` at time ``t`` in the inertial frame.
-        motion: Body-frame motions ``(..., 7)`` as returned by :func:`body_motion`.
-
-    Returns:
-        Poses ``(..., 7)`` at time ``t+1`` (``compose(pose_t, motion)``).
-    """
-    return compose(pose_t, motion)
-
-
-def inertial_motion(pose_t: ArrayLike, pose_t1: ArrayLike) -> NDArray[np.float64]:
-    """Motion ``T_in^{X_t,X_{t+1}}`` in the inertial frame: ``T^{I,X_{t+1}} (T^{I,X_t})^{-1}``.
-
-    It is the world-frame displacement that, left-multiplied, carries ``pose_t`` to
-    ``pose_t1``: ``compose(inertial_motion(a, b), a) == b``. Unlike :func:`body_motion` it
-    changes when the whole scene is moved.
-
-    Args:
-        pose_t: Poses ``(..., 7)`` at time ``t``.
-        pose_t1: Poses ``(..., 7)`` at time ``t+1``, broadcast against ``pose_t``.
-
-    Returns:
-        Inertial-frame motions ``(..., 7)``.
-    """
-    return compose(pose_t1, inverse(pose_t))
-
-
-def similarity_transform(pose_frame: ArrayLike, transform: ArrayLike) -> NDArray[np.float64]:
-    """Eq. (1): express an inertial-frame transform in a body frame.
-
-    ``T_body = (T^{I,X})^{-1} T_in T^{I,X}``. Learning in the body frame of the object
-    makes the training vectors independent of where the push happened in the world, which
-    Kopicki et al. call critical to generalisation across inertial frames.
-    ``similarity_transform(pose_t, inertial_motion(pose_t, pose_t1))`` equals
-    ``body_motion(pose_t, pose_t1)``.
-
-    Args:
-        pose_frame: ``T^{I,X}``, poses ``(..., 7)`` of the body frame in the inertial frame.
-        transform: ``T_in``, transforms ``(..., 7)`` in the inertial frame.
-
-    Returns:
-        ``T_body``, transforms ``(..., 7)`` in the body frame; inverse of
-        :func:`inertial_from_body`.
-    """
-    pose_frame = _as_poses(pose_frame, "pose_frame")
-    transform = _as_poses(transform, "transform")
-    return compose(inverse(pose_frame), compose(transform, pose_frame))
-
-
-def inertial_from_body(pose_frame: ArrayLike, transform: ArrayLike) -> NDArray[np.float64]:
-    """Inverse of eq. (1): ``T_in = T^{I,X} T_body (T^{I,X})^{-1}``.
-
-    Used at prediction time to turn a predicted body-frame motion back into the inertial
-    frame.
-
-    Args:
-        pose_frame: ``T^{I,X}``, poses ``(..., 7)`` of the body frame in the inertial frame.
-        transform: ``T_body``, transforms ``(..., 7)`` in the body frame.
-
-    Returns:
-        ``T_in``, transforms ``(..., 7)`` in the inertial frame.
-    """
-    pose_frame = _as_poses(pose_frame, "pose_frame")
-    transform = _as_poses(transform, "transform")
-    return compose(pose_frame, compose(transform, inverse(pose_frame)))
-
-
 def wrap_angle(angle: ArrayLike) -> NDArray[np.float64]:
     """Angles (rad) wrapped to ``[-pi, pi]``."""
     a = np.asarray(angle, dtype=np.float64)
@@ -543,7 +443,7 @@ def planar_yaw(poses: ArrayLike, rest_orientation: ArrayLike | None = None) -> N
     Returns:
         ``(...,)`` yaw angles.
     """
-    p = _as_poses(poses, "poses")
+    p = as_poses(poses, "poses")
     q = p[..., 3:7]
     if rest_orientation is not None:
         rest = np.concatenate([np.zeros(3), np.asarray(rest_orientation, dtype=np.float64)])

@@ -18,7 +18,8 @@ from forward_models.contacts import (
 from forward_models.features import training_transitions
 from forward_models.parameterisation import EULER, QUAT
 from push_envs import objects
-from push_envs.poses import body_motion, compose
+from push_envs.motions import body_motion
+from push_envs.poses import compose
 
 IDENTITY = np.array([0, 0, 0, 0, 0, 0, 1.0])
 

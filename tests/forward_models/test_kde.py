@@ -218,7 +218,7 @@ def test_tiny_model_density_equals_brute_force_sum(name, weighting, theta, box_p
     a[:, 1] += shift
     a1[:, 1] += shift
     rng = np.random.default_rng(2)
-    from push_envs.poses import body_motion
+    from push_envs.motions import body_motion
 
     true = body_motion(b, ep.object_poses[t + 1])
     motion = np.stack([true, compose(true, _random_poses(rng, len(t), 0.002, 0.01))], axis=1)

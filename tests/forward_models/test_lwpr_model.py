@@ -90,7 +90,8 @@ def test_inputs_are_the_euler_vectors_of_eq_5(box_pushes):
     si = step_information(*args, info="GAE", config=world)
     x = lwpr_inputs(si, "GAE")
     from forward_models.parameterisation import EULER
-    from push_envs.poses import body_motion, relative
+    from push_envs.motions import body_motion
+    from push_envs.poses import relative
 
     a, a1, b = ep.finger_poses[t], ep.finger_poses[t + 1], ep.object_poses[t]
     heading = lwpr_inputs(step_information(*args, info="GAE"), "GAE")  # the default frame

@@ -8,6 +8,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from push_envs import motions as M
 from push_envs import poses as P
 
 S = np.sqrt(0.5)
@@ -105,9 +106,9 @@ def test_body_motion_by_hand():
     # in its own frame that is a step along +x with no rotation.
     pose_t = pose([1.0, 0.0, 0.0], RZ90)
     pose_t1 = pose([1.0, 1.0, 0.0], RZ90)
-    assert_same_pose(P.body_motion(pose_t, pose_t1), pose([1.0, 0.0, 0.0]))
+    assert_same_pose(M.body_motion(pose_t, pose_t1), pose([1.0, 0.0, 0.0]))
     # The inertial motion is the world displacement +y.
-    assert_same_pose(P.inertial_motion(pose_t, pose_t1), pose([0.0, 1.0, 0.0]))
+    assert_same_pose(M.inertial_motion(pose_t, pose_t1), pose([0.0, 1.0, 0.0]))
 
 
 # ----------------------------------------------------------------------------------------
@@ -235,23 +236,23 @@ def test_transform_points_shapes(rng, pose_shape, points_shape, expected):
 # ----------------------------------------------------------------------------------------
 def test_body_motion_round_trip(rng):
     pose_t, pose_t1 = random_poses(rng, (3, 7)), random_poses(rng, (3, 7))
-    motion = P.body_motion(pose_t, pose_t1)
-    assert_same_pose(P.apply_body_motion(pose_t, motion), pose_t1)
-    assert_same_pose(P.body_motion(pose_t, P.apply_body_motion(pose_t, motion)), motion)
+    motion = M.body_motion(pose_t, pose_t1)
+    assert_same_pose(M.apply_body_motion(pose_t, motion), pose_t1)
+    assert_same_pose(M.body_motion(pose_t, M.apply_body_motion(pose_t, motion)), motion)
 
 
 def test_similarity_transform_round_trip(rng):
     frame, t_in = random_poses(rng, 25), random_poses(rng, 25)
-    t_body = P.similarity_transform(frame, t_in)
-    assert_same_pose(P.inertial_from_body(frame, t_body), t_in)
-    assert_same_pose(P.similarity_transform(frame, P.inertial_from_body(frame, t_in)), t_in)
+    t_body = M.similarity_transform(frame, t_in)
+    assert_same_pose(M.inertial_from_body(frame, t_body), t_in)
+    assert_same_pose(M.similarity_transform(frame, M.inertial_from_body(frame, t_in)), t_in)
 
 
 def test_similarity_transform_of_inertial_motion_is_body_motion(rng):
     pose_t, pose_t1 = random_poses(rng, 25), random_poses(rng, 25)
-    t_in = P.inertial_motion(pose_t, pose_t1)
+    t_in = M.inertial_motion(pose_t, pose_t1)
     assert_same_pose(P.compose(t_in, pose_t), pose_t1)
-    assert_same_pose(P.similarity_transform(pose_t, t_in), P.body_motion(pose_t, pose_t1))
+    assert_same_pose(M.similarity_transform(pose_t, t_in), M.body_motion(pose_t, pose_t1))
 
 
 def test_similarity_transform_slow_twin(rng):
@@ -262,7 +263,7 @@ def test_similarity_transform_slow_twin(rng):
             for f, t in zip(frame, t_in, strict=True)
         ]
     )
-    assert_same_pose(P.similarity_transform(frame, t_in), slow)
+    assert_same_pose(M.similarity_transform(frame, t_in), slow)
 
 
 def test_body_motion_invariant_to_world_transform(rng):
@@ -270,10 +271,10 @@ def test_body_motion_invariant_to_world_transform(rng):
     pose_t, pose_t1 = random_poses(rng, 40), random_poses(rng, 40)
     world = random_poses(rng, 40)
     moved_t, moved_t1 = P.compose(world, pose_t), P.compose(world, pose_t1)
-    assert_same_pose(P.body_motion(moved_t, moved_t1), P.body_motion(pose_t, pose_t1))
+    assert_same_pose(M.body_motion(moved_t, moved_t1), M.body_motion(pose_t, pose_t1))
     # The inertial-frame motion, by contrast, is not invariant.
     assert not np.allclose(
-        P.inertial_motion(moved_t, moved_t1), P.inertial_motion(pose_t, pose_t1), atol=1e-3
+        M.inertial_motion(moved_t, moved_t1), M.inertial_motion(pose_t, pose_t1), atol=1e-3
     )
 
 
@@ -405,8 +406,8 @@ def test_validate_poses_non_unit_quaternion():
         (P.relative, (P.identity_pose(), np.zeros(8)), "b"),
         (P.transform_points, (np.zeros(3), np.zeros(3)), "pose"),
         (P.transform_points, (P.identity_pose(), np.zeros((4, 2))), "points"),
-        (P.similarity_transform, (np.zeros(3), P.identity_pose()), "pose_frame"),
-        (P.inertial_from_body, (P.identity_pose(), np.zeros(3)), "transform"),
+        (M.similarity_transform, (np.zeros(3), P.identity_pose()), "pose_frame"),
+        (M.inertial_from_body, (P.identity_pose(), np.zeros(3)), "transform"),
         (P.to_matrix, (np.zeros(3),), "poses"),
         (P.from_matrix, (np.eye(3),), "matrices"),
     ],
@@ -505,4 +506,4 @@ def test_the_pose_algebra_is_a_group(a, b, c):
 @settings(max_examples=60, deadline=None)
 @given(_poses(), _poses())
 def test_a_body_motion_applied_gives_the_next_pose(a, b):
-    _same(P.apply_body_motion(a, P.body_motion(a, b)), b)
+    _same(M.apply_body_motion(a, M.body_motion(a, b)), b)
