@@ -18,10 +18,8 @@ one's own is checked against the contract by
 from forward_models.base import (
     BaseForwardModel,
     ForwardModel,
-    KeptStillWarning,
     NotFittedError,
     RolloutInfo,
-    StepResult,
     clone,
 )
 from forward_models.baselines import Stationary
@@ -31,7 +29,7 @@ from forward_models.lwpr.model import LWPRModel
 from forward_models.model_env import ModelEnv
 from forward_models.modular import ModularPredictor
 from forward_models.registry import aliases, available, make, register
-from forward_models.rollout import RolloutStepper
+from forward_models.rollout import KeptStillWarning, RolloutStepper, StepResult
 from forward_models.tuned_pybullet import TunedPyBullet
 
 __all__ = [

@@ -45,7 +45,6 @@ from forward_models.rollout import (
     as_rollout_result,
     as_step_result,
     batch_rollout_inputs,
-    first_contact_mask,
     kept_still_message,
     roll_out,
 )
@@ -56,16 +55,7 @@ from push_envs.poses import normalise_quaternions, validate_poses
 from push_envs.terrain import Terrain
 from push_envs.validation import check_scalar
 
-__all__ = [
-    "BaseForwardModel",
-    "ForwardModel",
-    "KeptStillWarning",
-    "NotFittedError",
-    "RolloutInfo",
-    "StepResult",
-    "clone",
-    "first_contact_mask",
-]
+__all__ = ["BaseForwardModel", "ForwardModel", "NotFittedError", "RolloutInfo", "clone"]
 
 
 _Model = TypeVar("_Model", bound="BaseForwardModel")

@@ -28,9 +28,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from forward_models.base import BaseForwardModel, KeptStillWarning, NotFittedError, clone
+from forward_models.base import BaseForwardModel, NotFittedError, clone
 from forward_models.io import load_model
 from forward_models.model_env import ModelEnv
+from forward_models.rollout import KeptStillWarning
 from push_envs.data import PushContext, PushDataset, PushEpisode
 from push_envs.objects import get as get_object
 

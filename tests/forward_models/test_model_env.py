@@ -12,7 +12,7 @@ from numpy.typing import NDArray
 
 import forward_models
 from forward_models import BaseForwardModel, ModelEnv, NotFittedError, Stationary, StepResult
-from forward_models.base import first_contact_mask
+from forward_models.rollout import first_contact_mask
 from push_envs import objects
 from push_envs.data import PushContext, PushDataset
 from push_envs.env import PushEnv
