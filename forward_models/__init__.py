@@ -19,10 +19,8 @@ from forward_models.base import (
     BaseForwardModel,
     FittedForwardModel,
     ForwardModel,
-    KeptStillWarning,
     NotFittedError,
     RolloutInfo,
-    StepResult,
     clone,
     resolve_object,
 )
@@ -33,7 +31,7 @@ from forward_models.lwpr.model import LWPRModel
 from forward_models.model_env import ModelEnv
 from forward_models.modular import ModularPredictor
 from forward_models.registry import aliases, available, make, register
-from forward_models.rollout import RolloutStepper
+from forward_models.rollout import KeptStillWarning, RolloutStepper, StepResult
 from forward_models.tuned_pybullet import TunedPyBullet
 
 __all__ = [
