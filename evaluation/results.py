@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 
 from evaluation import blocks
 from evaluation.store import Store
-from forward_models.base import RolloutInfo
+from forward_models.contract import RolloutInfo
 from forward_models.metrics import ErrorResult, standard_error
 
 __all__ = [

@@ -55,7 +55,7 @@ from evaluation.results import (
     write_table,
 )
 from evaluation.store import Store
-from forward_models.base import RolloutInfo
+from forward_models.contract import RolloutInfo
 from forward_models.metrics import normalised_error
 from push_envs.data import PushDataset
 

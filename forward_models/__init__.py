@@ -15,16 +15,15 @@ one's own is checked against the contract by
 :func:`forward_models.testing.check_forward_model`.
 """
 
-from forward_models.base import (
-    BaseForwardModel,
+from forward_models.base import BaseForwardModel, clone
+from forward_models.baselines import Stationary
+from forward_models.contract import (
     FittedForwardModel,
     ForwardModel,
     NotFittedError,
     RolloutInfo,
-    clone,
     resolve_object,
 )
-from forward_models.baselines import Stationary
 from forward_models.io import load_model as load
 from forward_models.kde import KDE, KDEF
 from forward_models.lwpr.model import LWPRModel

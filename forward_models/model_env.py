@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
-from forward_models.base import ForwardModel, NotFittedError
+from forward_models.contract import ForwardModel, NotFittedError
 from forward_models.rollout import KeptStillWarning, RolloutStepper, kept_still_message
 from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec

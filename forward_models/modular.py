@@ -8,8 +8,9 @@ from typing import Any, Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from forward_models.base import BaseForwardModel, RolloutInfo, _Prediction
+from forward_models.base import BaseForwardModel, _Prediction
 from forward_models.constraints import Options, Satisfies
+from forward_models.contract import RolloutInfo
 from forward_models.io import model_arrays, model_from_arrays
 from forward_models.registry import make, register, spec
 from forward_models.rollout import RolloutStepper, StepResult

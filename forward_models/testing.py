@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from forward_models.base import BaseForwardModel, NotFittedError, clone
+from forward_models.base import BaseForwardModel, clone
+from forward_models.contract import NotFittedError
 from forward_models.io import load_model
 from forward_models.model_env import ModelEnv
 from forward_models.rollout import KeptStillWarning

@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from forward_models.base import (
-    BaseForwardModel,
+from forward_models.base import BaseForwardModel
+from forward_models.contract import (
     FittedForwardModel,
     ForwardModel,
     NotFittedError,

@@ -14,7 +14,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from forward_models.base import RolloutInfo
+from forward_models.contract import RolloutInfo
 from push_envs.contact import finger_gap
 from push_envs.objects import ObjectSpec
 from push_envs.poses import planar_yaw, to_matrix, wrap_angle
@@ -32,7 +32,7 @@ class PlanningCost(Protocol):
             observed pose.
         finger_poses: ``(N, H+1, 7)`` the candidates' finger trajectories.
         goal: ``(3,)`` planar goal ``[x, y, yaw]`` (m, m, rad), or ``(2,)`` (position only).
-        info: the rollout's :class:`~forward_models.base.RolloutInfo`, or ``None`` when the
+        info: the rollout's :class:`~forward_models.contract.RolloutInfo`, or ``None`` when the
             model did not report one.
         obj: the pushed object.
         rest_orientation: ``(4,)`` quaternion from which yaw is measured (the object's rest

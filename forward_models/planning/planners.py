@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from numpy.typing import ArrayLike
 
-from forward_models.base import ForwardModel
+from forward_models.contract import ForwardModel
 from forward_models.planning.agent import RecedingHorizonAgent
 from forward_models.planning.cem import CEMOptimiser
 from forward_models.planning.cost import PlanningCost
