@@ -133,13 +133,14 @@ def bench_kdef(
         numba_differential_evolution,
         scipy_differential_evolution,
     )
+    from forward_models.kde.step import draw, project, step_objective
 
     si = step_information(
         obj, b, a, a1, info=model.info, config=model._config(), points=model._points(obj)
     )
     prob = model._problem(model._factors(si, 64), 64)
-    objective = model._objective(prob)
-    pop = model._draw(prob, model.population, np.random.default_rng(0))
+    objective = step_objective(model.param_, prob)
+    pop = draw(model.param_, prob, model.population, np.random.default_rng(0))
     options: dict[str, Any] = {"generations": model.generations, "crossover": model.crossover}
     kind = kind_of(model.param_)
 
@@ -152,7 +153,11 @@ def bench_kdef(
             return numba_differential_evolution(pop[:n], fit, sub, kind, rng, **options)
         de = batch_differential_evolution if variant == "numpy" else scipy_differential_evolution
         return de(
-            lambda i, c: objective(idx[i], c), pop[:n], rng, project=model._project, **options
+            lambda i, c: objective(idx[i], c),
+            pop[:n],
+            rng,
+            project=functools.partial(project, model.param_),
+            **options,
         )
 
     from forward_models.kde.density import log_product

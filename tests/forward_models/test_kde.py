@@ -227,7 +227,7 @@ def test_tiny_model_density_equals_brute_force_sum(name, weighting, theta, box_p
     np.testing.assert_allclose(fast, slow, rtol=1e-7, atol=1e-7)
     assert np.isfinite(fast).any()
     if name.startswith("KDEF") and theta == 1.0:  # the case exercises partial weights
-        from forward_models.kde.model import step_information
+        from forward_models.contacts import step_information
 
         si = step_information(
             ep.obj, b, a, a1, info=model.info, config=model._config(), points=model._points(ep.obj)
@@ -301,17 +301,22 @@ def test_mean_point_estimate_is_the_mean_of_the_product(monkeypatch):
     is a mixture of Gaussians N((a + b) / 2, s^2 / 2) over pairs of centres (a, b), with
     weights proportional to w_a w_b N(a - b; 0, 2 s^2); every other coordinate has mean 0.
     """
-    from forward_models.kde import model as kde_model
+    from forward_models.kde import step as kde_step
 
     frames, counts, yhat, logw, hinv, tau = _two_mixture_problem(2)
     std = np.full((2, 6), 0.1)
-    prob = kde_model._StepProblem(frames, counts, yhat, logw, tau, hinv, std)
+    prob = kde_step.StepProblem(frames, counts, yhat, logw, tau, hinv, std)
     model = KDEF(rotation="euler", population=12)
     # the draws from factor 1 that land near the product are few (an effective sample of
     # about 3% of them): 480k draws give a standard error of about 6e-4
-    monkeypatch.setattr(kde_model, "_SAMPLE_POOL", 40_000)
-    pool, logr = model._importance_pool(prob, model._objective(prob), np.random.default_rng(0))
-    estimate = model._mean_motion(pool, logr)  # (2, 7) poses, what point_estimate="mean" applies
+    monkeypatch.setattr(kde_step, "SAMPLE_POOL", 40_000)
+    objective = kde_step.step_objective(model.param_, prob)
+    pool, logr = kde_step.importance_pool(
+        model.param_, model.population, prob, objective, np.random.default_rng(0)
+    )
+    estimate = kde_step.mean_motion(
+        model.param_, pool, logr
+    )  # (2, 7) poses, what point_estimate="mean" applies
     pairs = [(a, b) for a in (0.0, 1.0) for b in (0.4, 3.0)]
     pair_weights = np.array([np.exp(-((a - b) ** 2) / (2 * 0.02)) for a, b in pairs])
     expected = pair_weights @ [(a + b) / 2 for a, b in pairs] / pair_weights.sum()
@@ -322,7 +327,7 @@ def test_mean_point_estimate_is_the_mean_of_the_product(monkeypatch):
     np.testing.assert_allclose(angles, 0.0, atol=3e-3)  # the angles have mean 0 too
     # a row whose draws the product all rules out: the plain mean of the proposal draws
     logr[1] = -np.inf
-    fallback = model._mean_motion(pool, logr)
+    fallback = kde_step.mean_motion(model.param_, pool, logr)
     np.testing.assert_allclose(fallback[1, :3], pool[1, :, :3].mean(axis=0), atol=1e-12)
     np.testing.assert_array_equal(fallback[0], estimate[0])
 
