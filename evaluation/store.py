@@ -97,9 +97,11 @@ class Store:
                 raise ValueError("not a JSON object")
         except ValueError as err:  # json.JSONDecodeError is a ValueError
             raise _unreadable(what, path, err) from err
-        if key is not None and data.get("key") != key:
-            return None
-        return data
+        if key is None:
+            return data
+        if not isinstance(data.get("key"), str):  # a record is written with its key
+            raise _unreadable(what, path, ValueError("missing field 'key'"))
+        return data if data["key"] == key else None
 
     def write_array(self, name: str, array: NDArray[Any]) -> None:
         """Write ``array`` to ``name`` (``.npy``), atomically."""

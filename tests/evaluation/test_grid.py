@@ -110,7 +110,8 @@ def test_several_training_objects_pool_or_run_modular(tmp_path):
     pooled = grid.build_predictor("KDEF-GAq", preset, workers=1, n_objects=2)
     assert pooled.name == "KDEF-GAq"  # its contact experts pool every object
     pose0 = np.stack([e.object_poses[0] for e in test])
-    pred = single.fit(train).predict_rollout(pose0, test.stack("finger_poses"), obj=test.obj)
+    with pytest.warns(forward_models.KeptStillWarning):  # six pushes leave steps uncovered
+        pred = single.fit(train).predict_rollout(pose0, test.stack("finger_poses"), obj=test.obj)
     assert pred.shape == test.stack("object_poses").shape and np.isfinite(pred).all()
 
 
@@ -181,10 +182,10 @@ def test_a_choice_reused_is_the_fit_that_chose_it(tmp_path):
     fixed = forward_models.make("KDEF-GAq", **chosen).fit(train)
     pose0 = np.stack([e.object_poses[0] for e in test])
     finger = test.stack("finger_poses")
-    np.testing.assert_array_equal(
-        chooser.predict_rollout(pose0, finger, random_state=0),
-        fixed.predict_rollout(pose0, finger, random_state=0),
-    )
+    with pytest.warns(forward_models.KeptStillWarning):  # eight pushes leave steps uncovered
+        chosen_rollouts = chooser.predict_rollout(pose0, finger, random_state=0)
+        fixed_rollouts = fixed.predict_rollout(pose0, finger, random_state=0)
+    np.testing.assert_array_equal(chosen_rollouts, fixed_rollouts)
 
 
 def test_what_each_predictor_chooses():

@@ -81,7 +81,7 @@ def test_a_corrupted_episode_file_names_itself(tmp_path):
     store.write_json("x.json", {"result": {"model": "Stationary"}}, key="k")
     with pytest.raises(ValueError, match=r"episode file '.*x.json' is unreadable.*delete it"):
         planning._read_episode(store, "x", "k")
+    assert planning._read_episode(store, "x", "another key") is None  # other settings
     (tmp_path / "x.json").write_text("{not json")
     with pytest.raises(ValueError, match=r"episode file '.*x.json' is unreadable.*delete it"):
         planning._read_episode(store, "x", "k")
-    assert planning._read_episode(store, "x", "another key") is None  # other settings

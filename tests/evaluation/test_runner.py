@@ -70,7 +70,7 @@ def test_a_rerun_reuses_every_result(tiny_run, monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a finished result was computed again")
 
-    monkeypatch.setattr(forward_models, "make", refuse)
+    monkeypatch.setattr(runner, "fit_and_predict", refuse)
     again = runner.run("tiny", experiments=("P1-box", "P2"), out=root.parent, workers=1, log=quiet)
     assert again == rows
     assert before == {p.name: p.read_text() for p in (root / "scores").glob("*.json")}
@@ -84,7 +84,7 @@ def test_a_rerun_reuses_every_result(tiny_run, monkeypatch):
 
 def test_running_one_experiment_keeps_the_others_in_the_table(tiny_run, monkeypatch):
     root, rows, _ = tiny_run
-    monkeypatch.setattr(forward_models, "make", lambda *a, **k: pytest.fail("recomputed"))
+    monkeypatch.setattr(runner, "fit_and_predict", lambda *a, **k: pytest.fail("recomputed"))
     p1 = runner.run(
         "tiny", experiments=("P1-box",), out=root.parent, workers=1, pictures=False, log=quiet
     )

@@ -26,9 +26,10 @@ from push_envs import objects
 from push_envs import simulation as sim
 from push_envs.data import PushContext, PushDataset, PushEpisode, collect
 from push_envs.geometry import ConvexPart
+from push_envs.meshes import MESH_FOLDER_ENV
 from push_envs.objects import ObjectSpec
 from push_envs.poses import normalise_quaternions
-from push_envs.scene import FINGER_TIP_RADIUS, MESH_FOLDER_ENV, PhysicalObject, PushScene
+from push_envs.scene import FINGER_TIP_RADIUS, PhysicalObject, PushScene
 from push_envs.simulation import (
     approach_step,
     check_buildable,
