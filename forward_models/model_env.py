@@ -20,6 +20,7 @@ from gymnasium import spaces
 from forward_models.contract import ForwardModel, NotFittedError
 from forward_models.rollout import KeptStillWarning, RolloutStepper, kept_still_message
 from push_envs.data import PushDataset
+from push_envs.env import PushEnv
 from push_envs.objects import ObjectSpec
 from push_envs.objects import get as get_object
 from push_envs.poses import normalise_quaternions
@@ -113,11 +114,8 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
 
     metadata = {"render_modes": []}  # noqa: RUF012
 
-    # the step bound and workspace of push_envs.PushEnv (a test keeps them equal)
-    MAX_STEP = 0.01
-    WORKSPACE = 0.6
-    # PushEnv's "fell below the ground" height (m)
-    FLOOR = -0.1
+    # the push envs' own: the step bound, the workspace, the "fell off the table" height
+    MAX_STEP, WORKSPACE, FLOOR = PushEnv.MAX_STEP, PushEnv.WORKSPACE, PushEnv.FLOOR
 
     def __init__(
         self,

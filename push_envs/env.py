@@ -100,7 +100,11 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}  # noqa: RUF012
 
     MAX_STEP = 0.01
+    """Largest finger displacement per control step and axis (m): the action's bound."""
     WORKSPACE = 0.6
+    """An object whose ``|x|`` or ``|y|`` exceeds this (m) has left the workspace."""
+    FLOOR = -0.1
+    """An object below this height (m) has fallen off the table."""
 
     def __init__(
         self,
@@ -244,7 +248,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
         true_pose = scene.object_pose()
         finger_pose = scene.finger_pose()
         observed = self.reality.observe(true_pose, self.np_random)
-        terminated = bool(abs(true_pose[:2]).max() > self.WORKSPACE or true_pose[2] < -0.1)
+        terminated = bool(abs(true_pose[:2]).max() > self.WORKSPACE or true_pose[2] < self.FLOOR)
         info = {
             "object_pose_true": true_pose,
             "finger_pose": finger_pose,

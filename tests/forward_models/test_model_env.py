@@ -91,7 +91,6 @@ def test_spaces_and_constants_match_push_env(stationary, box_pushes):
     assert env.action_space == real.action_space
     assert env.observation_space == real.observation_space
     assert env.action_space.dtype == real.action_space.dtype == np.float64
-    assert (env.MAX_STEP, env.WORKSPACE) == (PushEnv.MAX_STEP, PushEnv.WORKSPACE)
 
 
 def test_env_checkers_pass_stationary(stationary, box_pushes):
