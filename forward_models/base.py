@@ -59,6 +59,10 @@ __all__ = ["BaseForwardModel", "clone"]
 _Model = TypeVar("_Model", bound="BaseForwardModel")
 
 
+def _is_select(value: Any) -> bool:
+    return isinstance(value, str) and value == "select"
+
+
 def clone(model: _Model) -> _Model:
     """A new, unfitted model with the same hyperparameters."""
     return type(model)(**model.get_params())
@@ -140,13 +144,20 @@ class BaseForwardModel(Hyperparameters):
         return resolve_object(obj, self.objects_, self.name)
 
     # ----------------------------------------------------------------- choices
+    #: Hyperparameters ``fit`` chooses on held-out pushes when given ``"select"``; the
+    #: choice is the fitted attribute of the same name with a trailing ``_``.
+    _chosen_when_select: ClassVar[tuple[str, ...]] = ()
+
+    def _selecting(self) -> list[str]:
+        return [p for p in self._chosen_when_select if _is_select(getattr(self, p))]
+
     @property
     def selects_hyperparameters(self) -> bool:
         """Whether ``fit`` chooses anything on held-out pushes (a ``"select"`` value).
 
         Readable before fitting; a refit with :attr:`selected_params_` chooses nothing.
         """
-        return False
+        return bool(self._selecting())
 
     @property
     def selected_params_(self) -> dict[str, Any]:
@@ -157,7 +168,7 @@ class BaseForwardModel(Hyperparameters):
         chosen.
         """
         self._check_fitted()
-        return {}
+        return {p: getattr(self, p + "_") for p in self._selecting()}
 
     @property
     def tuned_params_(self) -> dict[str, Any] | None:

@@ -116,6 +116,7 @@ class _KernelModel(BaseForwardModel):
     """Shared machinery of :class:`KDE` and :class:`KDEF`."""
 
     is_density: ClassVar[bool] = True
+    _chosen_when_select = ("bandwidth_scale",)
     _algorithm: ClassVar[str] = ""
     _still_reason = "had no training kernel near the query in any factor"
     _positive = Interval(float, 0.0, closed="neither")
@@ -212,17 +213,6 @@ class _KernelModel(BaseForwardModel):
         return get_parameterisation(self.rotation)
 
     # ------------------------------------------------------------------ fitting
-    @property
-    def selects_hyperparameters(self) -> bool:
-        """Whether ``fit`` chooses ``bandwidth_scale`` on held-out pushes."""
-        return isinstance(self.bandwidth_scale, str) and self.bandwidth_scale == "select"
-
-    @property
-    def selected_params_(self) -> dict[str, Any]:
-        """``{"bandwidth_scale": the chosen scale}`` if it was ``"select"``, else ``{}``."""
-        self._check_fitted()
-        return {"bandwidth_scale": self.bandwidth_scale_} if self.selects_hyperparameters else {}
-
     def _fit(self, dataset: PushDataset) -> None:
         self.bandwidth_scale_ = (
             float(

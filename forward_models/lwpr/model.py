@@ -216,6 +216,7 @@ class LWPRModel(BaseForwardModel):
     # ----------------------------------------------------------------- validation
     _RESERVED = ("n_in", "n_out", "init_D", "init_alpha", "norm_in", "norm_out")
 
+    _chosen_when_select = ("init_D",)
     _parameter_constraints = {  # noqa: RUF012 (read-only table)
         "info": Options(INFO_SETS),
         "init_D": Selectable(),
@@ -231,17 +232,6 @@ class LWPRModel(BaseForwardModel):
         "random_state": Interval(int, allow_none=True),
         "lwpr_kwargs": Satisfies(lambda value, name: _check_lwpr_kwargs(value)),
     }
-
-    @property
-    def selects_hyperparameters(self) -> bool:
-        """Whether ``fit`` chooses ``init_D`` on held-out pushes."""
-        return isinstance(self.init_D, str) and self.init_D == "select"
-
-    @property
-    def selected_params_(self) -> dict[str, Any]:
-        """``{"init_D": the chosen value}`` if it was ``"select"``, else ``{}``."""
-        self._check_fitted()
-        return {"init_D": self.init_D_} if self.selects_hyperparameters else {}
 
     @property
     def _config(self) -> ContactConfig:
