@@ -7,7 +7,9 @@ import dataclasses
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
+from rows import result_row
 
+import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
 import forward_models
 from evaluation import figures
 from evaluation.figures import (
@@ -31,22 +33,7 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def row(
     experiment: str, model: str, norm: float, se: float = 0.01, n_train: int = -1, pen: float = 0.0
 ) -> ResultRow:
-    return ResultRow(
-        experiment=experiment,
-        model=model,
-        norm=norm,
-        norm_se=se,
-        avg_mm=100 * norm,
-        avg_se_mm=100 * se,
-        penetration_fraction=pen,
-        table_penetration_fraction=0.0,
-        finger_penetration_fraction=pen,
-        finger_inside_fraction=0.0,
-        kept_still_fraction=0.0,
-        n_pushes=10,
-        seconds=1.0,
-        n_train=n_train,
-    )
+    return result_row(experiment, model, norm, se, n_train, pen, n_pushes=10)
 
 
 def assert_png(path) -> None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from rows import result_row
 
 from evaluation import blocks, cli
 from evaluation.blocks import EXPERIMENTS
@@ -29,23 +30,7 @@ from evaluation.verdicts import (
 P1_BLOCKS = ("P1-polyflap", "P1-box", "P1-cylinder")
 
 
-def row(experiment: str, model: str, norm: float, se: float = 0.01, n_train: int = -1) -> ResultRow:
-    return ResultRow(
-        experiment=experiment,
-        model=model,
-        norm=norm,
-        norm_se=se,
-        avg_mm=100 * norm,
-        avg_se_mm=100 * se,
-        penetration_fraction=0.0,
-        table_penetration_fraction=0.0,
-        finger_penetration_fraction=0.0,
-        finger_inside_fraction=0.0,
-        kept_still_fraction=0.0,
-        n_pushes=50,
-        seconds=1.0,
-        n_train=n_train,
-    )
+row = result_row  # the report's rows: 50 pushes each, no penetration
 
 
 def p1(

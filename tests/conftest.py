@@ -1,8 +1,8 @@
-"""Shared data for the forward-model tests: a few simulated pushes, collected once.
+"""What every test may use: a few simulated pushes, collected once per test process.
 
-A :class:`~forward_models.KeptStillWarning` fails a test here unless the test expects it
+A :class:`~forward_models.KeptStillWarning` fails a test unless the test expects it
 (``pytest.warns``) or silences it on purpose: a test that keeps objects still by accident
-should say so.
+should say so. (The evaluation tests' row factory is ``tests/evaluation/rows.py``.)
 """
 
 from __future__ import annotations
@@ -14,10 +14,9 @@ from push_envs.data import PushDataset, collect
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     for item in items:
-        if "tests/forward_models/" in str(item.path).replace("\\", "/"):
-            item.add_marker(
-                pytest.mark.filterwarnings("error::forward_models.KeptStillWarning"), append=False
-            )
+        item.add_marker(
+            pytest.mark.filterwarnings("error::forward_models.KeptStillWarning"), append=False
+        )
 
 
 @pytest.fixture(scope="session")
