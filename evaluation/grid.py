@@ -25,6 +25,7 @@ from evaluation.jobs import JobOutput, JobSpec, build, selects_hyperparameters
 from evaluation.presets import Preset, fold_indices, job_params, model_settings
 from evaluation.results import ResultRow
 from evaluation.store import result_key
+from forward_models.base import BaseForwardModel
 
 __all__ = ["Cell", "Job", "build_predictor", "cell_key", "cells_of", "selection_of"]
 
@@ -72,7 +73,7 @@ def build_predictor(
     workers: int,
     n_objects: int = 1,
     exp: Experiment | None = None,
-) -> Any:
+) -> BaseForwardModel:
     """The unfitted predictor ``label`` of ``preset`` on ``exp``, for ``n_objects`` objects.
 
     ``exp=None``: the preset's own settings, as on a block without folds.

@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
 from evaluation import progress
+from forward_models.base import BaseForwardModel
 from push_envs.data import PushDataset
 
 __all__ = [
@@ -138,7 +139,7 @@ def fit_and_predict(
     )
 
 
-def build(spec: JobSpec, n_objects: int = 1) -> tuple[Any, str]:
+def build(spec: JobSpec, n_objects: int = 1) -> tuple[BaseForwardModel, str]:
     """The predictor of ``spec`` for training data of ``n_objects`` objects, and its name.
 
     The name is the registered predictor's own (it begins its warnings). A predictor

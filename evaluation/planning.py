@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 from evaluation.blocks import GROUPS, block
 from evaluation.presets import PRESETS, VARIANTS, model_settings, preset_named
 from evaluation.store import Store, result_key
+from forward_models.base import BaseForwardModel
 from forward_models.metrics import standard_error
 from push_envs import ENV_OF_OBJECT, GOAL_ENV_OF_OBJECT
 from push_envs.data import PushDataset, collect
@@ -142,7 +143,7 @@ def _resolved(label: str, preset: PlanPreset) -> dict[str, Any]:
     return json.loads(json.dumps({"name": name, **resolved}, default=repr))
 
 
-def _fit(label: str, preset: PlanPreset, train: PushDataset, workers: int) -> Any:
+def _fit(label: str, preset: PlanPreset, train: PushDataset, workers: int) -> BaseForwardModel:
     """The model ``label`` fitted on ``train`` (``"oracle"``: the world's own physics)."""
     import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
     import forward_models
