@@ -17,6 +17,8 @@ import h5py
 import minari
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from push_envs import ConePushPolicy, objects
 from push_envs.data import (
@@ -555,3 +557,39 @@ def test_from_minari_round_trip(tmp_path: Path, monkeypatch: pytest.MonkeyPatch)
         if dataset_id in minari.list_local_datasets():
             minari.delete_dataset(dataset_id)
     assert dataset_id not in minari.list_local_datasets()
+
+
+@st.composite
+def _random_episode(draw) -> PushEpisode:
+    """An episode of random poses (unit quaternions), contacts, seed and friction."""
+    t = draw(st.integers(1, 8))
+    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
+
+    def poses() -> np.ndarray:
+        q = rng.normal(size=(t + 1, 4))
+        return np.concatenate(
+            [rng.uniform(-0.5, 0.5, (t + 1, 3)), q / np.linalg.norm(q, axis=1, keepdims=True)],
+            axis=1,
+        )
+
+    return PushEpisode(
+        finger_poses=poses(),
+        object_poses=poses(),
+        object_poses_true=poses(),
+        contacts=rng.random(t + 1) < 0.5,
+        context=PushContext(
+            obj=objects.get(draw(st.sampled_from(["box", "cylinder", "polyflap"]))),
+            reality=draw(st.sampled_from(["ideal", "realistic"])),
+        ),
+        seed=draw(st.none() | st.integers(0, 2**31 - 1)),
+        object_table_friction=draw(st.none() | st.floats(0.05, 1.0)),
+    )
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.lists(_random_episode(), min_size=1, max_size=3))
+def test_any_dataset_round_trips_bitwise(tmp_path_factory, episodes) -> None:
+    dataset = PushDataset(episodes)
+    path = tmp_path_factory.mktemp("round_trip") / "pushes.h5"
+    dataset.save(path)
+    assert_same_dataset(PushDataset.load(path), dataset)
