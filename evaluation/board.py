@@ -1,4 +1,4 @@
-"""The jobs' progress board: one bar of finished jobs, and what each running job does.
+"""The jobs' progress board: one bar for the run's jobs, and what each running job does.
 
 On a terminal the bar's text lists the running jobs and their phases ("fitting",
 "predicting") since when; in a log (no terminal) it shows nothing and the runner writes
@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 
 from tqdm import tqdm
 
@@ -18,31 +18,43 @@ __all__ = ["JobBoard"]
 
 
 class JobBoard:
-    """The progress bar of the jobs ``names``, and where the runner's lines go (:attr:`say`)."""
+    """One progress bar of the run's ``total`` jobs, and where the runner's lines go (:attr:`say`).
 
-    def __init__(self, names: Sequence[str], log: Callable[[str], object]) -> None:
-        self.names = names
-        self.bar = tqdm(total=len(names), desc="jobs", unit="job", disable=None, file=sys.stderr)
+    Jobs are named (``"P1-box KDEF-GAq fold 1"``); :meth:`begin` records the phase a job
+    begins, :meth:`end` counts it as finished and gives its place (``"job 57 of 189"``) and
+    its phases' seconds.
+    """
+
+    def __init__(self, total: int, log: Callable[[str], object]) -> None:
+        self.total, self.finished = total, 0
+        self.bar = tqdm(total=total, desc="jobs", unit="job", disable=None, file=sys.stderr)
         #: Where the runner's lines go (above the bar on a terminal).
         self.say = tqdm.write if not self.bar.disable and log is print else log
-        self._phases: dict[int, list[tuple[str, float, str]]] = {}  # name, monotonic, clock
+        self._phases: dict[str, list[tuple[str, float, str]]] = {}  # name, monotonic, clock
 
-    def begin(self, position: int, phase: str) -> None:
-        """Job ``position`` begins ``phase``."""
-        self._phases.setdefault(position, []).append(
+    def begin(self, job: str, phase: str) -> None:
+        """Job ``job`` begins ``phase``."""
+        self._phases.setdefault(job, []).append(
             (phase, time.monotonic(), time.strftime("%H:%M:%S"))
         )
         self._show()
 
-    def end(self, position: int) -> list[tuple[str, float]]:
-        """Count job ``position`` as finished; its phases, each with its seconds, in order."""
-        steps = self._phases.pop(position, [])
+    def end(self, job: str) -> tuple[str, list[tuple[str, float]]]:
+        """Count ``job`` as finished: ``("job k of N", its phases with their seconds)``."""
+        steps = self._phases.pop(job, [])
+        self.finished += 1
         self._show(refresh=False)
         self.bar.update(1)  # draws the bar with the new text
+        place = f"job {self.finished} of {self.total}"
         if not steps:
-            return []
+            return place, []
         ends = [t for _, t, _ in steps[1:]] + [time.monotonic()]  # each ends as the next begins
-        return [(name, end - t) for (name, t, _), end in zip(steps, ends, strict=True)]
+        return place, [(name, end - t) for (name, t, _), end in zip(steps, ends, strict=True)]
+
+    def skip(self, n: int) -> None:
+        """Count ``n`` jobs that will not run (their cell failed before them)."""
+        self.finished += n
+        self.bar.update(n)
 
     def close(self) -> None:
         """Close the bar."""
@@ -52,7 +64,6 @@ class JobBoard:
         if self.bar.disable:
             return
         text = "; ".join(
-            f"{self.names[k]} {steps[-1][0]} since {steps[-1][2]}"
-            for k, steps in sorted(self._phases.items())
+            f"{name} {steps[-1][0]} since {steps[-1][2]}" for name, steps in self._phases.items()
         )
         self.bar.set_postfix_str(text, refresh=refresh)

@@ -286,6 +286,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Parse ``argv`` (default: ``sys.argv[1:]``) and run the command; the exit status."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    if hasattr(sys.stdout, "reconfigure"):  # a log file sees each line as it is written
+        sys.stdout.reconfigure(line_buffering=True)
     try:
         _COMMANDS[args.command][1](args)
     except (ValueError, FileNotFoundError) as err:  # bad input: one line that names it

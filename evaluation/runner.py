@@ -199,30 +199,54 @@ def run_grid(
         else:
             first.append((source, source.jobs[0]))
 
-    runner = _Runner(executor, datas, store, rollouts, log)
-    # first the jobs that choose, then the others with the choice fixed
-    for cell, output in runner.run(first):
-        selections[cell.stem] = output.selected
-        _save_selection(store, cell, output.selected)
+    choosing = {id(j) for _, j in first}
+    later = [(c, j) for c, j in pending if id(j) not in choosing]
+    total = sum(len(c.jobs) for c in cells)
+    if len(pending) < total:
+        log(f"{total - len(pending)} of the {total} jobs' results are stored: reused")
+    board = JobBoard(len(first) + len(later), log)
+    runner = _Runner(executor, datas, store, rollouts, board)
+    try:
+        # first the jobs that choose, then the others with the choice fixed
+        for cell, output in runner.run(first):
+            selections[cell.stem] = output.selected
+            _save_selection(store, cell, output.selected)
+        for _ in runner.run(_with_choices(later, sources, selections, board)):
+            pass
+    finally:
+        board.close()
+    for cell in cells:  # a cell whose jobs were all on disk already
+        if cell.row is None and cell.error is None and len(cell.outputs) == len(cell.jobs):
+            runner.finish(cell)
+    return rollouts
+
+
+def _with_choices(
+    jobs: Sequence[tuple[Cell, Job]],
+    sources: Mapping[int, Cell],
+    selections: Mapping[str, Mapping[str, Any]],
+    board: JobBoard,
+) -> list[tuple[Cell, Job]]:
+    """``jobs`` with the hyperparameters their cell's chooser chose fixed in their spec.
+
+    A job whose cell failed, or whose chooser failed, does not run (its cell says why; the
+    board counts it as done).
+    """
     rest: list[tuple[Cell, Job]] = []
-    for cell, job in pending:
-        if any(job is j for _, j in first) or cell.error is not None:
+    for cell, job in jobs:
+        if cell.error is not None:
+            board.skip(1)
             continue
         chooser = sources.get(id(cell))
         if chooser is not None and not (chooser is cell and job is cell.jobs[0]):
             if chooser.stem not in selections:
                 cell.error = f"its model selection ({chooser.exp.name} {chooser.label}) failed"
+                board.skip(1)
                 continue
             fixed = {**job.spec.params, **selections[chooser.stem]}
             job = replace(job, spec=replace(job.spec, params=fixed))
         rest.append((cell, job))
-    for _ in runner.run(rest):
-        pass
-    for cell in cells:  # a cell whose jobs were all on disk already
-        if cell.row is None and cell.error is None and len(cell.outputs) == len(cell.jobs):
-            runner.finish(cell)
-
-    return rollouts
+    return rest
 
 
 # ------------------------------------------------------------------------ the store
@@ -335,10 +359,10 @@ class _Runner:
         datas: Mapping[str, BlockData],
         store: Store,
         rollouts: dict[tuple[str, str], NDArray[np.float64]],
-        log: Callable[[str], object],
+        board: JobBoard,
     ) -> None:
         self.pool, self.datas, self.store, self.rollouts = pool, datas, store, rollouts
-        self.log = log
+        self.board = board
 
     def run(self, pending: Sequence[tuple[Cell, Job]]) -> Iterable[tuple[Cell, JobOutput]]:
         """Run ``pending``; yields each finished job's cell and output (failures: none)."""
@@ -348,37 +372,37 @@ class _Runner:
             (job.spec, *self.pool.ship(self.datas[job.exp.name], job.train, job.test))
             for _, job in pending
         ]
-        board = JobBoard([job.name for _, job in pending], self.log)
-        say = board.say
-        try:
-            for outcome in self.pool.run(fit_and_predict, args, on_phase=board.begin):
-                cell, job = pending[outcome.position]
-                phases = board.end(outcome.position)
-                if outcome.error is not None:
-                    trace = f"{cell.stem}.failed.txt"
-                    self.store.write_text(trace, f"{job.name}\n{outcome.trace}")
-                    cell.error = str(outcome.error)
-                    where = f" while {phases[-1][0]}" if phases else ""
-                    say(
-                        f"  {job.name}: FAILED{where} ({cell.error}); traceback in "
-                        f"{self.store.path(trace)}"
-                    )
-                    continue
-                cell.outputs[job.fold] = outcome.value
-                if job.fold >= 0 and not job.exp.curve:
-                    _save_fold(self.store, job, cell.key, outcome.value)
-                line = f"  {job.name}: done in {outcome.value.seconds:.0f} s"
-                if phases:
-                    line += f" ({', '.join(f'{name} {t:.0f} s' for name, t in phases)})"
-                if len(cell.outputs) == len(cell.jobs) and cell.error is None:
-                    row = self.finish(cell)
-                    line += f"; E_norm {row.norm:.3f} +/- {row.norm_se:.3f}"
-                    if len(cell.jobs) > 1:
-                        line += f" over its {len(cell.jobs)} jobs ({row.seconds:.0f} s)"
-                say(line)
-                yield cell, outcome.value
-        finally:
-            board.close()
+        board, say = self.board, self.board.say
+
+        def on_phase(position: int, phase: str) -> None:
+            board.begin(pending[position][1].name, phase)
+
+        for outcome in self.pool.run(fit_and_predict, args, on_phase=on_phase):
+            cell, job = pending[outcome.position]
+            place, phases = board.end(job.name)
+            if outcome.error is not None:
+                trace = f"{cell.stem}.failed.txt"
+                self.store.write_text(trace, f"{job.name}\n{outcome.trace}")
+                cell.error = str(outcome.error)
+                where = f" while {phases[-1][0]}" if phases else ""
+                say(
+                    f"  {job.name}: FAILED{where} ({cell.error}); traceback in "
+                    f"{self.store.path(trace)} [{place}]"
+                )
+                continue
+            cell.outputs[job.fold] = outcome.value
+            if job.fold >= 0 and not job.exp.curve:
+                _save_fold(self.store, job, cell.key, outcome.value)
+            line = f"  {job.name}: done in {outcome.value.seconds:.0f} s"
+            if phases:
+                line += f" ({', '.join(f'{name} {t:.0f} s' for name, t in phases)})"
+            if len(cell.outputs) == len(cell.jobs) and cell.error is None:
+                row = self.finish(cell)
+                line += f"; E_norm {row.norm:.3f} +/- {row.norm_se:.3f}"
+                if len(cell.jobs) > 1:
+                    line += f" over its {len(cell.jobs)} jobs ({row.seconds:.0f} s)"
+            say(f"{line} [{place}]")
+            yield cell, outcome.value
 
     def finish(self, cell: Cell) -> ResultRow:
         """Merge, store and keep the row of a cell whose jobs all finished."""

@@ -276,9 +276,28 @@ def _cv_run(tmp_path, workers=1, log=quiet, **kwargs):
 
 
 def _job_lines(lines):
-    """The log's per-job lines, seconds left out, by job (a cell's last fold gives its row)."""
+    """The log's per-job lines by job, seconds and place left out.
+
+    Executors finish in any order; a cell's last fold gives its row.
+    """
     jobs = [re.sub(r"\d+ s\b", "_ s", line) for line in lines if line.startswith("  ")]
+    jobs = [re.sub(r" \[job \d+ of \d+\]$", "", line) for line in jobs]
     return {line.split(":")[0].strip(): line for line in jobs}
+
+
+def test_job_lines_count_the_run_and_a_rerun_says_what_it_reused(tmp_path):
+    lines: list[str] = []
+    _cv_run(tmp_path, log=lines.append)
+    places = [re.search(r"\[job (\d+) of (\d+)\]$", line) for line in lines if "done in" in line]
+    assert all(places)
+    # one count over the whole run, the jobs that choose first included: 3 folds x 3
+    # predictors of P1-box and the 2 points of the curve
+    assert [int(p.group(1)) for p in places] == list(range(1, 12))
+    assert {int(p.group(2)) for p in places} == {11}
+    again: list[str] = []
+    _cv_run(tmp_path, log=again.append)
+    assert "11 of the 11 jobs' results are stored: reused" in again
+    assert not any("done in" in line for line in again)
 
 
 def test_cross_validation_scores_every_pool_push_once(tmp_path):
