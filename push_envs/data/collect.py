@@ -205,21 +205,23 @@ def collect(
 
     results: dict[int, PushEpisode] = {}
     context: PushContext | None = None
+    if jobs:  # built here first: a bad keyword is refused before any bar or worker
+        probe = gym.make(env_id, **env_kwargs)
+        try:
+            context = _context_of(probe)
+        finally:
+            probe.close()
+    world = f"{env_kwargs.get('reality', 'ideal')}, {env_kwargs.get('push_side', 'front')} side"
     bar = tqdm(
         total=n_pushes,
         initial=n_pushes - len(jobs),
         disable=None if progress is None else not progress,
-        desc=env_id,
+        desc=f"{env_id} ({world})",
         unit="push",
     )
     try:
         for index, fields in _run(env_id, env_kwargs, jobs, min(workers, max(len(jobs), 1))):
-            if context is None:
-                probe = gym.make(env_id, **env_kwargs)
-                try:
-                    context = _context_of(probe)
-                finally:
-                    probe.close()
+            assert context is not None  # there were jobs
             episode = PushEpisode(context=context, **fields)
             if path is not None:
                 append_episode(path, index, episode, record)
