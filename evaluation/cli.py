@@ -49,7 +49,9 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
         nargs="+",
         default=None,
         metavar="LABEL",
-        help="only these of the preset's predictors (oracle: the world's own physics)",
+        help="only these predictors: the preset's own where it runs them, any other "
+        "registered one or variant (KDEF-GAq-mean) wherever its default list runs; oracle: "
+        "the world's own physics",
     )
     cmd.add_argument("--out", default="results", help="results directory (default: results)")
     cmd.add_argument(

@@ -272,14 +272,26 @@ def job_params(
 
 
 def only_models(preset: Preset, models: Sequence[str]) -> Preset:
-    """``preset`` with only the labels ``models`` (each must be one of its labels)."""
-    labels = labels_of(preset)
-    unknown = [m for m in models if m not in labels]
+    """``preset`` with only the labels ``models``.
+
+    A label of the preset keeps the blocks it runs in; any other registered predictor or
+    :data:`VARIANTS` label (``KDEF-GAq-mean``) runs wherever the preset's default list does,
+    with the preset's settings for its registered name.
+
+    Raises:
+        ValueError: for a label that is neither, listing the valid ones.
+    """
+    import forward_models
+
+    own = labels_of(preset)
+    known = own | set(forward_models.available()) | set(VARIANTS)
+    unknown = [m for m in models if m not in known]
     if unknown:
-        raise ValueError(f"unknown predictors {unknown} for this preset; valid: {sorted(labels)}")
+        raise ValueError(f"unknown predictors {unknown}; valid: {sorted(known)}")
     keep = set(models)
+    extra = tuple(m for m in dict.fromkeys(models) if m not in own)
     return replace(
         preset,
-        models=tuple(m for m in preset.models if m in keep),
+        models=tuple(m for m in preset.models if m in keep) + extra,
         block_models={k: tuple(m for m in v if m in keep) for k, v in preset.block_models.items()},
     )

@@ -85,7 +85,8 @@ def run(
         preset: a :data:`~evaluation.presets.PRESETS` name or a :class:`Preset`.
         experiments: block or group names (:data:`evaluation.blocks.EXPERIMENTS`,
             :data:`evaluation.blocks.GROUPS`).
-        models: only these of the preset's labels (``None``: all).
+        models: only these labels (``None``: all the preset's;
+            :func:`~evaluation.presets.only_models`).
         out: results directory (``out/<preset name>/``, ``out/custom/`` for a
             :class:`Preset`).
         seed: seed of the pushes (training ``seed``, separate test sets ``seed + 1``,

@@ -214,3 +214,14 @@ def test_folds_partition_any_pool(n_train, n_test, folds):
     one = presets.Preset(n_train, n_test, ("Stationary",), folds=1)
     train, test = presets.fold_indices(one, exp, 0)
     assert train == list(range(n_train)) and test == list(range(n_train, n_train + n_test))
+
+
+def test_models_chooses_the_presets_labels_and_any_other_known_one():
+    quick = presets.PRESETS["quick"]
+    only = presets.only_models(quick, ["KDEF-GAq", "KDEF-GAq-mean", "oracle"])
+    # the preset's own keep their order and blocks; a variant runs where the default list does
+    assert only.models == ("KDEF-GAq", "oracle", "KDEF-GAq-mean")
+    assert only.models_of(blocks.EXPERIMENTS["P1U-side"]) == ("KDEF-GAq", "oracle")
+    assert grid.build_predictor("KDEF-GAq-mean", only, 1).point_estimate == "mean"
+    with pytest.raises(ValueError, match=r"unknown predictors \['Bogus'\]; valid: .*KDEF-GAq-mean"):
+        presets.only_models(quick, ["Bogus"])

@@ -408,7 +408,7 @@ def test_unknown_executor_or_predictor_is_refused(tmp_path):
         runner.run("tiny", experiments=("P1-box",), out=tmp_path, executor="slurm")
     with pytest.raises(ValueError, match="--address is for the Ray executor"):
         runner.run("tiny", experiments=("P1-box",), out=tmp_path, address="auto")
-    with pytest.raises(ValueError, match=r"unknown predictors \['KDEF-GX'\] for this preset"):
+    with pytest.raises(ValueError, match=r"unknown predictors \['KDEF-GX'\]; valid"):
         runner.run("tiny", experiments=("P1-box",), out=tmp_path, models=["KDEF-GX"])
     typo = presets.Preset(3, 1, ("Stationary", "KDEF-Gqq"))
     with pytest.raises(ValueError, match=r"unknown predictors \['KDEF-Gqq'\]; registered"):
