@@ -135,6 +135,6 @@ def test_no_module_is_over_the_length_a_reader_takes_in(path):
 
 
 def test_test_files_have_unique_names():
-    """pytest imports test files without packages by their base name: two would clash."""
+    """Test files outside packages are imported by their base name: two would clash."""
     names = [p.name for p in (ROOT / "tests").rglob("*.py")]
     assert sorted({n for n in names if names.count(n) > 1}) == []
