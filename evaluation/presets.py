@@ -99,7 +99,7 @@ class Preset:
 
 
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
-    # each step the product's mean instead of its mode (forward_models/kde/model.py)
+    # each step the product's mean instead of its mode (forward_models.kde.step.mean_motion)
     "KDEF-GAq-mean": ("KDEF-GAq", {"point_estimate": "mean"}),
 }
 """Predictor labels of the tables that are a registered name with other hyperparameters."""
