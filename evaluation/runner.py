@@ -458,15 +458,20 @@ def _figures(
     root: Path,
     pictures: bool,
 ) -> list[Path]:
-    """Bars per block, the paper's figures and the picture strips; the paper's figures."""
+    """Bars per block, the paper's figures and the picture strips; every file drawn.
+
+    The paper's figures first (the report links them in this order), then per block run
+    its bars and its picture strip.
+    """
     from evaluation.figures import block_bars, write_figures
 
+    drawn: list[Path] = []
     for name in blocks:
         exp = EXPERIMENTS[name]
         block_rows = [r for r in rows if r.experiment == name]
         if not block_rows or exp.curve:
             continue
-        block_bars(block_rows, name, root / f"{name}.png")
+        drawn.append(block_bars(block_rows, name, root / f"{name}.png"))
         if pictures:
             chosen = {
                 label: rollouts[(name, label)]
@@ -476,7 +481,7 @@ def _figures(
             if any(label != "Stationary" for label in chosen):
                 from evaluation.pictures import picture_strip
 
-                picture_strip(
-                    datas[name].test, chosen, root / f"{name}_pictures.png", title=exp.title
-                )
-    return list(write_figures(rows, root).values())
+                path = root / f"{name}_pictures.png"
+                picture_strip(datas[name].test, chosen, path, title=exp.title)
+                drawn.append(path)
+    return [*write_figures(rows, root).values(), *drawn]

@@ -57,6 +57,9 @@ def test_table_plots_and_pictures_are_written(tiny_run):
         assert (root / name).stat().st_size > 1000
     report = (root / "REPORT.md").read_text()
     assert "H1" in report and "H2" in report and "H3" in report
+    # the report links every figure of its folder, the bars and picture strips included
+    linked = set(re.findall(r"\]\(([^)]+\.png)\)", report))
+    assert linked == {p.name for p in root.glob("*.png")}
     assert "—, not run" in report  # P3 and P3B were not run: their cells are marked
     assert any("results in" in line for line in lines)
     assert (root / "seed0" / "data" / "P1-box_pool.h5").exists()
