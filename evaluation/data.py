@@ -15,7 +15,7 @@ from evaluation.blocks import Experiment
 from evaluation.presets import Preset, fold_indices, pool_size
 from push_envs.data import PushDataset, collect
 
-__all__ = ["BlockData", "block_datasets", "collect_block", "terrain_of"]
+__all__ = ["BlockData", "block_datasets", "collect_block", "fold0", "terrain_of"]
 
 
 @dataclass(frozen=True)
@@ -36,10 +36,14 @@ def block_datasets(
     exp: Experiment, preset: Preset, root: Path, seed: int, workers: int
 ) -> tuple[PushDataset, PushDataset]:
     """Training and test pushes of ``exp`` (without folds; collected once, resumable)."""
-    data = collect_block(exp, preset, root, seed, workers)
+    return fold0(collect_block(exp, preset, root, seed, workers), preset, exp)
+
+
+def fold0(data: BlockData, preset: Preset, exp: Experiment) -> tuple[PushDataset, PushDataset]:
+    """Fold 0's training and test pushes of a collected block (without folds: all of them)."""
     if preset.folds_of(exp) > 1:
         train, test = fold_indices(preset, exp, 0)
-        return data.train.subset(train), data.train.subset(test)
+        return data.train.subset(train), data.test.subset(test)
     return data.train, data.test
 
 

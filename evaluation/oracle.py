@@ -36,7 +36,7 @@ from push_envs.data import PushDataset
 from push_envs.objects import ObjectSpec
 from push_envs.reality import RealityProfile, get_reality
 from push_envs.scene import PhysicalObject
-from push_envs.simulation import check_buildable, shared_scene, simulate_push, simulate_rollout
+from push_envs.simulation import shared_scene, simulate_batch, simulate_rollout, simulate_steps
 
 __all__ = ["TruePhysics", "oracle_rollouts", "true_physical_object"]
 
@@ -143,15 +143,8 @@ class TruePhysics(BaseForwardModel):
         n_samples: int | None,
         rng: np.random.Generator,
     ) -> RolloutResult:
-        scene = shared_scene(self.terrain_)
-        check_buildable(obj, scene)
         physical = true_physical_object(obj, self.reality_)
-        poses = np.stack(
-            [
-                simulate_rollout(scene, obj, p, f, physical)
-                for p, f in zip(pose0, finger, strict=True)
-            ]
-        )
+        poses = simulate_batch(shared_scene(self.terrain_), obj, pose0, finger, physical)
         return RolloutResult(poses, np.zeros(len(pose0), dtype=np.int64))  # always predicts
 
     def _step(
@@ -164,13 +157,7 @@ class TruePhysics(BaseForwardModel):
         sample: bool,
     ) -> StepResult:
         """One control step from rest (``predict_step``), as the tuned engine's."""
-        scene = shared_scene(self.terrain_)
-        check_buildable(obj, scene)
         physical = true_physical_object(obj, self.reality_)
-        poses = np.stack(
-            [
-                simulate_push(scene, obj, b, np.stack([a, a1]), physical, settle_steps=0)[1]
-                for b, a, a1 in zip(object_pose, finger_pose, finger_next, strict=True)
-            ]
-        )
+        scene = shared_scene(self.terrain_)
+        poses = simulate_steps(scene, obj, object_pose, finger_pose, finger_next, physical)
         return StepResult(poses, np.zeros(len(poses), dtype=bool))

@@ -34,19 +34,17 @@ from typing import Any
 
 import numpy as np
 
-from evaluation.blocks import ENGINE, EXPERIMENTS, Experiment, block
-from evaluation.data import BlockData, collect_block
+from evaluation.blocks import ENGINE, EXPERIMENTS, block
+from evaluation.data import collect_block, fold0
 from evaluation.grid import cell_key
 from evaluation.jobs import JobSpec, build
 from evaluation.presets import (
     PRESETS,
-    Preset,
     fold_indices,
     job_params,
     model_settings,
     pool_size,
 )
-from push_envs.data import PushDataset
 
 __all__ = ["project", "time_predictor"]
 
@@ -92,7 +90,7 @@ def project(
     data = collect_block(exp, spec, data_dir, 0, workers)
     n_pool = pool_size(spec, exp)
     per_push = (time.perf_counter() - t0) * workers / n_pool
-    sample_train, sample_test = _fold0(spec, exp, data)
+    sample_train, sample_test = fold0(data, spec, exp)
     sizes = (len(sample_train), len(sample_test))
     fit: dict[str, float] = {}
     fixed: dict[str, float] = {}
@@ -163,15 +161,6 @@ def project(
     return result
 
 
-def _fold0(spec: Preset, exp: Experiment, data: BlockData) -> tuple[PushDataset, PushDataset]:
-    """Fold 0's training and test pushes of a collected block."""
-    if spec.folds_of(exp) > 1:
-        train_idx, test_idx = fold_indices(spec, exp, 0)
-    else:  # the pool's first pushes train, the rest test
-        train_idx, test_idx = list(range(len(data.train))), list(range(len(data.test)))
-    return data.train.subset(train_idx), data.test.subset(test_idx)
-
-
 def time_predictor(
     label: str, preset: str, sample: str, data_dir: str
 ) -> tuple[float, float, float]:
@@ -182,7 +171,7 @@ def time_predictor(
     block's pushes are read from ``data_dir``, where :func:`project` collected them.
     """
     spec, exp = PRESETS[preset], block(sample)
-    train, test = _fold0(spec, exp, collect_block(exp, spec, Path(data_dir), 0, 1))
+    train, test = fold0(collect_block(exp, spec, Path(data_dir), 0, 1), spec, exp)
     pose0 = np.stack([e.object_poses[0] for e in test])
     finger = test.stack("finger_poses")
     registered, params = job_params(label, spec, exp, workers=1)

@@ -61,8 +61,9 @@ from push_envs.simulation import (
     MAX_FRICTION,
     check_buildable,
     shared_scene,
-    simulate_push,
+    simulate_batch,
     simulate_rollout,
+    simulate_steps,
 )
 from push_envs.terrain import Terrain
 
@@ -348,14 +349,7 @@ class TunedPyBullet(BaseForwardModel):
         rng: np.random.Generator,
     ) -> RolloutResult:
         scene = shared_scene(self.terrain_, int(self.solver_iterations))
-        check_buildable(obj, scene)
-        physical = self.physical_
-        poses = np.stack(
-            [
-                simulate_rollout(scene, obj, p, f, physical)
-                for p, f in zip(pose0, finger, strict=True)
-            ]
-        )
+        poses = simulate_batch(scene, obj, pose0, finger, self.physical_)
         return RolloutResult(poses, np.zeros(len(pose0), dtype=np.int64))  # always predicts
 
     def _step(
@@ -367,20 +361,9 @@ class TunedPyBullet(BaseForwardModel):
         rng: np.random.Generator,
         sample: bool,
     ) -> StepResult:
-        """One control step from rest (``predict_step``, for planners).
-
-        A pose carries no velocity, so each state starts at rest (lifted out of the ground,
-        no settling); a rollout keeps the simulator's velocities and is more faithful.
-        """
+        """One control step from rest (``predict_step``, for planners; :func:`simulate_steps`)."""
         scene = shared_scene(self.terrain_, int(self.solver_iterations))
-        check_buildable(obj, scene)
-        physical = self.physical_
-        poses = np.stack(
-            [
-                simulate_push(scene, obj, b, np.stack([a, a1]), physical, settle_steps=0)[1]
-                for b, a, a1 in zip(object_pose, finger_pose, finger_next, strict=True)
-            ]
-        )
+        poses = simulate_steps(scene, obj, object_pose, finger_pose, finger_next, self.physical_)
         return StepResult(poses, np.zeros(len(poses), dtype=bool))
 
     # ----------------------------------------------------------------- storage

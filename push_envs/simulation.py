@@ -37,8 +37,10 @@ __all__ = [
     "check_buildable",
     "close_shared_scenes",
     "shared_scene",
+    "simulate_batch",
     "simulate_push",
     "simulate_rollout",
+    "simulate_steps",
     "start_pose",
 ]
 
@@ -194,6 +196,45 @@ def simulate_rollout(
 
 # --------------------------------------------------------------------- the scene pool
 _POOL: dict[tuple[Terrain, int], PushScene] = {}
+
+
+def simulate_batch(
+    scene: PushScene,
+    obj: ObjectSpec,
+    pose0: NDArray[np.float64],
+    finger: NDArray[np.float64],
+    physical: PhysicalObject,
+) -> NDArray[np.float64]:
+    """:func:`simulate_rollout` of ``B`` pushes: ``(B, 7)``, ``(B, T+1, 7)`` -> ``(B, T+1, 7)``.
+
+    ``obj`` is checked buildable once, for the batch.
+    """
+    check_buildable(obj, scene)
+    return np.stack(
+        [simulate_rollout(scene, obj, p, f, physical) for p, f in zip(pose0, finger, strict=True)]
+    )
+
+
+def simulate_steps(
+    scene: PushScene,
+    obj: ObjectSpec,
+    object_pose: NDArray[np.float64],
+    finger_pose: NDArray[np.float64],
+    finger_next: NDArray[np.float64],
+    physical: PhysicalObject,
+) -> NDArray[np.float64]:
+    """One control step of each of ``n`` states ``(n, 7)``, from rest -> next poses ``(n, 7)``.
+
+    A pose carries no velocity, so each state starts at rest (lifted out of the ground, no
+    settling); a rollout keeps the simulator's velocities and is more faithful.
+    """
+    check_buildable(obj, scene)
+    return np.stack(
+        [
+            simulate_push(scene, obj, b, np.stack([a, a1]), physical, settle_steps=0)[1]
+            for b, a, a1 in zip(object_pose, finger_pose, finger_next, strict=True)
+        ]
+    )
 
 
 def shared_scene(terrain: Terrain | str = "flat", solver_iterations: int = 20) -> PushScene:

@@ -19,7 +19,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import forward_models
-from forward_models import tuned_pybullet as tp
 from forward_models.metrics import normalised_error
 from forward_models.tuned_pybullet import TunedPyBullet
 from push_envs import objects
@@ -384,8 +383,9 @@ def no_simulation(monkeypatch):
     def forbidden(*args, **kwargs):
         raise AssertionError("a simulation started before the input was validated")
 
-    monkeypatch.setattr(tp, "simulate_push", forbidden)
-    monkeypatch.setattr(sim, "simulate_push", forbidden)
+    # the batch helpers check the object, then simulate through these
+    for name in ("simulate_push", "simulate_rollout"):
+        monkeypatch.setattr(sim, name, forbidden)
     monkeypatch.setattr(PushScene, "step", forbidden)
 
 
