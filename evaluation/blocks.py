@@ -7,12 +7,16 @@ titles a block (the runner, the report, the figures, the seeds and planning comm
 reads it from here:
 
 - ``P1-polyflap``, ``P1-box``, ``P1-cylinder``: action interpolation, cross-validated over
-  one pool of pushes;
+  one pool of pushes (the polyflap's are the paper's forward pushes, which tip it or slide
+  it);
 - ``P1U-upright``, ``P1U-side``: the same for the cylinder on uneven ground (a ramp and
   bumps), started upright and on its side;
-- ``P2``: action transfer, the polyflap (the paper's L) trained on pushes from its base
-  side (``push_side="back"``), tested on the other side;
-- ``P3``: shape transfer, trained on the polyflap, tested on the box (P3.A);
+- ``P2``: action transfer, the polyflap (the paper's L) trained on its forward pushes
+  (``push_side="forward"``: over the base onto the upright, which may tip it), tested on
+  its backward ones (onto the upright's outer face: the base cannot pass through the
+  table, so it never tips);
+- ``P3``: shape transfer, trained on the polyflap's forward pushes, tested on the box
+  (P3.A);
 - ``P3B``: shape transfer, trained on the box and the upright cylinder, tested on the
   double cylinder;
 - ``P2-ideal``, ``P3-ideal``: P2 and P3 in the ideal world, a noise-free check of the
@@ -130,10 +134,10 @@ _REALISTIC: dict[str, Any] = {"reality": REALISTIC}
 _IDEAL: dict[str, Any] = {"reality": IDEAL}
 
 
-def _p1(obj: str, env: str) -> Experiment:
-    return Experiment(
-        f"P1-{obj}", f"{obj}, realistic world", env, env, _REALISTIC, _REALISTIC, same_pool=True
-    )
+def _p1(obj: str, env: str, side: str | None = None) -> Experiment:
+    kwargs = _REALISTIC if side is None else {"push_side": side, **_REALISTIC}
+    what = obj if side is None else f"{obj}, {side} pushes"
+    return Experiment(f"P1-{obj}", f"{what}, realistic world", env, env, kwargs, kwargs, True)
 
 
 def _p1u(orientation: str) -> Experiment:
@@ -172,13 +176,14 @@ def _transfer(
     )
 
 
-_P2 = "polyflap (L), base side -> other side"
-_P2_SIDES = ({"push_side": "back"}, {"push_side": "front"})
-_P3 = "polyflap -> box"
+_P2 = "polyflap (L), forward -> backward pushes"
+_P2_SIDES = ({"push_side": "forward"}, {"push_side": "backward"})
+_P3 = "polyflap (forward pushes) -> box"
+_P3_SIDE = {"push_side": "forward"}
 EXPERIMENTS: dict[str, Experiment] = {
     e.name: e
     for e in (
-        _p1("polyflap", "PushPolyflap-v0"),
+        _p1("polyflap", "PushPolyflap-v0", "forward"),
         _p1("box", "PushBox-v0"),
         _p1("cylinder", "PushCylinder-v0"),
         _p1u("upright"),
@@ -189,8 +194,10 @@ EXPERIMENTS: dict[str, Experiment] = {
         _transfer(
             "P2-ideal", _P2, "PushPolyflap-v0", "PushPolyflap-v0", _IDEAL, "P1-polyflap", *_P2_SIDES
         ),
-        _transfer("P3", _P3, "PushPolyflap-v0", "PushBox-v0", _REALISTIC, "P1-polyflap"),
-        _transfer("P3-ideal", _P3, "PushPolyflap-v0", "PushBox-v0", _IDEAL, "P1-polyflap"),
+        _transfer("P3", _P3, "PushPolyflap-v0", "PushBox-v0", _REALISTIC, "P1-polyflap", _P3_SIDE),
+        _transfer(
+            "P3-ideal", _P3, "PushPolyflap-v0", "PushBox-v0", _IDEAL, "P1-polyflap", _P3_SIDE
+        ),
         _transfer(
             "P3B",
             "box + cylinder -> double cylinder",

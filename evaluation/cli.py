@@ -107,8 +107,8 @@ def _add_seeds(sub: argparse._SubParsersAction) -> None:
         "--experiment",
         default="P1-box",
         choices=list(EXPERIMENTS),
-        help="the block: P1 of an object (default: P1-box), P2 (polyflap, base side -> "
-        "other side) or P3 (polyflap -> box)",
+        help="the block: P1 of an object (default: P1-box), P2 (polyflap, forward -> "
+        "backward pushes) or P3 (polyflap's forward pushes -> box)",
     )
     cmd.add_argument("--reality", default="realistic", choices=["ideal", "realistic"])
     cmd.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])

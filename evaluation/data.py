@@ -28,8 +28,9 @@ class BlockData:
 
     train: PushDataset
     test: PushDataset
-    train_files: tuple[tuple[str, int], ...]  # (file, pushes taken from its start)
-    test_files: tuple[tuple[str, int], ...]
+    # (file, start, stop): the set is pushes start..stop-1 of its files, joined in order
+    train_files: tuple[tuple[str, int, int], ...]
+    test_files: tuple[tuple[str, int, int], ...]
 
 
 def block_datasets(
@@ -58,7 +59,7 @@ def collect_block(
         path = root / f"{name}_{tag}.h5"
         # a progress bar on a terminal, none in logs
         pushes = collect(env_id, n, seed=s, path=path, workers=workers, progress=None, **kwargs)
-        return pushes, (str(path), n)
+        return pushes, (str(path), 0, n)
 
     n_train, n_test = preset.size(exp)
     if exp.same_pool:
@@ -68,7 +69,8 @@ def collect_block(
         if preset.folds_of(exp) > 1:
             return BlockData(pool, pool, (file,), (file,))
         train, test = pool.split(n_train)
-        return BlockData(train, test, (file,), (file,))
+        path = file[0]  # the test pushes follow the training ones in the pool's file
+        return BlockData(train, test, ((path, 0, n_train),), ((path, n_train, len(pool)),))
     envs = (exp.train_env,) if isinstance(exp.train_env, str) else exp.train_env
     share = -(-n_train // len(envs))
     parts = [

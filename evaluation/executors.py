@@ -305,9 +305,9 @@ def _outcome(index: int, value: Any, trace: str | None) -> Outcome:
     return Outcome(index, None, _JobError(last), trace)
 
 
-def _slice(files: Sequence[tuple[str, int]], indices: tuple[int, ...]) -> DataSlice:
-    """Pushes ``indices`` of the files ``(path, pushes taken from its start)``, joined."""
-    return DataSlice(tuple(f for f, _ in files), tuple(n for _, n in files), indices)
+def _slice(files: Sequence[tuple[str, int, int]], indices: tuple[int, ...]) -> DataSlice:
+    """Pushes ``indices`` of the files ``(path, start, stop)`` (their pushes start..stop-1), joined."""
+    return DataSlice(tuple(f for f, *_ in files), tuple((a, b) for _, a, b in files), indices)
 
 
 def make_executor(name: str = "local", *, workers: int = 1, address: str | None = None) -> Executor:

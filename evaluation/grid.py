@@ -26,6 +26,7 @@ from evaluation.presets import Preset, fold_indices, job_params, model_settings
 from evaluation.results import ResultRow
 from evaluation.store import result_key
 from forward_models.base import BaseForwardModel
+from forward_models.metrics import DEFAULT_RANGE_MEASURE
 
 __all__ = ["Cell", "Job", "build_predictor", "cell_key", "cells_of", "selection_of"]
 
@@ -104,6 +105,8 @@ def cell_key(
         "folds": preset.folds_of(exp),
         "seed": seed,
         "predictor": {"name": registered, "params": resolved},
+        # the range the errors are divided by (scores and every selection inside fit)
+        "metric": {"range_measure": DEFAULT_RANGE_MEASURE},
     }
     if n_train is not None:
         produced_by["curve_n_train"] = n_train

@@ -57,10 +57,10 @@ class JobSpec:
 
 @dataclass(frozen=True)
 class DataSlice:
-    """Pushes ``indices`` of the first ``counts[i]`` pushes of each file ``paths[i]``, joined."""
+    """Pushes ``indices`` of the pushes ``spans[i] = (start, stop)`` of each file ``paths[i]``, joined."""
 
     paths: tuple[str, ...]
-    counts: tuple[int, ...]
+    spans: tuple[tuple[int, int], ...]
     indices: tuple[int, ...]
 
 
@@ -99,7 +99,7 @@ def resolve(source: PushDataset | DataSlice) -> PushDataset:
     if isinstance(source, PushDataset):
         return source
     pooled = PushDataset.concatenate(
-        _read(p)[:n] for p, n in zip(source.paths, source.counts, strict=True)
+        _read(p)[start:stop] for p, (start, stop) in zip(source.paths, source.spans, strict=True)
     )
     return pooled.subset(list(source.indices))
 

@@ -9,6 +9,8 @@ for it, as the design documents it. The library's own code and tests import
 
 from forward_models.metrics import (
     DEFAULT_INSIDE_TOLERANCE,
+    DEFAULT_RANGE_MEASURE,
+    RANGE_MEASURES,
     ErrorResult,
     first_contact_steps,
     normalised_error,
@@ -16,6 +18,8 @@ from forward_models.metrics import (
 
 __all__ = [
     "DEFAULT_INSIDE_TOLERANCE",
+    "DEFAULT_RANGE_MEASURE",
+    "RANGE_MEASURES",
     "ErrorResult",
     "first_contact_steps",
     "normalised_error",

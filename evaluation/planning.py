@@ -43,7 +43,7 @@ from evaluation.blocks import GROUPS, block
 from evaluation.presets import PRESETS, VARIANTS, model_settings, preset_named
 from evaluation.store import Store, result_key
 from forward_models.base import BaseForwardModel
-from forward_models.metrics import standard_error
+from forward_models.metrics import DEFAULT_RANGE_MEASURE, standard_error
 from push_envs import ENV_OF_OBJECT, GOAL_ENV_OF_OBJECT
 from push_envs.data import PushDataset, collect
 
@@ -311,6 +311,8 @@ def run_plan(
                 "seed": seed,
                 # the default (P1's front pushes) is left out: keys from before the option
                 **({} if train_side == "front" else {"train_side": train_side}),
+                # the range of the errors a model's fit selects its settings by
+                "metric": {"range_measure": DEFAULT_RANGE_MEASURE},
             }
             key, produced_by = result_key(produced_by)
             rows: list[EpisodeResult] = []

@@ -25,11 +25,21 @@ Choices this module makes where the paper is silent (each reported in :class:`Er
    counted steps, is reported (``n_steps_left_out`` of ``n_steps_counted``). A push all of
    whose counted steps are left out has no normalised mean (NaN in ``per_push_norm``) and
    is left out of ``E_av^norm`` (``n_pushes_left_out``).
-3. **Standard errors** are over pushes: ``std(ddof=1) / sqrt(K')`` of the per-push means,
+3. **Returning motions: the peak range.** An object that moves and comes back (an L
+   that the finger rocks up on its corner and that falls back when the finger slips over
+   its top) brings ``R_t`` back towards zero while the errors made on the way stay, so
+   ``E_t / R_t`` explodes at the end of such a push; on the realistic polyflap a few of
+   these pushes put the world's own physics above a predictor that keeps the object
+   still. By default (``range_measure="peak"``) the range is therefore the farthest the
+   object has been from its start so far, ``max_{s <= t} R_s``: the same as eq. 22 for
+   every push that moves the object away without bringing it back (bit for bit), and
+   bounded below by the motion a predictor had to follow. ``range_measure="current"``
+   computes eq. 22 as printed.
+4. **Standard errors** are over pushes: ``std(ddof=1) / sqrt(K')`` of the per-push means,
    where ``K'`` is the number of pushes entering that mean. With ``K' = 1`` there is no
    spread to estimate and the standard error is reported as ``0.0`` (not NaN), so that a
    single-push result prints and compares like any other.
-4. **Numerics.** ``B^2 p - B^1 p`` is evaluated as ``(R_2 - R_1) p + (x_2 - x_1)``, which
+5. **Numerics.** ``B^2 p - B^1 p`` is evaluated as ``(R_2 - R_1) p + (x_2 - x_1)``, which
    avoids the cancellation of two large world positions and makes a pure translation give
    exactly its length and a prediction frozen at the start pose give ``E_t == R_t``
    bit for bit.
@@ -77,6 +87,8 @@ from push_envs.validation import check_scalar
 
 __all__ = [
     "DEFAULT_INSIDE_TOLERANCE",
+    "DEFAULT_RANGE_MEASURE",
+    "RANGE_MEASURES",
     "ErrorResult",
     "first_contact_steps",
     "normalised_error",
@@ -88,6 +100,10 @@ DEFAULT_INSIDE_TOLERANCE = 0.5e-3
 
 PyBullet keeps the finger sphere 0.1-0.2 mm outside the true object (its contact margin),
 so true pushes scored against themselves never exceed it."""
+
+RANGE_MEASURES = ("peak", "current")
+"""What ``E_t`` is divided by: the peak range so far (default) or eq. 22's current range."""
+DEFAULT_RANGE_MEASURE = "peak"
 
 _CHUNK_ELEMENTS = 1 << 16  # (steps x points) per chunk of the error kernel: 512 kB temporaries
 
@@ -117,6 +133,7 @@ class ErrorResult:
         table_penetration_fraction: the same fraction for the ground alone.
         finger_penetration_fraction: the same fraction for the finger alone.
         min_range: the ``R_t`` threshold used (metres).
+        range_measure: ``"peak"`` or ``"current"``, the range the errors were divided by.
         penetration_threshold: the penetration threshold used (metres).
         finger_inside_fraction: fraction of counted steps in which the finger tip sphere
             overlaps the predicted object by more than ``inside_tolerance`` (the finger is
@@ -142,6 +159,7 @@ class ErrorResult:
     table_penetration_fraction: float
     finger_penetration_fraction: float
     min_range: float = 1e-3
+    range_measure: str = DEFAULT_RANGE_MEASURE
     penetration_threshold: float = 0.003
     finger_inside_fraction: float = float("nan")
     max_finger_penetration: float = float("nan")
@@ -339,6 +357,7 @@ def normalised_error(
     n_points: int = 500,
     seed: int = 0,
     min_range: float = 1e-3,
+    range_measure: str = DEFAULT_RANGE_MEASURE,
     contact_distance: float | None = None,
     tip_radius: float = FINGER_TIP_RADIUS,
     penetration_threshold: float = 0.003,
@@ -359,6 +378,8 @@ def normalised_error(
         n_points: number ``N`` of points attached to the object.
         seed: seed of the point sample (the same points for every push and step).
         min_range: steps with ``R_t`` below it are left out of ``E_av^norm`` (metres).
+        range_measure: ``"peak"``, the farthest the object has been from its start so
+            far (default), or ``"current"``, eq. 22's ``R_t`` (module docstring, 3).
         contact_distance: gap still counted as contact, metres (default 1 mm).
         tip_radius: finger tip sphere radius (metres).
         penetration_threshold: penetration (metres) above which a step is implausible.
@@ -379,6 +400,8 @@ def normalised_error(
     )
     check_scalar(n_points, "n_points", int, min_val=1)
     min_range = _check_nonnegative(min_range, "min_range")
+    if range_measure not in RANGE_MEASURES:
+        raise ValueError(f"unknown range_measure {range_measure!r}; valid: {list(RANGE_MEASURES)}")
     tip_radius = _check_nonnegative(tip_radius, "tip_radius")
     contact_distance = _check_nonnegative(
         CONTACT_DISTANCE if contact_distance is None else contact_distance,
@@ -411,6 +434,9 @@ def normalised_error(
     ranges = _mean_point_displacement(
         rt - rot_true[push_idx, 0], xt - true[push_idx, 0, :3], points
     )
+    if range_measure == "peak":  # the counted steps are push-major, in time order
+        segments = np.split(ranges, np.cumsum(n_counted)[:-1])
+        ranges = np.concatenate([np.maximum.accumulate(r) for r in segments])
 
     # eq. 23, per push then over pushes
     valid = ranges >= min_range
@@ -459,6 +485,7 @@ def normalised_error(
         table_penetration_fraction=float(table_bad.mean()),
         finger_penetration_fraction=float(finger_bad.mean()),
         min_range=min_range,
+        range_measure=range_measure,
         penetration_threshold=penetration_threshold,
         finger_inside_fraction=float(finger_inside.mean()),
         max_finger_penetration=float(finger_pen.max()),

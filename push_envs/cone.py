@@ -4,6 +4,9 @@ A push is a straight finger line toward the object:
 
 1. a nominal direction ``d0``: the object's +x axis (projected on the table) for
    ``side="front"`` (the finger comes from the object's -x side), -x for ``"back"``;
+   ``"forward"`` and ``"backward"`` name the paper's sides of an L (the polyflap, the
+   L-flap; :attr:`~push_envs.objects.ObjectSpec.forward_side`): forward pushes may tip
+   it, backward ones press its base into the table;
 2. a target point uniform over the object's silhouette in the vertical plane through
    the object's centre perpendicular to ``d0`` (the part of the object's vertical face cut
    by the plane), restricted to heights the finger tip can reach above the ground, so every
@@ -26,13 +29,43 @@ import numpy.typing as npt
 from scipy.spatial.transform import Rotation
 
 from push_envs.geometry import clip_line, signed_distance_lower_bound
-from push_envs.objects import ObjectSpec
+from push_envs.objects import LIBRARY_NAMES, ObjectSpec, get
 from push_envs.scene import FINGER_TIP_RADIUS
 from push_envs.terrain import Terrain
 
-__all__ = ["PUSH_SIDES", "ConePush", "sample_cone_push"]
+__all__ = ["PUSH_SIDES", "ConePush", "default_side", "object_side", "sample_cone_push"]
 
-PUSH_SIDES = ("front", "back", "any")
+PUSH_SIDES = ("front", "back", "any", "forward", "backward")
+"""The ``push_side`` values: object-frame sides, either at random, or the paper's sides."""
+_OPPOSITE = {"front": "back", "back": "front"}
+
+
+def default_side(obj: ObjectSpec) -> str:
+    """The ``push_side`` of the envs' pushes of ``obj`` by default: the paper's pushes.
+
+    ``"forward"`` for an object with a forward side (an L), ``"front"`` for the others.
+    """
+    return "front" if obj.forward_side is None else "forward"
+
+
+def object_side(obj: ObjectSpec, side: str) -> str:
+    """The object-frame side (``"front"``, ``"back"`` or ``"any"``) that ``side`` names.
+
+    Raises:
+        ValueError: ``side`` is not one of :data:`PUSH_SIDES`, or it is ``"forward"`` or
+            ``"backward"`` for an object without a forward side.
+    """
+    if side not in PUSH_SIDES:
+        raise ValueError(f"unknown push_side {side!r}; valid: {list(PUSH_SIDES)}")
+    if side not in ("forward", "backward"):
+        return side
+    if obj.forward_side is None:
+        having = [n for n in LIBRARY_NAMES if get(n).forward_side is not None]
+        raise ValueError(
+            f"push_side {side!r}: object {obj.name!r} has no forward side; objects that "
+            f"have one: {having} ('front' and 'back' name the object-frame sides)"
+        )
+    return obj.forward_side if side == "forward" else _OPPOSITE[obj.forward_side]
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,7 +73,7 @@ class ConePush:
     """One planned straight-line push in frame O (metres).
 
     Attributes:
-        side: ``"front"`` or ``"back"``.
+        side: ``"front"`` or ``"back"``, the object-frame side.
         start: ``(3,)`` finger tip centre at the start.
         direction: ``(3,)`` unit horizontal push direction.
         length: travelled distance (metres).
@@ -125,7 +158,8 @@ def sample_cone_push(
         obj: the pushed object.
         object_pose: its pose in frame O.
         rng: the only source of randomness (``env.np_random`` in the environments).
-        side: ``"front"``, ``"back"`` or ``"any"`` (each with probability 1/2).
+        side: ``"front"``, ``"back"``, ``"any"`` (each with probability 1/2),
+            ``"forward"`` or ``"backward"`` (:func:`object_side`).
         terrain: the ground under the object (for the lowest reachable height).
         tip_radius: finger tip radius (metres); the tip centre stays this much plus
             ``min_height_margin`` above the ground.
@@ -136,8 +170,7 @@ def sample_cone_push(
         n_steps: control steps of the trajectory (150: 10 s at 15 Hz).
         n_still: still steps at each end of it.
     """
-    if side not in PUSH_SIDES:
-        raise ValueError(f"unknown push_side {side!r}; valid: {list(PUSH_SIDES)}")
+    side = object_side(obj, side)
     if side == "any":
         side = "front" if rng.random() < 0.5 else "back"
     terrain = terrain or Terrain("flat")

@@ -10,7 +10,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from push_envs import objects
-from push_envs.cone import ConePush, sample_cone_push
+from push_envs.cone import ConePush, default_side, object_side, sample_cone_push
 from push_envs.objects import ObjectSpec
 from push_envs.reality import RealityProfile, get_reality
 from push_envs.rendering import Camera
@@ -87,7 +87,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``object_name`` | set by the id | library object (``push_envs.objects.names()``) |
     | ``obj`` | ``None`` | a custom ``ObjectSpec`` pushed instead (any id) |
     | ``reality`` | ``"ideal"`` | ``"ideal"`` or ``"realistic"`` |
-    | ``push_side`` | ``"front"`` | ``"front"``, ``"back"`` or ``"any"`` (object frame) |
+    | ``push_side`` | ``None`` | ``"front"``, ``"back"``, ``"any"`` (object frame), or the paper's ``"forward"``/``"backward"`` of an L; ``None``: ``"forward"`` if the object has one, else ``"front"`` |
     | ``terrain`` | ``"flat"`` | ``"flat"`` or ``"uneven"`` (ramp and bumps) |
     | ``orientation`` | ``None`` | rest orientation name (e.g. ``"side"``) or quaternion |
     | ``render_mode`` | ``None`` | ``None`` or ``"rgb_array"`` (TinyRenderer, headless) |
@@ -112,7 +112,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
         *,
         obj: ObjectSpec | None = None,
         reality: str | RealityProfile = "ideal",
-        push_side: str = "front",
+        push_side: str | None = None,
         terrain: str | Terrain = "flat",
         orientation: str | npt.ArrayLike | None = None,
         render_mode: str | None = None,
@@ -122,8 +122,9 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(f"obj must be an ObjectSpec, got {type(obj).__name__}")
         self.obj = obj if obj is not None else objects.get(object_name)
         self.reality = get_reality(reality)
-        if push_side not in ("front", "back", "any"):
-            raise ValueError(f"unknown push_side {push_side!r}; valid: ['front', 'back', 'any']")
+        if push_side is None:
+            push_side = default_side(self.obj)
+        object_side(self.obj, push_side)  # validates early
         self.push_side = push_side
         self.terrain = get_terrain(terrain)
         self.orientation = orientation

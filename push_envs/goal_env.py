@@ -150,7 +150,7 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
     | ``object_name`` | set by the id | library object (``push_envs.objects.names()``) |
     | ``obj`` | ``None`` | a custom ``ObjectSpec`` pushed instead (any id) |
     | ``reality`` | ``"ideal"`` | ``"ideal"`` or ``"realistic"`` |
-    | ``push_side`` | ``"any"`` | side the finger starts on: ``"front"``, ``"back"`` or ``"any"`` |
+    | ``push_side`` | ``"any"`` | side the finger starts on: ``"front"``, ``"back"``, ``"any"``, or an L's ``"forward"``/``"backward"`` |
     | ``terrain`` | ``"flat"`` | ``"flat"`` or ``"uneven"`` (ramp and bumps) |
     | ``orientation`` | ``None`` | rest orientation name (e.g. ``"side"``) or quaternion |
     | ``render_mode`` | ``None`` | ``None`` or ``"rgb_array"`` (the goal drawn as a ghost) |

@@ -28,6 +28,7 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from push_envs.geometry import ConvexPart, contains
+from push_envs.mesh_import import convex_parts, is_convex, load_mesh
 
 __all__ = ["LIBRARY_NAMES", "ObjectSpec", "get", "names"]
 
@@ -52,6 +53,10 @@ class ObjectSpec:
         restitution: coefficient of restitution of the object's contacts.
         rest_orientations: named object-to-world rotations (quaternions ``[x, y, z, w]``)
             in which the object rests stably on a flat table; the first is the default.
+        forward_side: for an object the paper pushes *forward* and *backward* (an L),
+            the object-frame side (``"front"``: the finger comes from -x; ``"back"``:
+            from +x) of its forward pushes, which may tip it; ``None`` for objects
+            without such sides.
     """
 
     name: str
@@ -63,6 +68,7 @@ class ObjectSpec:
     rest_orientations: Mapping[str, tuple[float, ...]] = field(
         default_factory=lambda: {"default": _IDENTITY}
     )
+    forward_side: str | None = None
 
     def __post_init__(self) -> None:
         if not self.parts:
@@ -80,6 +86,11 @@ class ObjectSpec:
                 or (label == "mass" and value == 0)
             ):
                 raise ValueError(f"object {self.name!r}: {label}={value} is not physical")
+        if self.forward_side not in (None, "front", "back"):
+            raise ValueError(
+                f"object {self.name!r}: forward_side={self.forward_side!r}; "
+                "valid: 'front', 'back' or None"
+            )
         if not self.rest_orientations:
             raise ValueError(f"object {self.name!r} needs at least one rest orientation")
         for key, quat in self.rest_orientations.items():
@@ -146,17 +157,17 @@ class ObjectSpec:
             parts: optional mesh files of the convex parts, in the same frame.
             convexity_tolerance: relative volume gap under which the mesh counts as convex.
             **surface: ``friction``, ``finger_friction``, ``restitution``,
-                ``rest_orientations``.
+                ``rest_orientations``, ``forward_side``.
         """
         path = Path(path)
-        mesh = _load_mesh(path, scale)
+        mesh = load_mesh(path, scale)
         point_sets: Sequence[npt.ArrayLike]
         if parts:
-            point_sets = [_load_mesh(Path(p), scale).vertices for p in parts]
-        elif _is_convex(mesh, convexity_tolerance):
+            point_sets = [load_mesh(Path(p), scale).vertices for p in parts]
+        elif is_convex(mesh, convexity_tolerance):
             point_sets = [mesh.vertices]
         else:
-            point_sets = _vhacd_parts(mesh)
+            point_sets = convex_parts(mesh)
         return cls.from_parts(name or path.stem, point_sets, mass=mass, density=density, **surface)
 
     # ----------------------------------------------------------------- derived geometry
@@ -271,6 +282,8 @@ class ObjectSpec:
             },
             "n_parts": len(self.parts),
         }
+        if self.forward_side is not None:  # absent for the rest: their files stay as they were
+            meta["forward_side"] = self.forward_side
         arrays = {"meta": np.array(json.dumps(meta))}
         for i, part in enumerate(self.parts):
             arrays[f"part{i}"] = part.vertices.copy()
@@ -294,6 +307,7 @@ class ObjectSpec:
                 finger_friction=meta["finger_friction"],
                 restitution=meta["restitution"],
                 rest_orientations=dict({k: tuple(v) for k, v in meta["rest_orientations"].items()}),
+                forward_side=meta.get("forward_side"),
             )
         except (KeyError, TypeError, json.JSONDecodeError) as exc:
             raise ValueError(
@@ -304,7 +318,8 @@ class ObjectSpec:
         return (
             f"ObjectSpec(name={self.name!r}, parts={len(self.parts)}, mass={self.mass:.3f} kg, "
             f"friction={self.friction}, finger_friction={self.finger_friction}, "
-            f"restitution={self.restitution})"
+            f"restitution={self.restitution}"
+            + (f", forward_side={self.forward_side!r})" if self.forward_side else ")")
         )
 
 
@@ -321,50 +336,6 @@ def _mass_properties(parts: tuple[ConvexPart, ...]) -> tuple[float, np.ndarray, 
         r = c - com
         inertia += np.asarray(mp.inertia) + v * (r @ r * np.eye(3) - np.outer(r, r))
     return volume, com, inertia
-
-
-def _load_mesh(path: Path, scale: float) -> trimesh.Trimesh:
-    if not path.is_file():
-        raise ValueError(f"mesh file {str(path)!r} does not exist")
-    try:
-        loaded = trimesh.load(path, force="mesh")
-    except Exception as exc:  # trimesh raises many types for unreadable files
-        raise ValueError(f"cannot read mesh {str(path)!r}: {exc}") from exc
-    if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
-        raise ValueError(f"mesh {str(path)!r} contains no triangles")
-    loaded.apply_scale(scale)
-    return loaded
-
-
-def _is_convex(mesh: trimesh.Trimesh, tolerance: float) -> bool:
-    hull_volume = mesh.convex_hull.volume
-    return bool(
-        mesh.is_watertight and abs(hull_volume - abs(mesh.volume)) <= tolerance * hull_volume
-    )
-
-
-def _vhacd_parts(mesh: trimesh.Trimesh) -> list[np.ndarray]:
-    """Convex decomposition with the V-HACD that ships inside PyBullet."""
-    import tempfile
-
-    from push_envs._quiet import connect
-
-    with tempfile.TemporaryDirectory() as tmp:
-        src, dst, log = (str(Path(tmp) / n) for n in ("in.obj", "out.obj", "log.txt"))
-        mesh.export(src)
-        client = connect()
-        try:
-            client.vhacd(src, dst, log)
-        finally:
-            client.disconnect()
-        # V-HACD writes one OBJ object per hull; they are disconnected pieces of one mesh
-        loaded = trimesh.load(dst, force="mesh")
-        assert isinstance(loaded, trimesh.Trimesh)  # force="mesh" merges the file's objects
-        hulls = loaded.split(only_watertight=False)
-        parts = [np.asarray(h.vertices) for h in hulls if len(h.vertices) >= 4]
-    if not parts:
-        raise ValueError("convex decomposition produced no parts; give parts= explicitly")
-    return parts
 
 
 # --------------------------------------------------------------------- the library
@@ -397,13 +368,19 @@ def _polyflap() -> ObjectSpec:
     # and the two meet in a 45-degree mitre, so the plates are congruent convex prisms and
     # the L's outer dimensions are 70 x 70 x 70 mm (square-ended plates would make one of
     # them 74 mm). As the L-flap: the upright plate at the low-x end, the base plate on the
-    # table along +x, so a "front" push (+x) meets the upright plate's outer face.
+    # table along +x. A "back" push (-x) comes over the base onto the upright's inner face:
+    # the paper's forward push, which may turn the L on its corner (the base plate lifting)
+    # or slide it. A "front" push meets the upright's outer face and presses the base into
+    # the table: the backward push, which cannot tip it.
+    # The table friction of 0.5 is the paper's simulation's; with it the L tips when pushed
+    # above about 40 mm (the centre of mass is 18.5 mm from the corner): 57-60% of forward
+    # pushes tip it in the ideal world, 28-32% in the realistic one, whose offset centre of
+    # mass lies 7 mm further from the corner (design notes, "The polyflap's two sides").
     # "tent" turns it 135 degrees about y, ridge up: both plates at 45 degrees, standing
     # on the inner edges of their square free ends (the former upright on the +x side).
-    # The box's frictions: pushes of the L collect cleanly with them (and P3 transfers
-    # shape alone). In the tent a finger friction of 0.5 wedges the 45-degree plate
-    # against the table and the finger sinks in (3.5 mm ideal, 6 mm realistic, worst of 100
-    # pushes); push the tent with finger_friction=0.25 (dataclasses.replace): under 0.15 mm.
+    # In the tent a finger friction of 0.5 wedges the 45-degree plate against the table
+    # and the finger sinks in; push the tent with finger_friction=0.25
+    # (dataclasses.replace).
     side, thick = 0.070, 0.004
     upright = _prism([(0.0, 0.0), (thick, thick), (thick, side), (0.0, side)], side)
     base = _prism([(0.0, 0.0), (side, 0.0), (side, thick), (thick, thick)], side)
@@ -412,10 +389,11 @@ def _polyflap() -> ObjectSpec:
         "polyflap",
         [upright, base],
         density=700.0,
-        friction=0.3125,
+        friction=0.5,
         finger_friction=0.5,
         restitution=0.25,
         rest_orientations={"L": _IDENTITY, "tent": tent},
+        forward_side="back",
     )
 
 
@@ -447,7 +425,8 @@ def _cylinder_object() -> ObjectSpec:
 
 def _lflap() -> ObjectSpec:
     # An L in the x-z plane, 70 mm deep along y: a 100 mm base flap on the table
-    # (x from 0 to 0.1) and a 70 mm upright flap on its x = 0 edge; 4 mm thick.
+    # (x from 0 to 0.1) and a 70 mm upright flap on its x = 0 edge; 4 mm thick. As the
+    # polyflap's, its forward pushes come from +x, over the base, onto the upright.
     thick, depth = 0.004, 0.070
     upright = _prism([(0.0, 0.0), (thick, 0.0), (thick, 0.070), (0.0, 0.070)], depth)
     base = _prism([(thick, 0.0), (0.100, 0.0), (0.100, thick), (thick, thick)], depth)
@@ -458,6 +437,7 @@ def _lflap() -> ObjectSpec:
         friction=0.5,
         finger_friction=0.5,
         restitution=0.25,
+        forward_side="back",
     )
 
 

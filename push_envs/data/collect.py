@@ -12,7 +12,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from push_envs.data.episode import PushContext, PushDataset, PushEpisode
-from push_envs.data.hdf5 import append_episode, read_collection, read_dataset
+from push_envs.data.hdf5 import append_episode, check_context, read_collection, read_dataset
 from push_envs.env import push_env_of
 from push_envs.processes import pool_context
 from push_envs.validation import check_scalar
@@ -203,15 +203,16 @@ def collect(
         done = set(indices)
     jobs = [(i, s) for i, s in enumerate(seeds) if i not in done]
 
+    # built first: a bad keyword is refused before any bar or worker
+    probe = gym.make(env_id, **env_kwargs)
+    try:
+        context = _context_of(probe)
+    finally:
+        probe.close()
+    if done:
+        check_context(path, context)  # type: ignore[arg-type]  # done implies a path
     results: dict[int, PushEpisode] = {}
-    context: PushContext | None = None
-    if jobs:  # built here first: a bad keyword is refused before any bar or worker
-        probe = gym.make(env_id, **env_kwargs)
-        try:
-            context = _context_of(probe)
-        finally:
-            probe.close()
-    world = f"{env_kwargs.get('reality', 'ideal')}, {env_kwargs.get('push_side', 'front')} side"
+    world = f"{context.reality}, {context.push_side} side"
     bar = tqdm(
         total=n_pushes,
         initial=n_pushes - len(jobs),
@@ -221,7 +222,6 @@ def collect(
     )
     try:
         for index, fields in _run(env_id, env_kwargs, jobs, min(workers, max(len(jobs), 1))):
-            assert context is not None  # there were jobs
             episode = PushEpisode(context=context, **fields)
             if path is not None:
                 append_episode(path, index, episode, record)

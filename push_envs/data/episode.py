@@ -23,7 +23,8 @@ class PushContext:
         obj: the pushed object (its nominal model).
         env_id: the Gymnasium id, if recorded through one.
         reality: ``"ideal"`` or ``"realistic"``.
-        push_side: ``"front"``, ``"back"`` or ``"any"``.
+        push_side: the env's ``push_side``: ``"front"``, ``"back"``, ``"any"``,
+            ``"forward"`` or ``"backward"``.
         terrain: ``"flat"`` or ``"uneven"``.
         orientation: the rest-orientation name, a quaternion list, or ``None`` (default).
     """

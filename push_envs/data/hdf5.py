@@ -173,6 +173,33 @@ def read_collection(path: str | Path) -> tuple[dict[str, Any] | None, list[int]]
     return collection, indices
 
 
+def check_context(path: str | Path, context: PushContext) -> None:
+    """Refuse a file at ``path`` that holds pushes recorded in another context.
+
+    A library object whose description changed (its friction, its forward side) or other
+    env settings make the file's pushes another collection, even under the same
+    ``collect()`` arguments.
+
+    Raises:
+        ValueError: naming the file, what it holds and what this collection records.
+    """
+    settings = json.dumps(context.settings(), sort_keys=True)
+    arrays = context.obj.to_arrays()
+    with _open(path, "r") as f:
+        _check_format(f, path)
+        for key in sorted(f["contexts"], key=int):
+            group = f["contexts"][key]
+            if group.attrs["settings"] == settings and _same_object(group["object"], arrays):
+                continue
+            stored = _read_context(group, path)
+            raise ValueError(
+                f"{str(path)!r} holds pushes of {stored.obj!r} with {stored.settings()}; this "
+                f"collection records {context.obj!r} with {context.settings()}. The object "
+                "or the env changed since the file was written: delete it to collect again, "
+                "or use another path."
+            )
+
+
 def _read_context(group: h5py.Group, path: str | Path) -> PushContext:
     try:
         settings = json.loads(group.attrs["settings"])

@@ -12,6 +12,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from push_envs.cone import default_side
 from push_envs.data.episode import PushContext, PushDataset, PushEpisode
 from push_envs.objects import ObjectSpec
 
@@ -46,7 +47,7 @@ def _context_from_spec(dataset: Any, obj: ObjectSpec | None) -> PushContext:
         obj=obj,
         env_id=spec.id,
         reality=reality if isinstance(reality, str) else reality.name,
-        push_side=kwargs.get("push_side", "front"),
+        push_side=kwargs.get("push_side") or default_side(obj),
         terrain=terrain if isinstance(terrain, str) else terrain.name,
         orientation=orientation,
     )

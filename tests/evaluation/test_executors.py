@@ -5,10 +5,13 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
-from evaluation import progress
+from evaluation import blocks, presets, progress
+from evaluation.data import collect_block
 from evaluation.executors import LocalExecutor, make_executor
+from evaluation.jobs import resolve
 
 
 def square_or_fail(x: int) -> int:
@@ -83,3 +86,24 @@ def test_phases_outside_an_executor_or_lost_change_nothing():
         progress.phase("inner")
     progress.phase("after")  # the block ended: told nobody
     assert told == [(7, "inner")]
+
+
+@pytest.mark.parametrize(("block", "folds"), [("P1-box", 1), ("P1-box", 2), ("P3", 1)])
+def test_a_pool_worker_gets_the_pushes_of_this_process(tmp_path, block, folds):
+    """Shipped as files and indices, a job's pushes are the ones shipped as datasets.
+
+    Without folds a P1 block's test pushes follow the training ones in one file: a worker
+    that read the file from its start would get training pushes under the test's indices.
+    """
+    exp = blocks.EXPERIMENTS[block]
+    preset = presets.Preset(3, 2, ("Stationary",), folds=folds)
+    data = collect_block(exp, preset, tmp_path, seed=0, workers=1)
+    train, test = (tuple(range(len(data.train))), tuple(range(len(data.test))))
+    here = LocalExecutor(workers=1).ship(data, train, test)
+    shipped = LocalExecutor(workers=2).ship(data, train, test)
+    for mine, theirs in zip(here, shipped, strict=True):
+        read = resolve(theirs)
+        assert len(read) == len(mine)
+        for a, b in zip(mine, read, strict=True):
+            np.testing.assert_array_equal(a.object_poses, b.object_poses)
+            assert a.seed == b.seed

@@ -225,3 +225,15 @@ def test_models_chooses_the_presets_labels_and_any_other_known_one():
     assert grid.build_predictor("KDEF-GAq-mean", only, 1).point_estimate == "mean"
     with pytest.raises(ValueError, match=r"unknown predictors \['Bogus'\]; valid: .*KDEF-GAq-mean"):
         presets.only_models(quick, ["Bogus"])
+
+
+def test_the_blocks_push_the_polyflap_on_the_papers_sides() -> None:
+    p1, p2, p3 = (blocks.EXPERIMENTS[n] for n in ("P1-polyflap", "P2", "P3"))
+    assert p1.train_kwargs["push_side"] == p1.test_kwargs["push_side"] == "forward"
+    assert p2.train_kwargs["push_side"] == "forward"
+    assert p2.test_kwargs["push_side"] == "backward"
+    assert p3.train_kwargs["push_side"] == "forward" and "push_side" not in p3.test_kwargs
+    for name in ("P2-ideal", "P3-ideal"):
+        assert blocks.EXPERIMENTS[name].train_kwargs["push_side"] == "forward"
+    assert "forward pushes" in p1.title and "forward -> backward" in p2.title
+    assert "forward pushes" in p3.title

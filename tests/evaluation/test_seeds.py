@@ -15,7 +15,8 @@ def test_tiny_run_writes_the_table_and_reuses_finished_scores(tmp_path, monkeypa
     kwargs = {"n_train": 3, "n_test": 2, "models": models, "out": tmp_path, "workers": 1}
     rows = seeds.run_seeds("P1-box", "ideal", [0, 1], **kwargs)
     assert set(rows) == {"Stationary", "oracle"} and set(rows["oracle"]) == {0, 1}
-    assert rows["Stationary"][0].norm == pytest.approx(1.0, abs=1e-12)  # ideal: exactly 1
+    # at most 1 with the peak range; exactly 1 where the box only moves away from its start
+    assert 1.0 - 1e-4 < rows["Stationary"][0].norm <= 1.0 + 1e-12
     assert rows["oracle"][0].n_pushes == 2 and rows["oracle"][0].n_train == 3
     folder = tmp_path / "P1-box_ideal_3x2"
     table = (folder / "table.md").read_text()
@@ -79,7 +80,7 @@ def test_transfer_experiment_trains_on_one_kind_and_tests_on_another(tmp_path):
     train, test = PushDataset.load(data / "P3_train.h5"), PushDataset.load(data / "P3_test.h5")
     assert train.obj.name == "polyflap" and test.obj.name == "box"
     assert rows["Stationary"][0].experiment == "P3"
-    assert rows["Stationary"][0].norm == pytest.approx(1.0, abs=1e-12)  # scored on the box
+    assert 1.0 - 1e-4 < rows["Stationary"][0].norm <= 1.0 + 1e-12  # scored on the box
     assert "P3.A shape transfer" in (folder / "table.md").read_text()
 
 

@@ -15,6 +15,11 @@ EXAMPLES = ROOT / "examples"
 # and the files it must write into {out}
 CASES: dict[str, tuple[str, str, list[str]]] = {
     "collect_box.py": ("--pushes 1", "push 0: height", []),
+    "polyflap_sides.py": (
+        "--pushes 2 --out {out}",
+        "backward pushes (realistic world): 0 of 2 tip the L",
+        ["polyflap_sides.png"],
+    ),
     "sb3_goal_push.py": (
         "--timesteps 64 --episode-steps 16 --eval-episodes 2 --out {out}",
         "evaluation: success rate",

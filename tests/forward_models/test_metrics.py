@@ -14,7 +14,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import push_envs
-from forward_models.metrics import ErrorResult, first_contact_steps, normalised_error
+from forward_models.metrics import (
+    RANGE_MEASURES,
+    ErrorResult,
+    first_contact_steps,
+    normalised_error,
+)
 from push_envs import objects
 from push_envs.poses import transform_points
 from push_envs.scene import FingerGeometry
@@ -227,7 +232,8 @@ def test_standard_error_of_two_pushes():
 
 
 # ------------------------------------------------------------------ fast path vs slow twin
-def test_matches_a_brute_force_reference():
+@pytest.mark.parametrize("range_measure", ["peak", "current"])
+def test_matches_a_brute_force_reference(range_measure):
     rng = np.random.default_rng(3)
     k, n_steps = 3, 9
     true = np.empty((k, n_steps + 1, 7))
@@ -237,7 +243,7 @@ def test_matches_a_brute_force_reference():
         arr[..., 3:] = Rotation.random(k * (n_steps + 1), rng=1).as_quat().reshape(k, -1, 4)
     predicted[..., 3:] = Rotation.random(k * (n_steps + 1), rng=2).as_quat().reshape(k, -1, 4)
     finger = true.copy()  # the finger centre at the object's centre: contact at t = 0
-    result = score(true, predicted, finger, min_range=0.0, seed=5)
+    result = score(true, predicted, finger, min_range=0.0, seed=5, range_measure=range_measure)
     p = BOX.sample_points(N_POINTS, seed=5)
     per_avg, per_norm = [], []
     for i in range(k):
@@ -253,12 +259,40 @@ def test_matches_a_brute_force_reference():
             ).mean()
             for t in range(1, n_steps + 1)
         ]
+        if range_measure == "peak":  # the farthest from the start so far
+            r = [max(r[: t + 1]) for t in range(len(r))]
         per_avg.append(np.mean(e))
         per_norm.append(np.mean(np.divide(e, r)))
     assert result.per_push_avg == pytest.approx(per_avg, rel=1e-10)
     assert result.per_push_norm == pytest.approx(per_norm, rel=1e-10)
     assert result.avg == pytest.approx(np.mean(per_avg), rel=1e-10)
     assert result.norm_se == pytest.approx(np.std(per_norm, ddof=1) / np.sqrt(k), rel=1e-10)
+
+
+def test_the_peak_range_equals_eq_22_while_the_object_moves_away():
+    n_steps, t0 = 12, 2
+    true = translating(n_steps, t0, 2e-3)
+    finger = finger_behind(true, t0)
+    predicted = true.copy()
+    predicted[t0 + 1 :, 0] += 1e-3
+    peak, current = (score(true, predicted, finger, range_measure=m) for m in RANGE_MEASURES)
+    assert peak.per_push_norm.tolist() == current.per_push_norm.tolist()  # bit for bit
+    assert peak.range_measure == "peak" and current.range_measure == "current"
+
+
+def test_the_peak_range_keeps_a_returning_push_finite():
+    """Out 30 mm and back to 2 mm of the start: a still prediction scores below 1."""
+    n_steps, t0 = 12, 2
+    true = translating(n_steps, t0, 5e-3)
+    true[8:, 0] = true[7, 0] - 4e-3 * np.arange(1, n_steps - 6)  # back towards the start
+    finger = finger_behind(true, t0)
+    still = np.broadcast_to(true[:1], true.shape).copy()
+    peak = score(true, still, finger)
+    current = score(true, still, finger, range_measure="current")
+    assert current.norm == pytest.approx(1.0)  # eq. 22: a still prediction scores 1
+    assert peak.norm < 0.9
+    with pytest.raises(ValueError, match="unknown range_measure 'mean'"):
+        score(true, still, finger, range_measure="mean")
 
 
 # ------------------------------------------------------------------ plausibility
