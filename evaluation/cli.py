@@ -145,6 +145,7 @@ def _seeds(args: argparse.Namespace) -> None:
 def _add_plan(sub: argparse._SubParsersAction) -> None:
     from evaluation.planning import DEFAULT_MODELS, PLAN_PRESETS, PLANNERS
     from push_envs import ENV_OF_OBJECT
+    from push_envs.cone import PUSH_SIDES
 
     cmd = sub.add_parser("plan", help="the closed-loop planning benchmark (push to a goal)")
     cmd.add_argument(
@@ -176,9 +177,10 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:
     cmd.add_argument("--seed", type=int, default=0, help="seed of the training pushes and goals")
     cmd.add_argument(
         "--train-side",
-        default="front",
-        choices=["front", "any"],
-        help="side of the training pushes: front (the P1 pushes, default) or any",
+        default=None,
+        choices=list(PUSH_SIDES),
+        help="side of the training pushes (default: the P1 pushes', forward for an L and "
+        "front otherwise); any: both sides, as the goals need",
     )
     cmd.add_argument("--out", default="results", help="results folder (default: results)")
     cmd.add_argument("--workers", type=int, default=2, help="processes (collection, tuning)")

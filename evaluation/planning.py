@@ -45,7 +45,9 @@ from evaluation.store import Store, result_key
 from forward_models.base import BaseForwardModel
 from forward_models.metrics import DEFAULT_RANGE_MEASURE, standard_error
 from push_envs import ENV_OF_OBJECT, GOAL_ENV_OF_OBJECT
+from push_envs.cone import default_side, object_side
 from push_envs.data import PushDataset, collect
+from push_envs.objects import get as get_object
 
 if TYPE_CHECKING:
     from forward_models import ForwardModel
@@ -233,7 +235,7 @@ def run_plan(
     planner: str = "mppi",
     episodes: int | None = None,
     seed: int = 0,
-    train_side: str = "front",
+    train_side: str | None = None,
     out: str | Path = "results",
     workers: int = 2,
     pictures: bool = True,
@@ -250,8 +252,9 @@ def run_plan(
         planner: ``"mppi"`` or ``"cem"``.
         episodes: goals per model (default: the preset's).
         seed: seed of the training pushes and of the goals.
-        train_side: the side the training pushes come from: ``"front"`` (the P1 pushes)
-            or ``"any"`` (either side of the object, as the goals need).
+        train_side: the side the training pushes come from (a ``push_side``): ``None``,
+            the P1 pushes' (forward for an L, front otherwise), or ``"any"`` (either side
+            of the object, as the goals need).
         out: results folder (the run writes below ``out/plan/``).
         workers: processes for collection and the physics grid search.
         pictures: render the picture strip.
@@ -279,8 +282,7 @@ def run_plan(
     n_episodes = settings.episodes if episodes is None else int(episodes)
     if n_episodes < 1:
         raise ValueError(f"episodes must be at least 1, got {n_episodes}")
-    if train_side not in ("front", "any"):
-        raise ValueError(f"unknown train_side {train_side!r}; valid: ['front', 'any']")
+    train_side = _train_side(obj, train_side)
     n_train = settings.n_train or _P1_SIZES.get(obj, (400, 50))[0]
     root = plan_folder(out, name, obj, reality, seed, train_side)
     store = Store(root / "episodes")
@@ -360,11 +362,28 @@ def run_plan(
     return results
 
 
+def _train_side(obj: str, train_side: str | None) -> str:
+    """The ``push_side`` of ``obj``'s training pushes (``None``: its P1 pushes'), checked."""
+    spec = get_object(obj)
+    side = default_side(spec) if train_side is None else train_side
+    object_side(spec, side)  # an unknown side, or forward for an object without one
+    return side
+
+
 def plan_folder(
-    out: str | Path, preset: str, obj: str, reality: str, seed: int, train_side: str = "front"
+    out: str | Path,
+    preset: str,
+    obj: str,
+    reality: str,
+    seed: int,
+    train_side: str | None = None,
 ) -> Path:
-    """The folder :func:`run_plan` writes into: ``out/plan/<preset>/<object>_<reality>_seed<k>``."""
-    side = "" if train_side == "front" else f"_{train_side}"
+    """The folder :func:`run_plan` writes into: ``out/plan/<preset>/<object>_<reality>_seed<k>``.
+
+    A training side other than the front carries its name: ``..._<reality>_any_seed<k>``.
+    """
+    side = _train_side(obj, train_side)
+    side = "" if side == "front" else f"_{side}"
     return Path(out) / "plan" / preset / f"{obj}_{reality}{side}_seed{seed}"
 
 

@@ -63,7 +63,10 @@ def test_wilson_interval_matches_the_textbook_formula():
         ({"preset": "huge"}, "unknown preset 'huge'; valid: "),
         ({"models": ["KDEF-XYZ"]}, r"unknown models \['KDEF-XYZ'\]"),
         ({"episodes": 0}, "episodes must be at least 1"),
-        ({"train_side": "left"}, r"unknown train_side 'left'; valid: \['front', 'any'\]"),
+        (
+            {"train_side": "left"},
+            r"unknown push_side 'left'; valid: \['front', 'back', 'any', 'forward', 'backward'\]",
+        ),
     ],
 )
 def test_bad_input_names_the_problem(kwargs, message, tmp_path):
@@ -85,3 +88,14 @@ def test_a_corrupted_episode_file_names_itself(tmp_path):
     (tmp_path / "x.json").write_text("{not json")
     with pytest.raises(ValueError, match=r"episode file '.*x.json' is unreadable.*delete it"):
         planning._read_episode(store, "x", "k")
+
+
+def test_the_training_pushes_are_the_p1_pushes_of_the_object(tmp_path):
+    """An L's P1 pushes are its forward ones; a box's come from the front (no suffix)."""
+    folder = planning.plan_folder
+    assert folder(tmp_path, "quick", "box", "ideal", 0).name == "box_ideal_seed0"
+    assert folder(tmp_path, "quick", "polyflap", "ideal", 0).name == "polyflap_ideal_forward_seed0"
+    assert folder(tmp_path, "quick", "box", "ideal", 0, "any").name == "box_ideal_any_seed0"
+    with pytest.raises(ValueError, match="'box' has no forward side"):
+        planning.run_plan("box", "ideal", ["Stationary"], train_side="forward", out=tmp_path)
+    assert not any(tmp_path.iterdir())  # refused before any work
