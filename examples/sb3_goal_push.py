@@ -38,10 +38,17 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-import torch
-from stable_baselines3 import SAC, HerReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.monitor import Monitor
+
+try:
+    import torch
+    from stable_baselines3 import SAC, HerReplayBuffer
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.monitor import Monitor
+except ImportError as missing:  # the README's main command installs neither
+    raise SystemExit(
+        f"examples/sb3_goal_push.py needs stable-baselines3 and torch ({missing}): "
+        'pip install torch==2.13.0 && pip install -e ".[rl]"'
+    ) from None
 
 import push_envs  # noqa: F401  (registers the envs)
 

@@ -62,3 +62,14 @@ def test_example_runs(case, tmp_path):
         path = tmp_path / name
         assert path.is_file(), f"{case} did not write {name}"
         assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_sb3_example_says_what_to_install_without_torch():
+    hide = (
+        "import runpy, sys; sys.modules['torch'] = None; sys.argv = ['x', '--help']; "
+        f"runpy.run_path({str(EXAMPLES / 'sb3_goal_push.py')!r}, run_name='__main__')"
+    )
+    done = subprocess.run([sys.executable, "-c", hide], capture_output=True, text=True)
+    assert done.returncode == 1
+    assert "needs stable-baselines3 and torch" in done.stderr
+    assert 'pip install -e ".[rl]"' in done.stderr and "Traceback" not in done.stderr
