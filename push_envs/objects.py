@@ -373,9 +373,10 @@ def _polyflap() -> ObjectSpec:
     # or slide it. A "front" push meets the upright's outer face and presses the base into
     # the table: the backward push, which cannot tip it.
     # The table friction of 0.5 is the paper's simulation's; with it the L tips when pushed
-    # above about 40 mm (the centre of mass is 18.5 mm from the corner): 57-60% of forward
-    # pushes tip it in the ideal world, 28-32% in the realistic one, whose offset centre of
-    # mass lies 7 mm further from the corner (design notes, "The polyflap's two sides").
+    # above about 40 mm (the centre of mass is 18.5 mm from the corner): 59.5-65.5% of
+    # forward pushes tip it in the ideal world, 30.5-33% in the realistic one, whose
+    # offset centre of mass lies 7 mm further from the corner (design notes, "The
+    # polyflap's two sides").
     # "tent" turns it 135 degrees about y, ridge up: both plates at 45 degrees, standing
     # on the inner edges of their square free ends (the former upright on the +x side).
     # In the tent a finger friction of 0.5 wedges the 45-degree plate against the table
