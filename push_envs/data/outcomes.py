@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
@@ -18,6 +19,8 @@ from push_envs.cone import object_side
 from push_envs.contact import CONTACT_DISTANCE, finger_gap
 from push_envs.data.collect import collect
 from push_envs.data.episode import PushDataset
+from push_envs.env import push_env_of
+from push_envs.validation import check_scalar
 
 __all__ = ["TIP_ANGLE", "PushOutcomes", "print_outcomes", "push_outcomes", "summarise"]
 
@@ -100,11 +103,14 @@ def print_outcomes(
     ``sides=None``: forward and backward for an object with a forward side, front and
     back otherwise. Returns the printed rows.
     """
-    import gymnasium as gym
+    import push_envs
 
-    from push_envs.env import push_env_of
-
-    probe = gym.make(env_id if "/" in env_id else f"push_envs/{env_id}")
+    env_id = env_id if "/" in env_id else f"push_envs/{env_id}"
+    if env_id not in push_envs.ENV_IDS:
+        raise ValueError(f"unknown env id {env_id!r}; push envs: {list(push_envs.ENV_IDS)}")
+    check_scalar(n_pushes, "n_pushes", int, min_val=1)
+    check_scalar(workers, "workers", int, min_val=1)
+    probe = gym.make(env_id)
     obj = push_env_of(probe).obj
     probe.close()
     if sides is None:

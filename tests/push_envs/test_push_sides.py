@@ -267,3 +267,17 @@ def test_the_commands_refuse_forward_for_a_box(tmp_path: Path, capsys) -> None:
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "has no forward side" in err[0] and "'polyflap'" in err[0]
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["PushBogus-v0"], "unknown env id 'push_envs/PushBogus-v0'"),
+        ([POLYFLAP, "--pushes", "0"], "n_pushes"),
+    ],
+)
+def test_the_outcomes_command_refuses_bad_arguments_in_one_line(args, message, capsys) -> None:
+    assert main(["outcomes", *args]) == 2
+    captured = capsys.readouterr()
+    err = captured.err.strip().splitlines()
+    assert len(err) == 1 and message in err[0] and captured.out == ""
