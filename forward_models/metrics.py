@@ -28,9 +28,8 @@ Choices this module makes where the paper is silent (each reported in :class:`Er
 3. **Returning motions: the peak range.** An object that moves and comes back (an L
    that the finger rocks up on its corner and that falls back when the finger slips over
    its top) brings ``R_t`` back towards zero while the errors made on the way stay, so
-   ``E_t / R_t`` explodes at the end of such a push; on the realistic polyflap a few of
-   these pushes put the world's own physics above a predictor that keeps the object
-   still. By default (``range_measure="peak"``) the range is therefore the farthest the
+   ``E_t / R_t`` explodes at the end of such a push, and on the realistic polyflap a few
+   of these pushes decide the mean and its standard error. By default (``range_measure="peak"``) the range is therefore the farthest the
    object has been from its start so far, ``max_{s <= t} R_s``: the same as eq. 22 for
    every push that moves the object away without bringing it back (bit for bit), and
    bounded below by the motion a predictor had to follow. ``range_measure="current"``
