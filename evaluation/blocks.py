@@ -137,7 +137,9 @@ _IDEAL: dict[str, Any] = {"reality": IDEAL}
 def _p1(obj: str, env: str, side: str | None = None) -> Experiment:
     kwargs = _REALISTIC if side is None else {"push_side": side, **_REALISTIC}
     what = obj if side is None else f"{obj}, {side} pushes"
-    return Experiment(f"P1-{obj}", f"{what}, realistic world", env, env, kwargs, kwargs, True)
+    return Experiment(
+        f"P1-{obj}", f"{what}, realistic world", env, env, kwargs, kwargs, same_pool=True
+    )
 
 
 def _p1u(orientation: str) -> Experiment:

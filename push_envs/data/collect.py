@@ -17,7 +17,7 @@ from push_envs.env import push_env_of
 from push_envs.processes import pool_context
 from push_envs.validation import check_scalar
 
-__all__ = ["collect", "episode_seeds", "record_push"]
+__all__ = ["collect", "episode_seeds", "record_push", "resolve_env_id"]
 
 
 def episode_seeds(seed: int, n_pushes: int) -> list[int]:
@@ -125,6 +125,21 @@ def _run(
         yield from pool.imap(_worker_push, jobs)
 
 
+def resolve_env_id(env_id: str) -> str:
+    """The registered id of ``env_id`` (the ``push_envs/`` namespace may be left out).
+
+    Raises:
+        ValueError: for an id that is not registered, listing the push envs.
+    """
+    import push_envs
+
+    if "/" not in env_id and f"push_envs/{env_id}" in push_envs.ENV_IDS:
+        env_id = f"push_envs/{env_id}"
+    if env_id not in gym.registry:
+        raise ValueError(f"unknown env id {env_id!r}; push envs: {list(push_envs.ENV_IDS)}")
+    return env_id
+
+
 def _collection_record(
     env_id: str, n_pushes: int, seed: int, env_kwargs: dict[str, Any]
 ) -> dict[str, Any]:
@@ -176,12 +191,7 @@ def collect(
     Returns:
         The dataset of pushes ``0..n_pushes-1``.
     """
-    import push_envs
-
-    if "/" not in env_id and f"push_envs/{env_id}" in push_envs.ENV_IDS:
-        env_id = f"push_envs/{env_id}"
-    if env_id not in gym.registry:
-        raise ValueError(f"unknown env id {env_id!r}; push envs: {list(push_envs.ENV_IDS)}")
+    env_id = resolve_env_id(env_id)
     check_scalar(n_pushes, "n_pushes", int, min_val=1)
     check_scalar(workers, "workers", int, min_val=1)
     seeds = episode_seeds(seed, n_pushes)

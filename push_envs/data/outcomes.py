@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from push_envs.cone import object_side
 from push_envs.contact import CONTACT_DISTANCE, finger_gap
-from push_envs.data.collect import collect
+from push_envs.data.collect import collect, resolve_env_id
 from push_envs.data.episode import PushDataset
 from push_envs.env import push_env_of
 from push_envs.validation import check_scalar
@@ -103,11 +103,7 @@ def print_outcomes(
     ``sides=None``: forward and backward for an object with a forward side, front and
     back otherwise. Returns the printed rows.
     """
-    import push_envs
-
-    env_id = env_id if "/" in env_id else f"push_envs/{env_id}"
-    if env_id not in push_envs.ENV_IDS:
-        raise ValueError(f"unknown env id {env_id!r}; push envs: {list(push_envs.ENV_IDS)}")
+    env_id = resolve_env_id(env_id)
     check_scalar(n_pushes, "n_pushes", int, min_val=1)
     check_scalar(workers, "workers", int, min_val=1)
     probe = gym.make(env_id)

@@ -272,7 +272,10 @@ def test_the_commands_refuse_forward_for_a_box(tmp_path: Path, capsys) -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["PushBogus-v0"], "unknown env id 'push_envs/PushBogus-v0'"),
+        (
+            ["PushBogus-v0"],
+            "unknown env id 'PushBogus-v0'; push envs: ['push_envs/PushPolyflap-v0'",
+        ),
         ([POLYFLAP, "--pushes", "0"], "n_pushes"),
     ],
 )
