@@ -105,6 +105,8 @@ def cell_key(
         "folds": preset.folds_of(exp),
         "seed": seed,
         "predictor": {"name": registered, "params": resolved},
+        # a library object whose description changed (its friction, its mass) recomputes
+        "objects": object_digests(exp),
         # the range the errors are divided by (scores and every selection inside fit)
         "metric": {"range_measure": DEFAULT_RANGE_MEASURE},
     }
@@ -112,6 +114,18 @@ def cell_key(
         produced_by["curve_n_train"] = n_train
     produced_by["selection"] = selection_of(exp, preset, seed, label)
     return result_key(produced_by)
+
+
+def object_digests(exp: Experiment) -> dict[str, str]:
+    """``{object name: ObjectSpec.digest()}`` of every object ``exp`` pushes."""
+    import gymnasium as gym
+
+    from push_envs import objects
+    from push_envs.data.collect import resolve_env_id
+
+    envs = (exp.train_env,) if isinstance(exp.train_env, str) else exp.train_env
+    names = {gym.spec(resolve_env_id(e)).kwargs["object_name"] for e in (*envs, exp.test_env)}
+    return {name: objects.get(name).digest() for name in sorted(names)}
 
 
 def selection_of(exp: Experiment, preset: Preset, seed: int, label: str) -> Any:

@@ -308,6 +308,7 @@ def run_plan(
                 "planner_settings": json.loads(json.dumps(settings.planner, default=repr)),
                 "max_steps": settings.max_steps,
                 "object": obj,
+                "object_digest": get_object(obj).digest(),
                 "reality": reality,
                 "n_train": n_train,
                 "seed": seed,

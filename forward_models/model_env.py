@@ -69,7 +69,7 @@ class ModelEnv(gym.Env[np.ndarray, np.ndarray]):
     |---|---|---|
     | 0-2 | finger tip centre position | m |
     | 3-6 | finger orientation quaternion | - |
-    | 7-9 | predicted object position (object frame origin: its nominal centre of mass) | m |
+    | 7-9 | predicted object position (object frame origin: the centre of its volume) | m |
     | 10-13 | predicted object orientation quaternion | - |
 
     ## Rewards

@@ -51,7 +51,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
     |---|---|---|
     | 0-2 | finger tip centre position | m |
     | 3-6 | finger orientation quaternion | - |
-    | 7-9 | observed object position (object frame origin: its nominal centre of mass) | m |
+    | 7-9 | observed object position (object frame origin: the centre of its volume) | m |
     | 10-13 | observed object orientation quaternion | - |
 
     With ``reality="realistic"`` the object pose is a tracked observation with noise;
@@ -59,7 +59,7 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Reality profiles
     - ``"ideal"``: the simulated nominal object is the truth, observations are exact.
-    - ``"realistic"``: (a) the true centre of mass is offset from the geometric one by 20%
+    - ``"realistic"``: (a) the true centre of mass is offset from the nominal one by 20%
       of the object's half-extent along its +x axis and 10% along +y; (b) anisotropic
       friction (1.0, 0.7, 1.0) in the object's frame; (c) each push draws the object-table
       friction uniformly within +/-10% of nominal; (d) observed object poses carry

@@ -17,12 +17,17 @@ from scipy.spatial import ConvexHull
 
 __all__ = [
     "ConvexPart",
+    "box_points",
     "clip_line",
     "closest_points",
     "closest_points_on_triangles",
     "closest_points_reference",
     "contains",
+    "cylinder_points",
+    "prism_points",
     "signed_distance_lower_bound",
+    "surface_points",
+    "volume_points",
 ]
 
 
@@ -338,3 +343,57 @@ def closest_points_reference(
         distance[start : start + chunk] = dist
     shape = pts.shape[:-1]
     return closest.reshape(*shape, 3), distance.reshape(shape), normal.reshape(*shape, 3)
+
+
+def surface_points(
+    parts: tuple[ConvexPart, ...], mesh: trimesh.Trimesh, n: int, rng: np.random.Generator
+) -> np.ndarray:
+    """``(n, 3)`` points area-uniform on the outer boundary of ``parts`` (``mesh``: all of them).
+
+    Faces where two parts touch are inside the union, so their points are left out.
+    """
+    out: list[np.ndarray] = [np.empty((0, 3))]
+    while sum(len(o) for o in out) < n:
+        pts, face_idx = trimesh.sample.sample_surface(mesh, max(2 * n, 64), seed=rng)
+        normals = mesh.face_normals[face_idx]
+        # a point on a face shared by two parts lies inside the union just beyond it
+        outer = ~contains(parts, pts + 1e-6 * normals)
+        out.append(np.asarray(pts)[outer])
+    return np.concatenate(out)[:n]
+
+
+def volume_points(parts: tuple[ConvexPart, ...], n: int, rng: np.random.Generator) -> np.ndarray:
+    """``(n, 3)`` points uniform in the union of ``parts`` (rejection from its bounding box)."""
+    vertices = np.concatenate([p.vertices for p in parts])
+    lo, hi = vertices.min(axis=0), vertices.max(axis=0)
+    out: list[np.ndarray] = [np.empty((0, 3))]
+    while sum(len(o) for o in out) < n:
+        pts = rng.uniform(lo, hi, size=(max(4 * n, 64), 3))
+        out.append(pts[contains(parts, pts)])
+    return np.concatenate(out)[:n]
+
+
+# --------------------------------------------------------------------- shapes as points
+def prism_points(polygon_xz: npt.ArrayLike, depth: float) -> np.ndarray:
+    """``(2 V, 3)`` points of a prism: a convex polygon ``(V, 2)`` in the x-z plane extruded along y (centred)."""
+    poly = np.asarray(polygon_xz, dtype=np.float64)
+    ys = np.array([-depth / 2, depth / 2])
+    return np.array([[x, y, z] for y in ys for x, z in poly])
+
+
+def cylinder_points(
+    radius: float, height: float, centre: tuple[float, float] = (0.0, 0.0), n: int = 32
+) -> np.ndarray:
+    """``(2 n, 3)`` points of an upright ``n``-gon prism from ``z = 0`` to ``height`` (metres)."""
+    angles = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    ring = np.stack(
+        [centre[0] + radius * np.cos(angles), centre[1] + radius * np.sin(angles)], axis=1
+    )
+    return np.concatenate([np.c_[ring, np.zeros(n)], np.c_[ring, np.full(n, height)]])
+
+
+def box_points(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> np.ndarray:
+    """``(8, 3)`` corners of the axis-aligned box from ``lo`` to ``hi`` (metres)."""
+    return np.array(
+        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+    )

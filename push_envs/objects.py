@@ -4,10 +4,13 @@ An :class:`ObjectSpec` is the one description of an object that every layer shar
 PyBullet scene builds its collision from :attr:`ObjectSpec.parts`, forward models query
 its geometry for contact frames, and the metric samples points on it.
 
-Object frame: the origin is the centre of mass of the object at uniform density and the
-axes are the shape's own (documented per object below). The *nominal* physical model is
-this uniform-density object with isotropic friction; the ``"realistic"`` reality profile
-of the environments perturbs it (see :mod:`push_envs.reality`).
+Object frame: the origin is the centre of the object's volume (its centre of mass at
+uniform density) and the axes are the shape's own (documented per object below). The
+*nominal* physical model is this object with its parts' densities
+(:attr:`ObjectSpec.part_densities`, uniform unless given; its centre of mass is
+:attr:`ObjectSpec.centre_of_mass`, as a URDF's inertial origin is apart from its link
+frame) and isotropic friction; the ``"realistic"`` reality profile of the environments
+perturbs it (see :mod:`push_envs.reality`).
 
 Surface parameters are taken from the grid of the paper's Table 2 so that a physics model
 tuned on that grid can recover them exactly in the ideal profile:
@@ -16,6 +19,7 @@ restitution in {0.125, 0.1875, 0.25, 0.375, 0.5}, frictions in {0.25, 0.3125, 0.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -27,7 +31,15 @@ import numpy.typing as npt
 import trimesh
 from scipy.spatial.transform import Rotation
 
-from push_envs.geometry import ConvexPart, contains
+from push_envs.geometry import (
+    ConvexPart,
+    box_points,
+    cylinder_points,
+    prism_points,
+    surface_points,
+    volume_points,
+)
+from push_envs.mass_properties import mass_properties, part_volumes
 from push_envs.mesh_import import convex_parts, is_convex, load_mesh
 
 __all__ = ["LIBRARY_NAMES", "ObjectSpec", "get", "names"]
@@ -42,7 +54,7 @@ class ObjectSpec:
     """A rigid object: convex parts, mass and surface parameters.
 
     Build one with :func:`get` (the library), :meth:`from_parts` or :meth:`from_mesh`;
-    the constructor expects parts already centred on their uniform-density centre of mass.
+    the constructor expects parts already centred on the centre of their joint volume.
 
     Attributes:
         name: identifier, used to pick a context in modular predictors.
@@ -57,6 +69,9 @@ class ObjectSpec:
             the object-frame side (``"front"``: the finger comes from -x; ``"back"``:
             from +x) of its forward pushes, which may tip it; ``None`` for objects
             without such sides.
+        part_densities: the mass distribution: one density per part (kg/m^3, or any
+            common unit: only their ratios count, ``mass`` is the total); ``None`` for a
+            uniform density.
     """
 
     name: str
@@ -69,10 +84,14 @@ class ObjectSpec:
         default_factory=lambda: {"default": _IDENTITY}
     )
     forward_side: str | None = None
+    part_densities: tuple[float, ...] | None = None
 
     def __post_init__(self) -> None:
         if not self.parts:
             raise ValueError(f"object {self.name!r} has no convex parts")
+        if self.part_densities is not None:
+            checked = _checked_densities(self.name, self.part_densities, len(self.parts))
+            object.__setattr__(self, "part_densities", checked)
         for label, value, upper in (
             ("mass", self.mass, np.inf),
             ("friction", self.friction, np.inf),
@@ -108,25 +127,38 @@ class ObjectSpec:
         parts: Sequence[npt.ArrayLike | ConvexPart],
         *,
         mass: float | None = None,
-        density: float | None = None,
+        density: float | Sequence[float] | None = None,
         **surface: object,
     ) -> ObjectSpec:
         """An object from convex parts given as point clouds (or :class:`ConvexPart`).
 
-        The parts are moved so that the origin is their joint centre of mass at uniform
-        density. Give exactly one of ``mass`` (kg) or ``density`` (kg/m^3).
+        The parts are moved so that the origin is the centre of their joint volume. Give
+        exactly one of ``mass`` (kg, at uniform density) or ``density``: kg/m^3, one
+        value, or one per part for a non-uniform object (its mass is their sum over the
+        parts' volumes).
         """
         if (mass is None) == (density is None):
             raise ValueError("give exactly one of mass= or density=")
         convex = tuple(p if isinstance(p, ConvexPart) else ConvexPart.from_points(p) for p in parts)
-        volume, com, _ = _mass_properties(convex)
+        volume, centre, _ = mass_properties(convex)
         shift = np.eye(4)
-        shift[:3, 3] = -com
+        shift[:3, 3] = -centre
         centred = tuple(p.transformed(shift) for p in convex)
+        part_densities = None
         if mass is None:
             assert density is not None  # exactly one of the two, checked above
-            mass = float(density) * volume
-        return cls(name=name, parts=centred, mass=float(mass), **surface)  # type: ignore[arg-type]
+            if np.ndim(density) == 0:
+                mass = float(density) * volume  # type: ignore[arg-type]
+            else:
+                part_densities = _checked_densities(name, density, len(convex))  # type: ignore[arg-type]
+                mass = mass_properties(convex, part_densities)[0]
+        return cls(
+            name=name,
+            parts=centred,
+            mass=float(mass),
+            part_densities=part_densities,
+            **surface,  # type: ignore[arg-type]
+        )
 
     @classmethod
     def from_mesh(
@@ -174,13 +206,29 @@ class ObjectSpec:
     @cached_property
     def volume(self) -> float:
         """Volume in m^3."""
-        return _mass_properties(self.parts)[0]
+        return mass_properties(self.parts)[0]
+
+    @cached_property
+    def part_masses(self) -> np.ndarray:
+        """``(P,)`` the mass of each part (kg), summing to :attr:`mass`."""
+        volumes = part_volumes(self.parts)
+        weights = volumes * (
+            1.0 if self.part_densities is None else np.asarray(self.part_densities)
+        )
+        return self.mass * weights / weights.sum()
+
+    @cached_property
+    def centre_of_mass(self) -> np.ndarray:
+        """``(3,)`` the nominal centre of mass in the object frame (metres); zero at uniform density."""
+        if self.part_densities is None:
+            return np.zeros(3)
+        return mass_properties(self.parts, self.part_densities)[1]
 
     @cached_property
     def inertia(self) -> np.ndarray:
-        """``(3, 3)`` inertia tensor about the centre of mass, object frame (kg m^2)."""
-        volume, _, unit_inertia = _mass_properties(self.parts)
-        return unit_inertia * (self.mass / volume)
+        """``(3, 3)`` inertia tensor about :attr:`centre_of_mass`, object frame (kg m^2)."""
+        weight, _, inertia = mass_properties(self.parts, self.part_densities)
+        return inertia * (self.mass / weight)
 
     @cached_property
     def vertices(self) -> np.ndarray:
@@ -246,27 +294,11 @@ class ObjectSpec:
         rng = np.random.default_rng(seed)
         n_surface = round(n * surface_fraction)
         return np.concatenate(
-            [self._surface_points(n_surface, rng), self._volume_points(n - n_surface, rng)]
+            [
+                surface_points(self.parts, self.mesh, n_surface, rng),
+                volume_points(self.parts, n - n_surface, rng),
+            ]
         )
-
-    def _surface_points(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        out: list[np.ndarray] = [np.empty((0, 3))]
-        mesh = self.mesh
-        while sum(len(o) for o in out) < n:
-            pts, face_idx = trimesh.sample.sample_surface(mesh, max(2 * n, 64), seed=rng)
-            normals = mesh.face_normals[face_idx]
-            # a point on a face shared by two parts lies inside the union just beyond it
-            outer = ~contains(self.parts, pts + 1e-6 * normals)
-            out.append(np.asarray(pts)[outer])
-        return np.concatenate(out)[:n]
-
-    def _volume_points(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
-        out: list[np.ndarray] = [np.empty((0, 3))]
-        while sum(len(o) for o in out) < n:
-            pts = rng.uniform(lo, hi, size=(max(4 * n, 64), 3))
-            out.append(pts[contains(self.parts, pts)])
-        return np.concatenate(out)[:n]
 
     # ----------------------------------------------------------------- storage
     def to_arrays(self) -> dict[str, np.ndarray]:
@@ -282,12 +314,23 @@ class ObjectSpec:
             },
             "n_parts": len(self.parts),
         }
-        if self.forward_side is not None:  # absent for the rest: their files stay as they were
+        # absent unless set: the files of the other objects stay as they were
+        if self.forward_side is not None:
             meta["forward_side"] = self.forward_side
+        if self.part_densities is not None:
+            meta["part_densities"] = list(self.part_densities)
         arrays = {"meta": np.array(json.dumps(meta))}
         for i, part in enumerate(self.parts):
             arrays[f"part{i}"] = part.vertices.copy()
         return arrays
+
+    def digest(self) -> str:
+        """A short hash of what :meth:`to_arrays` stores: the same for the same object."""
+        h = hashlib.sha256()
+        for key, value in sorted(self.to_arrays().items()):
+            h.update(key.encode())
+            h.update(np.ascontiguousarray(value).tobytes())
+        return h.hexdigest()[:16]
 
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, np.ndarray]) -> ObjectSpec:
@@ -308,6 +351,9 @@ class ObjectSpec:
                 restitution=meta["restitution"],
                 rest_orientations=dict({k: tuple(v) for k, v in meta["rest_orientations"].items()}),
                 forward_side=meta.get("forward_side"),
+                part_densities=(
+                    None if meta.get("part_densities") is None else tuple(meta["part_densities"])
+                ),
             )
         except (KeyError, TypeError, json.JSONDecodeError) as exc:
             raise ValueError(
@@ -323,43 +369,15 @@ class ObjectSpec:
         )
 
 
-# --------------------------------------------------------------------- mass properties
-def _mass_properties(parts: tuple[ConvexPart, ...]) -> tuple[float, np.ndarray, np.ndarray]:
-    """Total volume, centre of volume and unit-density inertia about it."""
-    props = [p.to_trimesh().mass_properties for p in parts]
-    volumes = np.array([mp.volume for mp in props])
-    centres = np.array([mp.center_mass for mp in props])
-    volume = float(volumes.sum())
-    com = (volumes[:, None] * centres).sum(axis=0) / volume
-    inertia = np.zeros((3, 3))
-    for mp, v, c in zip(props, volumes, centres, strict=True):
-        r = c - com
-        inertia += np.asarray(mp.inertia) + v * (r @ r * np.eye(3) - np.outer(r, r))
-    return volume, com, inertia
-
-
 # --------------------------------------------------------------------- the library
-def _prism(polygon_xz: npt.ArrayLike, depth: float) -> np.ndarray:
-    """Points of a prism: a convex polygon in the x-z plane extruded along y (centred)."""
-    poly = np.asarray(polygon_xz, dtype=np.float64)
-    ys = np.array([-depth / 2, depth / 2])
-    return np.array([[x, y, z] for y in ys for x, z in poly])
-
-
-def _cylinder(
-    radius: float, height: float, centre: tuple[float, float] = (0.0, 0.0), n: int = 32
-) -> np.ndarray:
-    angles = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
-    ring = np.stack(
-        [centre[0] + radius * np.cos(angles), centre[1] + radius * np.sin(angles)], axis=1
-    )
-    return np.concatenate([np.c_[ring, np.zeros(n)], np.c_[ring, np.full(n, height)]])
-
-
-def _box_points(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> np.ndarray:
-    return np.array(
-        [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
-    )
+def _checked_densities(name: str, densities: Sequence[float], n_parts: int) -> tuple[float, ...]:
+    values = np.asarray(densities, dtype=np.float64)
+    if values.shape != (n_parts,) or not (np.all(np.isfinite(values)) and np.all(values > 0)):
+        raise ValueError(
+            f"object {name!r}: part_densities={tuple(densities)} must be {n_parts} "
+            "positive finite numbers, one per part"
+        )
+    return tuple(float(d) for d in values)
 
 
 def _polyflap() -> ObjectSpec:
@@ -372,26 +390,28 @@ def _polyflap() -> ObjectSpec:
     # the paper's forward push, which may turn the L on its corner (the base plate lifting)
     # or slide it. A "front" push meets the upright's outer face and presses the base into
     # the table: the backward push, which cannot tip it.
-    # The table friction of 0.5 is the paper's simulation's; with it the L tips when pushed
-    # above about 40 mm (the centre of mass is 18.5 mm from the corner): 59.5-65.5% of
-    # forward pushes tip it in the ideal world, 30.5-33% in the realistic one, whose
-    # offset centre of mass lies 7 mm further from the corner (design notes, "The
-    # polyflap's two sides").
+    # Its surface parameters and mass distribution make forward pushes tip it or slide it,
+    # as the paper's did: the table friction of 0.5 is the paper's simulation's, the finger
+    # friction 0.75, and the base plate is a denser board (900 kg/m^3) than the upright
+    # (400 kg/m^3), which puts the centre of mass 6.5 mm nearer the base's free end and
+    # 6.5 mm lower than the centre of the volume. About half of the forward pushes tip it
+    # in the ideal world and 30% in the realistic one (design notes, "The polyflap's two
+    # sides").
     # "tent" turns it 135 degrees about y, ridge up: both plates at 45 degrees, standing
     # on the inner edges of their square free ends (the former upright on the +x side).
     # In the tent a finger friction of 0.5 wedges the 45-degree plate against the table
     # and the finger sinks in; push the tent with finger_friction=0.25
     # (dataclasses.replace).
     side, thick = 0.070, 0.004
-    upright = _prism([(0.0, 0.0), (thick, thick), (thick, side), (0.0, side)], side)
-    base = _prism([(0.0, 0.0), (side, 0.0), (side, thick), (thick, thick)], side)
+    upright = prism_points([(0.0, 0.0), (thick, thick), (thick, side), (0.0, side)], side)
+    base = prism_points([(0.0, 0.0), (side, 0.0), (side, thick), (thick, thick)], side)
     tent = tuple(Rotation.from_euler("y", 135, degrees=True).as_quat())
     return ObjectSpec.from_parts(
         "polyflap",
         [upright, base],
-        density=700.0,
+        density=(400.0, 900.0),
         friction=0.5,
-        finger_friction=0.5,
+        finger_friction=0.75,
         restitution=0.25,
         rest_orientations={"L": _IDENTITY, "tent": tent},
         forward_side="back",
@@ -402,7 +422,7 @@ def _box() -> ObjectSpec:
     # 60 (x, the push direction) x 80 (y) x 120 (z) mm: tall enough to topple.
     return ObjectSpec.from_parts(
         "box",
-        [_box_points((-0.03, -0.04, 0.0), (0.03, 0.04, 0.12))],
+        [box_points((-0.03, -0.04, 0.0), (0.03, 0.04, 0.12))],
         mass=0.2,
         friction=0.3125,
         finger_friction=0.5,
@@ -415,7 +435,7 @@ def _cylinder_object() -> ObjectSpec:
     side = tuple(Rotation.from_euler("x", 90, degrees=True).as_quat())
     return ObjectSpec.from_parts(
         "cylinder",
-        [_cylinder(0.04, 0.10)],
+        [cylinder_points(0.04, 0.10)],
         mass=0.15,
         friction=0.3125,
         finger_friction=0.5,
@@ -429,8 +449,8 @@ def _lflap() -> ObjectSpec:
     # (x from 0 to 0.1) and a 70 mm upright flap on its x = 0 edge; 4 mm thick. As the
     # polyflap's, its forward pushes come from +x, over the base, onto the upright.
     thick, depth = 0.004, 0.070
-    upright = _prism([(0.0, 0.0), (thick, 0.0), (thick, 0.070), (0.0, 0.070)], depth)
-    base = _prism([(thick, 0.0), (0.100, 0.0), (0.100, thick), (thick, thick)], depth)
+    upright = prism_points([(0.0, 0.0), (thick, 0.0), (thick, 0.070), (0.0, 0.070)], depth)
+    base = prism_points([(thick, 0.0), (0.100, 0.0), (0.100, thick), (thick, thick)], depth)
     return ObjectSpec.from_parts(
         "lflap",
         [upright, base],
@@ -446,7 +466,7 @@ def _double_cylinder() -> ObjectSpec:
     # Two upright cylinders, radius 30 mm, height 100 mm, axes 60 mm apart along y.
     return ObjectSpec.from_parts(
         "double_cylinder",
-        [_cylinder(0.03, 0.10, (0.0, -0.03)), _cylinder(0.03, 0.10, (0.0, 0.03))],
+        [cylinder_points(0.03, 0.10, (0.0, -0.03)), cylinder_points(0.03, 0.10, (0.0, 0.03))],
         mass=0.18,
         friction=0.3125,
         finger_friction=0.5,

@@ -5,7 +5,7 @@
 ``"realistic"``: flaws of real objects that no physics model with uniform parameters can
 capture, fixed here (not tunable) so that no predictor can be favoured by them:
 
-a. the true centre of mass is offset from the geometric one by 20% of the object's
+a. the true centre of mass is offset from the nominal one by 20% of the object's
    half-extent along its +x axis and 10% along +y (inertia taken about the offset point);
 b. anisotropic friction ``(1.0, 0.7, 1.0)`` in the object's frame;
 c. each push draws the object-table friction uniformly within +/-10% of its nominal value;
@@ -51,7 +51,7 @@ class RealityProfile:
         return self.position_noise > 0 or self.rotation_noise > 0
 
     def com_offset(self, half_extents: np.ndarray) -> np.ndarray:
-        """True centre of mass ``(3,)`` in the object frame (metres)."""
+        """Offset ``(3,)`` of the true centre of mass from the nominal one, object frame (metres)."""
         return np.asarray(self.com_offset_fraction) * np.asarray(half_extents)
 
     def draw_friction(self, nominal: float, rng: np.random.Generator) -> float:

@@ -89,7 +89,12 @@ FINGER_TIP_RADIUS: float = FingerGeometry.tip_radius
 
 @dataclass(frozen=True)
 class PhysicalObject:
-    """How the scene realises an object: true centre of mass and surface parameters."""
+    """How the scene realises an object: true centre of mass and surface parameters.
+
+    ``com_offset`` ``(3,)`` (metres, object frame) moves the true centre of mass from the
+    object's nominal one (:attr:`~push_envs.objects.ObjectSpec.centre_of_mass`); the
+    surface parameters, when given, replace the object's nominal ones.
+    """
 
     com_offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
     anisotropic_friction: tuple[float, float, float] = (1.0, 1.0, 1.0)
@@ -248,8 +253,9 @@ class PushScene:
 
         # true mass distribution: inertia about the (possibly offset) centre of mass,
         # in its principal axes, which PyBullet needs as the inertial frame
-        offset = np.asarray(physical.com_offset, dtype=np.float64)
-        inertia = obj.inertia + obj.mass * (offset @ offset * np.eye(3) - np.outer(offset, offset))
+        shift = np.asarray(physical.com_offset, dtype=np.float64)
+        offset = obj.centre_of_mass + shift
+        inertia = obj.inertia + obj.mass * (shift @ shift * np.eye(3) - np.outer(shift, shift))
         principal, axes = np.linalg.eigh(inertia)
         if np.linalg.det(axes) < 0:
             axes[:, 0] *= -1

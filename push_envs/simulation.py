@@ -273,7 +273,7 @@ atexit.register(close_shared_scenes)
 
 
 # --------------------------------------------------------------------- buildable objects
-_BUILDABLE: set[tuple[str, float, float]] = set()
+_BUILDABLE: set[tuple[str, float, float, tuple[float, ...] | None]] = set()
 
 
 def check_buildable(obj: object, scene: PushScene | None = None) -> ObjectSpec:
@@ -304,7 +304,7 @@ def check_buildable(obj: object, scene: PushScene | None = None) -> ObjectSpec:
         raise ValueError(f"{where}: its principal moments of inertia {principal} are not positive")
     # what the trial load reads: the shapes, the mass (inertia follows from both) and the
     # object-table friction (it must be positive)
-    key = (shape_digest(obj.parts), float(obj.mass), float(obj.friction))
+    key = (shape_digest(obj.parts), float(obj.mass), float(obj.friction), obj.part_densities)
     if scene is not None and key not in _BUILDABLE:
         try:
             scene.load(obj, [0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], [1.0, 1.0, 1.0])

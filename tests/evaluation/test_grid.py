@@ -51,6 +51,23 @@ def test_a_changed_default_changes_the_key(monkeypatch):
     assert "workers" not in grid.cell_key(exp, quick, 0, "PyBullet")[1]["predictor"]["params"]
 
 
+def test_a_changed_library_object_changes_the_keys_of_its_blocks(monkeypatch):
+    """Results of an object whose description changed are recomputed, the others kept."""
+    from push_envs import objects
+
+    quick = presets.PRESETS["quick"]
+    p2, box = blocks.EXPERIMENTS["P2"], blocks.EXPERIMENTS["P1-box"]
+    before = [grid.cell_key(exp, quick, 0, "KDEF-GAq")[0] for exp in (p2, box)]
+    assert grid.cell_key(p2, quick, 0, "KDEF-GAq")[1]["objects"] == {
+        "polyflap": objects.get("polyflap").digest()
+    }
+    heavier = dataclasses.replace(objects.get("polyflap"), part_densities=(400.0, 1000.0))
+    assert heavier.digest() != objects.get("polyflap").digest()
+    monkeypatch.setitem(objects._CACHE, "polyflap", heavier)
+    after = [grid.cell_key(exp, quick, 0, "KDEF-GAq")[0] for exp in (p2, box)]
+    assert after[0] != before[0] and after[1] == before[1]
+
+
 def test_relabel_replaces_only_a_leading_predictor_name():
     names = ("KDEF-GAq", "KDEF-GAq")
     text = "KDEF-GAq: 12 predicted step(s) of this rollout ..."

@@ -274,7 +274,8 @@ def test_realistic_centre_of_mass_offset(env_id: str) -> None:
         info = scene.client.getDynamicsInfo(scene.object_id, -1)
         local_inertial_position = np.array(info[3])
         offset = np.array(fractions) * obj.half_extents
-        np.testing.assert_allclose(local_inertial_position, offset, atol=1e-9)
+        # from the nominal centre of mass (the polyflap's lies off the centre of its volume)
+        np.testing.assert_allclose(local_inertial_position, obj.centre_of_mass + offset, atol=1e-9)
         # the inertia about the true centre of mass: parallel-axis theorem
         shifted = obj.inertia + obj.mass * (offset @ offset * np.eye(3) - np.outer(offset, offset))
         np.testing.assert_allclose(

@@ -11,6 +11,7 @@ References used here, none taken from the code's output:
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import pickle
 from pathlib import Path
@@ -70,26 +71,31 @@ def boxes_mass_properties(boxes: list[tuple[tuple, tuple]]) -> tuple[float, np.n
 def grid_mass_properties(obj: ObjectSpec, spacing: float) -> tuple[float, np.ndarray, np.ndarray]:
     """Slow twin: one seeded uniform point per cell of a regular grid (stratified sampling).
 
-    Membership by ``contains`` only. The jitter avoids the aliasing of a plain midpoint
-    grid against thin slanted faces (the polyflap's 45-degree mitre).
+    Returns the volume, the centre of mass and the inertia about it per unit mass, each
+    point weighted by the density of the part containing it (membership by ``contains``
+    only). The jitter avoids the aliasing of a plain midpoint grid against thin slanted
+    faces (the polyflap's 45-degree mitre).
     """
     rng = np.random.default_rng(0)
+    densities = obj.part_densities or (1.0,) * len(obj.parts)
     lo, hi = obj.vertices.min(0), obj.vertices.max(0)
     axes = [np.arange(lo[i], hi[i], spacing) for i in range(3)]
     gy, gz = np.meshgrid(axes[1], axes[2], indexing="ij")
     yz = np.stack([gy.ravel(), gz.ravel()], axis=1)
-    count, first, second = 0, np.zeros(3), np.zeros((3, 3))
+    count, weight, first, second = 0, 0.0, np.zeros(3), np.zeros((3, 3))
     for x in axes[0]:
         pts = np.column_stack([np.full(len(yz), x), yz]) + rng.uniform(0, spacing, (len(yz), 3))
-        inside = pts[contains(obj.parts, pts)]
-        count += len(inside)
-        first += inside.sum(0)
-        second += inside.T @ inside
-    cell = spacing**3
-    volume = count * cell
-    com = first / count
-    # second moment about the centroid, then inertia = tr(S) I - S
-    s = second * cell - volume * np.outer(com, com)
+        w = np.zeros(len(pts))
+        for part, density in zip(obj.parts, densities, strict=True):
+            w[contains((part,), pts) & (w == 0)] = density  # disjoint interiors
+        count += int((w > 0).sum())
+        weight += w.sum()
+        first += w @ pts
+        second += (pts * w[:, None]).T @ pts
+    volume = count * spacing**3
+    com = first / weight
+    # second moment about the centre of mass per unit mass, then inertia = tr(S) I - S
+    s = second / weight - np.outer(com, com)
     return volume, com, np.trace(s) * np.eye(3) - s
 
 
@@ -121,11 +127,10 @@ def test_surface_parameters_are_on_the_table2_grid(name: str) -> None:
 def test_mass_properties_match_a_brute_force_grid(name: str) -> None:
     obj = objects.get(name)
     thin = name in ("polyflap", "lflap")  # 4 mm plates need a finer grid
-    volume, com, unit_inertia = grid_mass_properties(obj, spacing=0.0005 if thin else 0.0015)
+    volume, com, inertia_per_kg = grid_mass_properties(obj, spacing=0.0005 if thin else 0.0015)
     np.testing.assert_allclose(obj.volume, volume, rtol=0.01)
-    # the object frame's origin is the centre of mass at uniform density
-    np.testing.assert_allclose(com, 0.0, atol=2e-4)
-    expected = unit_inertia * obj.mass / volume
+    np.testing.assert_allclose(obj.centre_of_mass, com, atol=2e-4)
+    expected = inertia_per_kg * obj.mass
     np.testing.assert_allclose(obj.inertia, expected, atol=0.02 * np.abs(expected).max())
     np.testing.assert_allclose(obj.inertia, obj.inertia.T, atol=1e-15)
     assert np.all(np.linalg.eigvalsh(obj.inertia) > 0)
@@ -459,6 +464,8 @@ def test_to_arrays_from_arrays_round_trip(name: str, tmp_path: Path) -> None:
         np.testing.assert_array_equal(p.vertices, q.vertices)
     np.testing.assert_array_equal(back.inertia, obj.inertia)
     assert back.volume == obj.volume
+    assert back.part_densities == obj.part_densities
+    np.testing.assert_array_equal(back.centre_of_mass, obj.centre_of_mass)
 
 
 @pytest.mark.parametrize("name", ["cylinder", "lflap"])
@@ -469,6 +476,14 @@ def test_object_can_be_copied_and_pickled(name: str) -> None:
         assert clone.name == obj.name and clone.mass == obj.mass
         assert dict(clone.rest_orientations) == dict(obj.rest_orientations)
         np.testing.assert_array_equal(clone.vertices, obj.vertices)
+
+
+def test_the_digest_follows_the_stored_description() -> None:
+    obj = objects.get("polyflap")
+    assert obj.digest() == ObjectSpec.from_arrays(obj.to_arrays()).digest()
+    assert len({objects.get(n).digest() for n in NAMES}) == len(NAMES)
+    for change in ({"friction": 0.75}, {"part_densities": (1.0, 1.0)}, {"name": "flap"}):
+        assert dataclasses.replace(obj, **change).digest() != obj.digest()
 
 
 def test_from_arrays_rejects_incomplete_input() -> None:
@@ -509,6 +524,50 @@ def test_from_parts_needs_exactly_one_of_mass_or_density() -> None:
     cube = ObjectSpec.from_parts("cube", pts, density=500.0)
     assert cube.mass == pytest.approx(500.0 * 0.001, rel=1e-12)
     np.testing.assert_allclose(cube.vertices.mean(0), 0.0, atol=1e-15)  # moved to its centroid
+
+
+def test_part_densities_set_the_mass_distribution() -> None:
+    """Two 100 mm cubes side by side along x, the second three times as dense.
+
+    Hand reference: masses 1 and 3 kg (densities 1000 and 3000 kg/m^3); the centre of
+    mass 25 mm toward the dense cube from the centre of the volume; the inertia of each
+    cube about its own centre m a^2 / 6, plus m r^2 off the x axis.
+    """
+    a = 0.1
+    cube = [[x, y, z] for x in (0, a) for y in (0, a) for z in (0, a)]
+    parts = [np.array(cube), np.array(cube) + [a, 0.0, 0.0]]
+    obj = ObjectSpec.from_parts("pair", parts, density=[1000.0, 3000.0])
+    assert obj.mass == pytest.approx(4.0, rel=1e-12)
+    assert obj.part_densities == (1000.0, 3000.0)
+    np.testing.assert_allclose(obj.part_masses, [1.0, 3.0], rtol=1e-12)
+    np.testing.assert_allclose(obj.vertices.min(0), [-a, -a / 2, -a / 2], atol=1e-15)
+    np.testing.assert_allclose(obj.centre_of_mass, [a / 4, 0.0, 0.0], atol=1e-15)
+    # cube centres at x = -a/2 and +a/2: 3a/4 and a/4 from the centre of mass
+    off_axis = 1.0 * (3 * a / 4) ** 2 + 3.0 * (a / 4) ** 2
+    expected = np.diag([4.0 * a * a / 6] * 3) + np.diag([0.0, off_axis, off_axis])
+    np.testing.assert_allclose(obj.inertia, expected, atol=1e-15)
+    # the same densities scaled: the same distribution, a different total mass
+    light = ObjectSpec.from_parts("pair", parts, density=[1.0, 3.0])
+    np.testing.assert_allclose(light.centre_of_mass, obj.centre_of_mass, atol=1e-15)
+    np.testing.assert_allclose(light.inertia * obj.mass / light.mass, obj.inertia, atol=1e-15)
+
+
+def test_uniform_objects_have_their_centre_of_mass_at_the_origin() -> None:
+    for name in NAMES:
+        obj = objects.get(name)
+        if obj.part_densities is None:
+            np.testing.assert_array_equal(obj.centre_of_mass, 0.0)
+
+
+@pytest.mark.parametrize(
+    "densities", [(1.0,), (1.0, 2.0, 3.0), (1.0, 0.0), (1.0, -2.0), (1.0, float("nan"))]
+)
+def test_bad_part_densities_are_rejected(densities: tuple[float, ...]) -> None:
+    parts = objects.get("lflap").parts
+    with pytest.raises(ValueError, match="part_densities"):
+        ObjectSpec(name="bad", parts=parts, mass=0.1, part_densities=densities)
+    with pytest.raises(ValueError, match="part_densities"):
+        ObjectSpec.from_parts("bad", [p.vertices for p in parts], density=list(densities))
 
 
 # ---------------------------------------------------------------------- user meshes

@@ -131,14 +131,12 @@ def test_backward_pushes_never_tip_the_polyflap(reality: str) -> None:
 def test_the_tip_band_over_200_pushes_per_side(seed: int) -> None:
     """The design notes' figures: ``python -m push_envs outcomes PushPolyflap-v0 --seed k``.
 
-    The realistic world is inside the band on every seed. The ideal one tips the L on
-    59.5-65.5% of its forward pushes (the band's upper end is an open item of the design
-    notes), so it is held to what holds there: both outcomes are common.
+    Both worlds are inside the band on every seed.
     """
     realistic, _ = _outcomes("realistic", "forward", 200, seed)
     assert TIP_BAND[0] <= realistic.tipped(TIP_ANGLE).mean() <= TIP_BAND[1]
     ideal, _ = _outcomes("ideal", "forward", 200, seed)
-    assert 0.25 <= ideal.tipped(TIP_ANGLE).mean() <= 0.75
+    assert TIP_BAND[0] <= ideal.tipped(TIP_ANGLE).mean() <= TIP_BAND[1]
     for reality in ("ideal", "realistic"):
         backward, _ = _outcomes(reality, "backward", 200, seed)
         assert not backward.tipped().any()
