@@ -3,7 +3,8 @@
 :func:`picture_strip` draws one figure: for each of a few test pushes, one row per
 predictor and one column per time step. Each panel shows the true object at that step
 (solid, the scene's orange), the finger (blue) and the predictor's pose at that step as
-a translucent green ghost with a darker outline.
+a translucent green ghost with a darker outline. Each step's camera frames the true
+object and the ghosts near it at that step; a ghost farther off says how far, instead.
 
 TinyRenderer draws every visual shape opaque (a colour's alpha only hides a shape when
 it is 0), so the translucency is composited here: each panel is rendered once without
@@ -17,18 +18,21 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
 from push_envs.data import PushDataset, PushEpisode
-from push_envs.rendering import Camera
+from push_envs.rendering import GHOST_ALPHA as _ALPHA
+from push_envs.rendering import OUTLINE_ALPHA, Camera, blend
 from push_envs.scene import CONTROL_HZ, FINGER_RGBA, OBJECT_RGBA, PushScene
 from push_envs.terrain import get_terrain
 
 __all__ = [
     "FINGER_RGB",
     "GHOST_ALPHA",
+    "OVERLAP_RGB",
     "PREDICTION_RGB",
     "TRUTH_RGB",
     "picture_strip",
@@ -40,15 +44,22 @@ FINGER_RGB = FINGER_RGBA[:3]
 """Colour of the finger: the scene's own finger colour."""
 PREDICTION_RGB = (0.1, 0.8, 0.25)
 """Colour of a predicted pose (the ghost)."""
-GHOST_ALPHA = 0.4
+GHOST_ALPHA = _ALPHA
 """Opacity of the ghost's inside; its one-pixel outline is drawn at 0.85."""
-_OUTLINE_ALPHA = 0.85
+OVERLAP_RGB: tuple[float, float, float] = (
+    (1 - GHOST_ALPHA) * TRUTH_RGB[0] + GHOST_ALPHA * PREDICTION_RGB[0],
+    (1 - GHOST_ALPHA) * TRUTH_RGB[1] + GHOST_ALPHA * PREDICTION_RGB[1],
+    (1 - GHOST_ALPHA) * TRUTH_RGB[2] + GHOST_ALPHA * PREDICTION_RGB[2],
+)
+"""Colour where a ghost covers the true object (the two blended)."""
+_OUTLINE_ALPHA = OUTLINE_ALPHA
 
 DPI = 110
 PANEL_SIZE = (280, 210)  # pixels of one rendered panel (shown 1:1 at DPI)
 _SKIPPED = frozenset({"Stationary"})
 _DEPTH_TOLERANCE = 0.004  # m: a ghost this close behind the true object still shows
-_MAX_STRAY = 0.4  # m: predicted positions farther than this from the true path are not framed
+_MAX_FRAMED = 0.25  # m: a ghost farther than this from the true object is left out of the frame
+_FINGER_FRAMED = 0.12  # m: the finger is framed when this close to the true object
 
 
 def picture_strip(
@@ -57,7 +68,7 @@ def picture_strip(
     path: str | Path,
     *,
     pushes: Sequence[int] = (0, 1),
-    steps: Sequence[int] = (0, 30, 60, 90, 150),
+    steps: Sequence[int] = (0, 30, 60, 90, 120, 150),
     title: str | None = None,
     camera: Camera | None = None,
 ) -> Path:
@@ -78,8 +89,9 @@ def picture_strip(
         steps: time steps to draw (15 per second).
         title: the figure's title (default: names the object).
         camera: size and viewing angles of the panels; by default a 280 x 210 pixel
-            camera whose distance frames each push. A given camera keeps its distance;
-            its target is always the centre of the push's motion.
+            camera whose distance frames, at each step, the true object, the ghosts
+            within 25 cm of it and the finger when near. A given camera keeps its
+            distance; its target is always the centre of what it frames.
 
     Returns:
         ``path`` as a :class:`~pathlib.Path`.
@@ -131,11 +143,12 @@ def picture_strip(
                 edgecolor=(*PREDICTION_RGB, _OUTLINE_ALPHA),
                 label="prediction (translucent ghost)",
             ),
+            Patch(facecolor=OVERLAP_RGB, edgecolor="black", label="prediction over truth"),
             Patch(facecolor=FINGER_RGB, edgecolor="black", label="finger"),
         ],
         loc="lower center",
         bbox_to_anchor=(0.5, 0.0),
-        ncol=3,
+        ncol=4,
         fontsize=10,
         frameon=False,
     )
@@ -202,6 +215,19 @@ def picture_strip(
                         transform=ax.transAxes,
                         wrap=True,
                     )
+                elif isinstance(panel, OffFrame):
+                    ax.imshow(panel.image, interpolation="nearest")
+                    ax.text(
+                        0.5,
+                        0.08,
+                        panel.note,
+                        ha="center",
+                        va="bottom",
+                        fontsize=8,
+                        color="0.15",
+                        transform=ax.transAxes,
+                        bbox={"facecolor": "white", "alpha": 0.8, "edgecolor": "none"},
+                    )
                 else:
                     ax.imshow(panel, interpolation="nearest")
     out = Path(path)
@@ -236,29 +262,50 @@ def _predicted_pose(poses: NDArray[np.float64], k: int, step: int) -> NDArray[np
 
 def _framing(
     ep: PushEpisode,
+    step: int,
     predicted: list[NDArray[np.float64]],
     camera: Camera | None,
     size: tuple[int, int],
 ) -> tuple[Camera, NDArray[np.float64]]:
-    """The push's camera and its target: the centre of the true and predicted motion."""
-    true = ep.object_poses_true[:, :3]
-    points = [true, ep.finger_poses[:1, :3]]
-    for pose in predicted:
-        if np.min(np.linalg.norm(true[:, :2] - pose[:2], axis=1)) < _MAX_STRAY:
-            points.append(pose[None, :3])
+    """Step ``step``'s camera and target: the true object, near ghosts and a near finger."""
+    true = ep.object_poses_true[step, :3]
+    finger = ep.finger_poses[step, :3]
+    points = [true[None]]
+    if np.linalg.norm(finger[:2] - true[:2]) < _FINGER_FRAMED:
+        points.append(finger[None])
+    points += [p[None, :3] for p in predicted if _off_frame(p, true) is None]
     xyz = np.concatenate(points)
     lo, hi = xyz.min(axis=0), xyz.max(axis=0)
     target = (lo + hi) / 2
-    target[2] = float(np.mean(true[:, 2]))
+    target[2] = float(true[2])
     if camera is not None:
         return camera, target
     vertices = np.asarray(ep.obj.mesh.vertices)
     radius = float(np.max(np.linalg.norm(vertices, axis=1))) if len(vertices) else 0.05
     reach = float(np.linalg.norm(hi[:2] - lo[:2])) / 2 + radius
-    # the motion on the ground runs mostly across the picture: fit it to 85 % of the width
+    # what is framed runs mostly across the picture: fit it to 80 % of the width
     half_width = np.tan(np.radians(Camera.fov) / 2) * size[0] / size[1]
-    distance = float(np.clip(reach / (0.85 * half_width), 0.25, 1.6))
+    distance = float(np.clip(reach / (0.8 * half_width), 0.15, 1.6))
     return replace(Camera(), width=size[0], height=size[1], distance=distance), target
+
+
+class OffFrame(NamedTuple):
+    """A panel whose ghost is left out of the frame: the picture without it, and why."""
+
+    image: NDArray[np.uint8]
+    note: str
+
+
+Panel = NDArray[np.uint8] | OffFrame | str
+"""A rendered panel, one whose ghost is off the frame, or why it is not renderable."""
+
+
+def _off_frame(pose: NDArray[np.float64], true_position: NDArray[np.float64]) -> str | None:
+    """Why the ghost at ``pose`` is left out of the frame, or ``None`` if it is framed."""
+    gap = float(np.linalg.norm(pose[:2] - true_position[:2]))
+    if gap <= _MAX_FRAMED:
+        return None
+    return f"prediction off the frame,\n{100 * gap:.0f} cm from the truth"
 
 
 def _render_push(
@@ -269,12 +316,10 @@ def _render_push(
     steps: Sequence[int],
     camera: Camera | None,
     size: tuple[int, int],
-) -> dict[str, list[NDArray[np.uint8] | str]]:
+) -> dict[str, list[Panel]]:
     """Per predictor, one panel per step: an RGB image, or why it is not renderable."""
     poses = {n: [_predicted_pose(predictions[n], k, s) for s in steps] for n in names}
-    found = [p for row in poses.values() for p in row if not isinstance(p, str)]
-    cam, target = _framing(ep, found, camera, size)
-    panels: dict[str, list[NDArray[np.uint8] | str]] = {n: [] for n in names}
+    panels: dict[str, list[Panel]] = {n: [] for n in names}
     try:
         scene = PushScene(get_terrain(ep.context.terrain))
     except Exception as exc:  # no scene at all: every panel of the push says why
@@ -282,6 +327,8 @@ def _render_push(
         return {n: [reason] * len(steps) for n in names}
     try:
         for i, step in enumerate(steps):
+            found = [p[i] for p in poses.values() if not isinstance(p[i], str)]
+            cam, target = _framing(ep, step, found, camera, size)  # type: ignore[arg-type]
             try:
                 scene.load(ep.obj, ep.object_poses_true[step], ep.finger_poses[step, :3])
                 base, _, base_depth = _render(scene, cam, target)
@@ -297,6 +344,10 @@ def _render_push(
                 pose = poses[n][i]
                 if isinstance(pose, str):
                     panels[n].append(pose)
+                    continue
+                away = _off_frame(pose, ep.object_poses_true[step, :3])
+                if away is not None:
+                    panels[n].append(OffFrame(base, away))
                     continue
                 try:
                     scene.set_ghosts(pose[None], rgba=(*PREDICTION_RGB, 1.0))
@@ -330,13 +381,4 @@ def _composite(
     base: NDArray[np.uint8], ghosted: NDArray[np.uint8], mask: NDArray[np.bool_]
 ) -> NDArray[np.uint8]:
     """``base`` with the ghost's pixels of ``ghosted`` (``mask``) blended translucently."""
-    from scipy.ndimage import binary_erosion
-
-    out = base.astype(np.float64)
-    inner = binary_erosion(mask, iterations=1)
-    edge = mask & ~inner
-    g = ghosted.astype(np.float64)
-    out[inner] = (1 - GHOST_ALPHA) * out[inner] + GHOST_ALPHA * g[inner]
-    dark = 0.6 * g[edge]  # a darker outline keeps the silhouette readable
-    out[edge] = (1 - _OUTLINE_ALPHA) * out[edge] + _OUTLINE_ALPHA * dark
-    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    return blend(base, ghosted, mask, GHOST_ALPHA, _OUTLINE_ALPHA)

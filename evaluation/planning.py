@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation.blocks import GROUPS, block
+from evaluation.plan_pictures import plan_pictures
 from evaluation.presets import PRESETS, VARIANTS, model_settings, preset_named
 from evaluation.store import Store, result_key
 from forward_models.base import BaseForwardModel
@@ -359,7 +360,13 @@ def run_plan(
         env.close()
     _write_tables(results, root, f"Planning: {obj}, {reality}, {planner.upper()}, {name}")
     if pictures:
-        _pictures(trajectories, obj, reality, _episode_seed(seed, 0), root / "plan_pictures.png")
+        firsts = {
+            label: (r.success, r.steps, r.position_error, r.yaw_error)
+            for label, (r, *_) in results.items()
+        }
+        plan_pictures(
+            trajectories, firsts, obj, reality, _episode_seed(seed, 0), root / "plan_pictures.png"
+        )
     return results
 
 
@@ -443,47 +450,3 @@ def _write_tables(results: dict[str, list[EpisodeResult]], root: Path, title: st
         writer = csv.writer(f)
         writer.writerow(header)
         writer.writerows(table)
-
-
-def _pictures(
-    trajectories: dict[str, dict[str, NDArray[np.float64]]],
-    obj: str,
-    reality: str,
-    env_seed: int,
-    path: Path,
-    n_frames: int = 5,
-) -> None:
-    """A strip of rendered frames of each model's first episode, the goal as a ghost."""
-    import gymnasium as gym
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-
-    labels = list(trajectories)
-    fig = Figure(figsize=(2.4 * n_frames, 2.1 * len(labels)))
-    FigureCanvasAgg(fig)  # drawn off-screen, never registered with pyplot
-    axes = fig.subplots(len(labels), n_frames, squeeze=False)
-    env = gym.make(GOAL_ENV_OF_OBJECT[obj], reality=reality, render_mode="rgb_array")
-    try:
-        for row, label in enumerate(labels):
-            actions = trajectories[label]["actions"]
-            frames = np.unique(np.linspace(0, len(actions), n_frames).round().astype(int))
-            env.reset(seed=env_seed)  # the same episode, bitwise: the env is seeded
-            images = {0: env.render()}
-            for t, action in enumerate(actions, start=1):
-                env.step(action)
-                if t in frames:
-                    images[t] = env.render()
-            for col in range(n_frames):
-                ax = axes[row, col]
-                ax.set_axis_off()
-                if col < len(frames):
-                    ax.imshow(images[int(frames[col])])
-                    ax.set_title(f"step {frames[col]}", fontsize=8)
-            axes[row, 0].text(
-                -0.05, 0.5, label, transform=axes[row, 0].transAxes, ha="right", va="center"
-            )
-    finally:
-        env.close()
-    fig.suptitle(f"Planning, {obj}, {reality}: the object pushed, the goal as a ghost")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)

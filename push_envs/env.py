@@ -266,10 +266,10 @@ class PushEnv(gym.Env[np.ndarray, np.ndarray]):
             return None
         # look a little ahead of the start, where pushed objects travel
         target = self.start_pose[:3] + np.array([0.07, 0.0, 0.0])
-        return self.camera.render(self.scene.client, target)
+        return self.camera.render_translucent(self.scene.client, target, self.scene.ghost_ids)
 
     def set_ghosts(self, poses: npt.ArrayLike | None) -> None:
-        """Draw ghosts of the object at ``poses`` ``(K, 7)`` in later renders (``None`` clears)."""
+        """Draw translucent ghosts of the object at ``poses`` ``(K, 7)`` in later renders (``None`` clears)."""
         self.scene.set_ghosts(poses)
 
     def close(self) -> None:

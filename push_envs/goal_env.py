@@ -441,7 +441,7 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
         return pose
 
     def render(self) -> np.ndarray | None:
-        """An ``(height, width, 3)`` uint8 RGB image with the goal as a ghost of the object.
+        """An ``(height, width, 3)`` uint8 RGB image with the goal as a translucent ghost of the object.
 
         ``None`` without a ``render_mode``. The camera looks between the object's start
         and the goal.
@@ -450,7 +450,8 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
             return self.push_env.render()  # warns and returns None
         start = self.push_env.start_pose[:3]
         target = np.array([*(0.5 * (start[:2] + self._goal[:2])), start[2]])
-        return self.push_env.camera.render(self.push_env.scene.client, target)
+        scene = self.push_env.scene
+        return self.push_env.camera.render_translucent(scene.client, target, scene.ghost_ids)
 
     def close(self) -> None:
         """Disconnect the PyBullet scene (a later use creates a new one)."""

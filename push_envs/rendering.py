@@ -7,6 +7,7 @@ they never change the physics) drawn at given poses, for predicted-vs-actual pic
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,10 +15,22 @@ import numpy.typing as npt
 
 from push_envs._quiet import bullet_client, pybullet
 
-__all__ = ["CLIP_FAR", "CLIP_NEAR", "GHOST_RGBA", "Camera", "RenderLayers"]
+__all__ = [
+    "CLIP_FAR",
+    "CLIP_NEAR",
+    "GHOST_ALPHA",
+    "GHOST_RGBA",
+    "Camera",
+    "RenderLayers",
+    "blend",
+]
 
 GHOST_RGBA = (0.1, 0.85, 0.2, 0.55)
 """Default colour of the ghosts of :meth:`push_envs.scene.PushScene.set_ghosts`."""
+GHOST_ALPHA = 0.4
+"""Opacity of a ghost's inside in :meth:`Camera.render_translucent` and the picture strips."""
+OUTLINE_ALPHA = 0.85
+"""Opacity of a ghost's one-pixel, darker outline."""
 CLIP_NEAR, CLIP_FAR = 0.01, 5.0
 """The camera's clipping planes (m): the depth layer's range."""
 _LIGHT = [0.4, -0.6, 1.0]
@@ -54,6 +67,31 @@ class Camera:
         """An ``(height, width, 3)`` uint8 RGB image looking at ``target`` ``(3,)``."""
         return self.render_layers(client, target).rgb
 
+    def render_translucent(
+        self,
+        client: bullet_client.BulletClient,
+        target: npt.ArrayLike,
+        bodies: Sequence[int],
+        alpha: float = GHOST_ALPHA,
+    ) -> np.ndarray:
+        """An RGB image ``(height, width, 3)`` with ``bodies`` (ghosts) drawn translucent.
+
+        Two looks: with the bodies, and with them hidden; the bodies' visible pixels are
+        blended over the second (:func:`blend`).
+        """
+        if not bodies:
+            return self.render(client, target)
+        with_them = self.render_layers(client, target)
+        colours = {b: client.getVisualShapeData(b)[0][7] for b in bodies}
+        for b in bodies:
+            client.changeVisualShape(b, -1, rgbaColor=[0, 0, 0, 0])  # alpha 0 hides
+        try:
+            without = self.render_layers(client, target)
+        finally:
+            for b, rgba in colours.items():
+                client.changeVisualShape(b, -1, rgbaColor=list(rgba))
+        return blend(without.rgb, with_them.rgb, np.isin(with_them.ids, list(bodies)), alpha)
+
     def render_layers(
         self, client: bullet_client.BulletClient, target: npt.ArrayLike
     ) -> RenderLayers:
@@ -87,3 +125,26 @@ class Camera:
             depth=far * near / (far - (far - near) * z),  # OpenGL depth buffer to metres
             ids=np.asarray(seg, dtype=np.int64).reshape(shape),
         )
+
+
+def blend(
+    base: npt.NDArray[np.uint8],
+    overlay: npt.NDArray[np.uint8],
+    mask: npt.NDArray[np.bool_],
+    alpha: float = GHOST_ALPHA,
+    outline_alpha: float = OUTLINE_ALPHA,
+) -> npt.NDArray[np.uint8]:
+    """``base`` ``(H, W, 3)`` with ``overlay``'s pixels in ``mask`` ``(H, W)`` blended at ``alpha``.
+
+    TinyRenderer draws every shape opaque, so translucency is composited: the mask's
+    one-pixel rim is drawn darker, at ``outline_alpha``, to keep the silhouette readable.
+    """
+    from scipy.ndimage import binary_erosion
+
+    out = base.astype(np.float64)
+    inner = binary_erosion(mask, iterations=1)
+    edge = mask & ~inner
+    g = overlay.astype(np.float64)
+    out[inner] = (1 - alpha) * out[inner] + alpha * g[inner]
+    out[edge] = (1 - outline_alpha) * out[edge] + outline_alpha * 0.6 * g[edge]
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)

@@ -385,6 +385,11 @@ class PushScene:
         )
 
     # ----------------------------------------------------------------- ghosts
+    @property
+    def ghost_ids(self) -> tuple[int, ...]:
+        """PyBullet body ids of the ghosts drawn by :meth:`set_ghosts`."""
+        return tuple(self._ghosts)
+
     def set_ghosts(
         self, poses: npt.ArrayLike | None, rgba: tuple[float, ...] | None = None
     ) -> None:

@@ -168,3 +168,42 @@ def test_set_ghosts_uses_the_given_colour(test_set):
         assert ghost_colours() == []
     finally:
         scene.close()
+
+
+def test_each_step_is_framed_on_the_true_object(test_set, truth):
+    ep = test_set[0]
+    travel = np.linalg.norm(ep.object_poses_true[-1, :2] - ep.object_poses_true[0, :2])
+    assert travel > 0.05  # the push moves the box: a frame of the whole motion would be wider
+    for step in (0, 75, ep.n_steps):
+        camera, target = pictures._framing(ep, step, [truth[0, step]], None, PANEL_SIZE)
+        # centred between the box and the finger beside it (framed when within 12 cm)
+        np.testing.assert_allclose(target[:2], ep.object_poses_true[step, :2], atol=0.06)
+        assert camera.distance < 0.45  # the 120 mm box fills much of the 280 x 210 panel
+
+
+def test_a_ghost_far_off_is_noted_instead_of_framed(tmp_path, test_set, truth, spy):
+    far = _shifted(truth, 0.5)
+    near = _shifted(truth, 0.02)
+    picture_strip(
+        test_set, {"Far": far, "Near": near}, tmp_path / "f.png", pushes=(0,), steps=(0, 90)
+    )
+    panels = spy[0]["panels"]
+    for panel in panels["Far"]:
+        assert isinstance(panel, pictures.OffFrame) and "50 cm from the truth" in panel.note
+    assert all(isinstance(p, np.ndarray) for p in panels["Near"])
+    # the far ghost does not widen the frame: the near one's panel is the same as alone
+    alone = pictures._render_push(
+        test_set[0], 0, {"Near": near}, ["Near"], [0, 90], None, PANEL_SIZE
+    )
+    for a, b in zip(alone["Near"], panels["Near"], strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_the_legend_colour_of_an_overlap_is_the_blend_drawn():
+    base = np.zeros((9, 9, 3), np.uint8)
+    base[:] = np.rint(255 * np.array(pictures.TRUTH_RGB))
+    ghost = np.zeros((9, 9, 3), np.uint8)
+    ghost[:] = np.rint(255 * np.array(pictures.PREDICTION_RGB))
+    mask = np.ones((9, 9), bool)
+    drawn = pictures._composite(base, ghost, mask)[4, 4] / 255
+    np.testing.assert_allclose(drawn, pictures.OVERLAP_RGB, atol=2 / 255)

@@ -336,8 +336,15 @@ def test_render_draws_the_goal_ghost():
     env.reset(seed=0, options={"goal": (0.12, 0.0, 0.5)})
     image = env.render()
     assert image is not None and image.shape == (360, 480, 3) and image.dtype == np.uint8
-    ghost = (image[..., 1] > 150) & (image[..., 0] < 100) & (image[..., 2] < 120)
+    scene = env.unwrapped.push_env.scene
+    assert len(scene.ghost_ids) == 1  # the goal
+    scene.set_ghosts(None)
+    plain = env.render()
+    ghost = np.abs(image.astype(int) - plain.astype(int)).sum(axis=2) > 30
     assert ghost.sum() > 500
+    # green, and translucent: the grey table shows through (an opaque ghost has red < 60)
+    r, g, b = (np.median(image[..., c][ghost]) for c in range(3))
+    assert g > r + 40 and g > b + 40 and r > 80
     env.close()
 
 
