@@ -5,7 +5,7 @@ of its upright: pushed high, the L turns on its corner, the base lifting off the
 pushed low, it slides. A *backward* push (``"backward"``) meets the upright's outer face
 and presses the base into the table, which stops it tipping. The script finds the first
 forward push of the seed that tips the L and the first backward push, draws each at
-steps 0, 40, 80 and 150, and prints the share of ``--pushes`` pushes per side that tip it
+steps 0, 40, 80 and 150 (each frame centred on the L), and prints the share of ``--pushes`` pushes per side that tip it
 beyond 30 degrees.
 
 Run: ``python examples/polyflap_sides.py [--pushes 40] [--reality realistic] [--out docs/images]``
@@ -33,7 +33,7 @@ FRAMES = (0, 40, 80, 150)
 
 def frames_of(side: str, seed: int, reality: str) -> list:
     """RGB frames of the push ``reset(seed=seed)`` on ``side`` at :data:`FRAMES`."""
-    camera = Camera(distance=0.34, yaw=0.0, pitch=-12.0, width=320, height=200)
+    camera = Camera(distance=0.26, yaw=0.0, pitch=-12.0, width=320, height=200)
     env = gym.make(
         "push_envs/PushPolyflap-v0",
         reality=reality,
@@ -42,12 +42,19 @@ def frames_of(side: str, seed: int, reality: str) -> list:
         camera=camera,
     )
     policy = push_envs.ConePushPolicy(env)
-    obs, _ = env.reset(seed=seed)
-    images = [env.render()]
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed)
+
+    def frame(info: dict) -> object:
+        # each frame centred on the L where it is, at the height of its middle
+        target = info["object_pose_true"][:3] * [1.0, 1.0, 0.0] + [0.0, 0.0, 0.03]
+        return camera.render(base.scene.client, target)
+
+    images = [frame(info)]
     for step in range(1, FRAMES[-1] + 1):
-        obs, *_ = env.step(policy(obs))
+        obs, _, _, _, info = env.step(policy(obs))
         if step in FRAMES:
-            images.append(env.render())
+            images.append(frame(info))
     env.close()
     return images
 
@@ -81,7 +88,7 @@ def main() -> None:
             axes[row, col].imshow(image)
             axes[row, col].set_axis_off()
             axes[row, col].set_title(f"step {FRAMES[col]}", fontsize=9)
-        outcome = "tips" if tips else "does not tip"
+        outcome = "tips past 30 deg" if tips else "does not tip"
         axes[row, 0].text(
             -0.05, 0.5, f"{side}\npush {index}\n({outcome})", transform=axes[row, 0].transAxes,
             ha="right", va="center", fontsize=9,
