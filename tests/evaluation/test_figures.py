@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -260,3 +261,46 @@ def test_block_bars_draws_the_rows_of_one_block(tmp_path):
     with pytest.raises(ValueError, match="unknown block 'P4'"):
         block_bars(rows, "P4", tmp_path / "P4.png")
     assert sorted(p.name for p in tmp_path.rglob("*.png")) == ["P2.png", "wide.png"]
+
+
+def _drawn(monkeypatch, draw):
+    """The figure ``draw()`` saves, kept for a look at its artists."""
+    from evaluation import transfer_figure
+
+    kept = []
+
+    def keep(fig, path):
+        kept.append(fig)
+        return Path(path)
+
+    monkeypatch.setattr(transfer_figure, "save", keep)
+    draw()
+    (fig,) = kept
+    return fig
+
+
+def test_transfer_plot_marks_zero_bars_stationary_and_kept_still_rows(tmp_path, monkeypatch):
+    import dataclasses
+
+    rows = transfer_rows()
+    rows[0] = dataclasses.replace(rows[0], kept_still_fraction=0.83)  # LWPR-GA
+    rows[1] = dataclasses.replace(rows[1], penetration_fraction=0.0)  # KDEF-GAEq
+    fig = _drawn(monkeypatch, lambda: transfer_plot(rows, "P2", tmp_path / "p2.png"))
+    ax_norm, ax_pen = fig.axes[:2]
+    notes = [t.get_text() for t in ax_norm.texts]
+    assert notes == ["kept still 83%"]  # only the row kept still at half its steps or more
+    stationary = [ln for ln in ax_norm.get_lines() if ln.get_label() == "Stationary"]
+    assert len(stationary) == 1 and stationary[0].get_ydata()[0] == 1.0
+    assert "Stationary" in [t.get_text() for t in ax_norm.get_legend().get_texts()]
+    # the zero-penetration bar is a visible line at zero with its value, the others not
+    zeros = [ln for ln in ax_pen.get_lines() if np.allclose(ln.get_ydata(), 0.0)]
+    assert len(zeros) == 2  # KDEF-GAEq, and the oracle's zero
+    assert sorted(t.get_text() for t in ax_pen.texts) == ["0", "0"]
+
+
+def test_the_convergence_plot_says_how_the_engine_was_tuned(tmp_path, monkeypatch):
+    kept = []
+    monkeypatch.setattr(figures, "save", lambda fig, path: kept.append(fig) or Path(path))
+    convergence_plot(convergence_rows(), tmp_path / "c.png")
+    labels = [t.get_text() for t in kept[0].legends[0].get_texts()]
+    assert "PyBullet (grid-tuned on each training set)" in labels
