@@ -208,43 +208,67 @@ def _plan(args: argparse.Namespace) -> None:
 
 
 def _add_report(sub: argparse._SubParsersAction) -> None:
-    from evaluation.report import DEFAULT_WORLD
 
     cmd = sub.add_parser(
         "report", help="REPORT.md of a table.csv: ours beside the paper's, verdicts on H1-H3"
     )
     cmd.add_argument("--table", required=True, help="a run's table.csv")
     cmd.add_argument("--out", help="where REPORT.md goes (default: the table's folder)")
-    cmd.add_argument("--title", help="the report's heading (default: names the table)")
-    cmd.add_argument("--world", default=DEFAULT_WORLD, help="what world the rows come from")
-    cmd.add_argument("--models", nargs="+", help="the predictors expected in every block, in order")
-    cmd.add_argument("--z", type=float, default=2.0, help="standard errors a difference needs")
+    cmd.add_argument(
+        "--title", help="the report's heading (default: the run's, else names the table)"
+    )
+    cmd.add_argument("--world", help="what world the rows come from (default: the run's)")
+    cmd.add_argument(
+        "--models",
+        nargs="+",
+        help="the predictors expected in every block, in order (default: the run's)",
+    )
+    cmd.add_argument(
+        "--z", type=float, help="standard errors a difference needs (default: the run's, else 2)"
+    )
     cmd.add_argument(
         "--no-figures", action="store_true", help="skip the figures (evaluation.figures)"
     )
 
 
 def _report(args: argparse.Namespace) -> None:
-    """Write the figures and REPORT.md of a table, print the verdicts."""
+    """Write the figures and REPORT.md of a table, print the verdicts.
+
+    A run's folder holds what its report was written from (``report.json``,
+    ``curves.csv``): the same report is written again unless a flag says otherwise.
+    """
     from evaluation.figures import write_figures
-    from evaluation.report import write_report
+    from evaluation.report import DEFAULT_WORLD, write_report
+    from evaluation.report_settings import CURVES_FILE, ReportSettings
     from evaluation.results import read_table
     from evaluation.verdicts import hypothesis_verdicts
 
     table = Path(args.table)
     rows = read_table(table)
+    if (table.parent / CURVES_FILE).is_file():
+        rows += read_table(table.parent / CURVES_FILE)
+    saved = ReportSettings.load(table.parent) or ReportSettings(
+        title=f"Results of {table}", world=DEFAULT_WORLD
+    )
     out = Path(args.out or table.parent)
-    figures = [] if args.no_figures else list(write_figures(rows, out).values())
+    figures: list[Path] = []
+    if not args.no_figures:
+        drawn = list(write_figures(rows, out).values())
+        # the run's order of its figures; its bars and pictures where they are
+        figures = [out / name for name in saved.figures if (out / name).is_file()]
+        figures += [f for f in drawn if f not in figures]
+    z = saved.z if args.z is None else args.z
     path = write_report(
         rows,
         out,
-        title=args.title or f"Results of {table}",
-        world=args.world,
-        expected_models=args.models,
-        z=args.z,
+        title=args.title or saved.title,
+        world=args.world or saved.world,
+        expected_models=args.models or saved.expected_models,
+        failed=saved.failed_jobs(),
+        z=z,
         figures=figures,
     )
-    for v in hypothesis_verdicts(rows, z=args.z).values():
+    for v in hypothesis_verdicts(rows, z=z).values():
         print(f"{v.name}: {v.verdict}")
     print(f"report in {path}")
 

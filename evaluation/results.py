@@ -36,6 +36,7 @@ __all__ = [
     "mean_over_seeds",
     "read_score",
     "read_table",
+    "write_rows",
     "write_score",
     "write_table",
 ]
@@ -233,10 +234,7 @@ def write_table(
     markdown table lists them below the rows (their cells are missing, not zero).
     """
     out = Path(out)
-    with open(out / "table.csv", "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(TABLE_COLUMNS)
-        writer.writerows([getattr(r, c) for c in TABLE_COLUMNS] for r in rows)
+    write_rows(rows, out / "table.csv")
     lines = [
         "| experiment | predictor | E_av^norm | E_av (mm) | penetration > 3 mm | finger inside "
         "| kept still |",
@@ -257,6 +255,14 @@ def write_table(
         lines += ["", "Failed (no row; rerun to retry):", ""]
         lines += [f"- {exp} {model}: {error}" for (exp, model), error in failed.items()]
     (out / "table.md").write_text("\n".join(lines) + "\n")
+
+
+def write_rows(rows: Sequence[ResultRow], path: str | Path) -> None:
+    """Write ``rows`` to the CSV file ``path`` (the :data:`TABLE_COLUMNS`, full precision)."""
+    with open(path, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(TABLE_COLUMNS)
+        writer.writerows([getattr(r, c) for c in TABLE_COLUMNS] for r in rows)
 
 
 def _cell(kind: type, text: str) -> str | float | int:

@@ -51,6 +51,7 @@ from evaluation.results import (
     ResultRow,
     kept_still_fraction,
     read_score,
+    write_rows,
     write_score,
     write_table,
 )
@@ -143,16 +144,31 @@ def run(
             every += _stored_rows(EXPERIMENTS[name], spec, seed, store)
     write_table([r for r in every if not EXPERIMENTS[r.experiment].curve], root, failed=failed)
     figures = _figures(every, blocks, datas, rollouts, root, pictures)
-    from evaluation.report import write_report
+    from evaluation.report import DEFAULT_WORLD, write_report
+    from evaluation.report_settings import CURVES_FILE, ReportSettings
 
-    write_report(
-        every,
-        root,
+    # what the report is written from, so that `report --table` writes it again
+    write_rows([r for r in every if EXPERIMENTS[r.experiment].curve], root / CURVES_FILE)
+    settings = ReportSettings.of(
         title=f"Kopicki et al. reproduced: the {label} preset, seed {seed}",
+        world=DEFAULT_WORLD,
         expected_models={
             name: spec.models_of(exp) for name, exp in EXPERIMENTS.items() if not exp.curve
         },
         failed=failed,
+        z=2.0,
+        figures=figures,
+        folder=root,
+    )
+    settings.save(root)
+    write_report(
+        every,
+        root,
+        title=settings.title,
+        world=settings.world,
+        expected_models=settings.expected_models,
+        failed=failed,
+        z=settings.z,
         figures=figures,
     )
     log(f"results in {root}/ (table.md, table.csv, REPORT.md, figures)")

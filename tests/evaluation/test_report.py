@@ -511,3 +511,51 @@ def test_python_m_evaluation_report_runs_the_command(tmp_path, capsys):
     write_table(all_rows(), tmp_path)
     assert main(["report", "--table", str(tmp_path / "table.csv"), "--no-figures"]) == 0
     assert "H1: held" in capsys.readouterr().out and (tmp_path / "REPORT.md").exists()
+
+
+def test_saved_settings_and_curves_give_the_same_report_again(tmp_path):
+    """A run's ideal tables without an engine row, the convergence note and failed jobs."""
+    from evaluation.report_settings import CURVES_FILE, ReportSettings
+    from evaluation.results import write_rows
+
+    rows = all_rows() + convergence()
+    table_rows = [r for r in rows if not EXPERIMENTS[r.experiment].curve]
+    write_table(table_rows, tmp_path)
+    write_rows([r for r in rows if EXPERIMENTS[r.experiment].curve], tmp_path / CURVES_FILE)
+    expected = {n: ["KDEF-GAq", "oracle"] for n in ("P2-ideal", "P3-ideal")}
+    failed = {("P2-ideal", "oracle"): "boom", "KDE-Gq": "every block"}
+    (tmp_path / "P2.png").write_bytes(b"png")
+    settings = ReportSettings.of(
+        title="A run",
+        world="a world",
+        expected_models=expected,
+        failed=failed,
+        z=2.5,
+        figures=[tmp_path / "P2.png"],
+        folder=tmp_path,
+    )
+    settings.save(tmp_path)
+    assert ReportSettings.load(tmp_path) == settings
+    first = write_report(
+        rows,
+        tmp_path,
+        title="A run",
+        world="a world",
+        expected_models=expected,
+        failed=failed,
+        z=2.5,
+        figures=[tmp_path / "P2.png"],
+    ).read_text()
+    assert "convergence rows" in first and "failed: boom" in first
+    (tmp_path / "REPORT.md").unlink()
+    assert cli.main(["report", "--table", str(tmp_path / "table.csv"), "--no-figures"]) == 0
+    again = (tmp_path / "REPORT.md").read_text()
+    assert again == first.replace("## Figures\n\n![P2](P2.png)\n", "").rstrip() + "\n"
+
+
+def test_a_corrupted_settings_file_is_named(tmp_path):
+    from evaluation.report_settings import ReportSettings
+
+    (tmp_path / "report.json").write_text('{"title": 1}')
+    with pytest.raises(ValueError, match=r"report\.json"):
+        ReportSettings.load(tmp_path)

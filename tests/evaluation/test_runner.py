@@ -473,3 +473,21 @@ def test_without_reuse_every_job_chooses_on_its_own(tmp_path, monkeypatch):
     exp = blocks.EXPERIMENTS["P1-box"]
     assert grid.cell_key(exp, preset, 0, "KDEF-Gq")[1]["selection"] == "own"
     assert not (tmp_path / "custom" / "scores" / "selection").exists()
+
+
+def test_the_report_command_writes_the_runs_report_again(tiny_run, tmp_path, capsys):
+    """From the run's table, curves and settings: the same REPORT.md, byte for byte."""
+    import shutil
+
+    root, _, _ = tiny_run
+    copy = tmp_path / "run"
+    shutil.copytree(root, copy, ignore=shutil.ignore_patterns("scores", "seed*"))
+    written = (copy / "REPORT.md").read_bytes()
+    (copy / "REPORT.md").unlink()
+    main(["report", "--table", str(copy / "table.csv")])
+    assert (copy / "REPORT.md").read_bytes() == written
+    assert "report in" in capsys.readouterr().out
+    # a flag still overrides what the run saved
+    main(["report", "--table", str(copy / "table.csv"), "--title", "Mine", "--no-figures"])
+    text = (copy / "REPORT.md").read_text()
+    assert text.startswith("# Mine\n") and "## Figures" not in text
