@@ -15,9 +15,11 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from evaluation.blocks import EXPERIMENTS
+from evaluation.results import ResultRow, write_rows
 from push_envs.files import atomic_write
 
-__all__ = ["CURVES_FILE", "SETTINGS_FILE", "ReportSettings"]
+__all__ = ["CURVES_FILE", "SETTINGS_FILE", "ReportSettings", "write_run_report"]
 
 SETTINGS_FILE = "report.json"
 """The report's settings, in the run's folder."""
@@ -106,3 +108,28 @@ class ReportSettings:
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"{str(path)!r} is not a report's settings: {exc}") from None
+
+
+def write_run_report(
+    rows: Sequence[ResultRow], folder: str | Path, settings: ReportSettings
+) -> Path:
+    """A run's ``REPORT.md`` in ``folder``, with what writes it again beside it.
+
+    ``rows``: every row of the run, the convergence block's too (they go to
+    ``curves.csv``; the table has the others). Returns the report's path.
+    """
+    from evaluation.report import write_report
+
+    folder = Path(folder)
+    write_rows([r for r in rows if EXPERIMENTS[r.experiment].curve], folder / CURVES_FILE)
+    settings.save(folder)
+    return write_report(
+        rows,
+        folder,
+        title=settings.title,
+        world=settings.world,
+        expected_models=settings.expected_models,
+        failed=settings.failed_jobs(),
+        z=settings.z,
+        figures=[folder / name for name in settings.figures],
+    )

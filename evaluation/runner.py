@@ -51,7 +51,6 @@ from evaluation.results import (
     ResultRow,
     kept_still_fraction,
     read_score,
-    write_rows,
     write_score,
     write_table,
 )
@@ -144,11 +143,9 @@ def run(
             every += _stored_rows(EXPERIMENTS[name], spec, seed, store)
     write_table([r for r in every if not EXPERIMENTS[r.experiment].curve], root, failed=failed)
     figures = _figures(every, blocks, datas, rollouts, root, pictures)
-    from evaluation.report import DEFAULT_WORLD, write_report
-    from evaluation.report_settings import CURVES_FILE, ReportSettings
+    from evaluation.report import DEFAULT_WORLD
+    from evaluation.report_settings import ReportSettings, write_run_report
 
-    # what the report is written from, so that `report --table` writes it again
-    write_rows([r for r in every if EXPERIMENTS[r.experiment].curve], root / CURVES_FILE)
     settings = ReportSettings.of(
         title=f"Kopicki et al. reproduced: the {label} preset, seed {seed}",
         world=DEFAULT_WORLD,
@@ -160,17 +157,7 @@ def run(
         figures=figures,
         folder=root,
     )
-    settings.save(root)
-    write_report(
-        every,
-        root,
-        title=settings.title,
-        world=settings.world,
-        expected_models=settings.expected_models,
-        failed=failed,
-        z=settings.z,
-        figures=figures,
-    )
+    write_run_report(every, root, settings)
     log(f"results in {root}/ (table.md, table.csv, REPORT.md, figures)")
     return rows
 
