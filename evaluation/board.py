@@ -1,20 +1,36 @@
 """The jobs' progress board: one bar for the run's jobs, and what each running job does.
 
 On a terminal the bar's text lists the running jobs and their phases ("fitting",
-"predicting") since when; in a log (no terminal) it shows nothing and the runner writes
+"predicting") since when, cut to keep the bar within one line of the terminal's width; in
+a log (no terminal, or one that reports no width) it shows nothing and the runner writes
 one line per finished job, with the seconds of each of its phases as seen here (the last
 ends when the executor hands the outcome over, within its half-second poll).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable
+from typing import TextIO
 
 from tqdm import tqdm
 
-__all__ = ["JobBoard"]
+__all__ = ["JobBoard", "terminal_width"]
+
+_BAR_ROOM = 50  # columns the bar takes besides its text: "jobs:  12%|###   | 3/25 [00:10<...]"
+
+
+def terminal_width(stream: TextIO) -> int | None:
+    """The width (columns) of the terminal ``stream`` writes to; ``None`` if it is none or says none."""
+    try:
+        if not stream.isatty():
+            return None
+        columns = os.get_terminal_size(stream.fileno()).columns
+    except (AttributeError, OSError, ValueError):
+        return None
+    return columns if columns > 0 else None
 
 
 class JobBoard:
@@ -25,9 +41,20 @@ class JobBoard:
     its phases' seconds.
     """
 
-    def __init__(self, total: int, log: Callable[[str], object]) -> None:
+    def __init__(
+        self, total: int, log: Callable[[str], object], stream: TextIO | None = None
+    ) -> None:
         self.total, self.finished = total, 0
-        self.bar = tqdm(total=total, desc="jobs", unit="job", disable=None, file=sys.stderr)
+        stream = stream or sys.stderr
+        self.width = terminal_width(stream)
+        self.bar = tqdm(
+            total=total,
+            desc="jobs",
+            unit="job",
+            disable=self.width is None,
+            file=stream,
+            ncols=self.width,
+        )
         #: Where the runner's lines go (above the bar on a terminal).
         self.say = tqdm.write if not self.bar.disable and log is print else log
         self._phases: dict[str, list[tuple[str, float, str]]] = {}  # name, monotonic, clock
@@ -66,4 +93,9 @@ class JobBoard:
         text = "; ".join(
             f"{name} {steps[-1][0]} since {steps[-1][2]}" for name, steps in self._phases.items()
         )
-        self.bar.set_postfix_str(text, refresh=refresh)
+        self.bar.set_postfix_str(self._fitted(text), refresh=refresh)
+
+    def _fitted(self, text: str) -> str:
+        """``text`` cut to what fits beside the bar on one terminal line."""
+        room = max(0, (self.width or 0) - _BAR_ROOM)
+        return text if len(text) <= room else text[: max(0, room - 3)] + "..."
