@@ -11,13 +11,14 @@ on any side), fits ``forward_models.make(--model)`` on them, then lets
 ``--print-every`` steps and stops at success (within 2 cm and 15 degrees) or after
 ``--steps`` steps.
 
-Measured on this machine (2 CPU cores shared with another job), defaults (KDEF-GAq fitted
-on 60 pushes in about 8 s, MPPI replanning every step at about 0.3 s per step): seed 0
-reaches the goal 17.7 cm away in 62 steps (30 s in all); ``--seed 1`` succeeds at step
-149 (1 min); ``--seed 2`` ends 3.3 cm from its goal but turned about 170 degrees from its yaw, and
-``--planner cem`` (0.5 s per step) brings seed 0's box within 1.8 cm but not within the yaw
-tolerance: a model fitted on 60 pushes is rough. ``--replan-every 3`` optimises a third
-as often.
+Measured on this machine, defaults (KDEF-GAq fitted on 60 pushes, MPPI replanning every
+step: 0.36 s per step beside another two-process job, which also slowed the fit to 100 s):
+none of seeds 0-2 ends within both tolerances. Seed 0 brings the box from 17.7 cm to 2.4
+cm of its goal, 3 degrees off its yaw, in about 60 steps and stops there (its slow test
+checks within 3 cm and 15 degrees); ``--seed 1`` ends 1.0 cm from its goal but turned 58
+degrees from its yaw, ``--seed 2`` 0.6 cm and 73 degrees: a model fitted on 60 pushes
+places the box but does not turn it. ``--planner cem`` optimises with the cross-entropy
+method instead, ``--replan-every 3`` a third as often.
 """
 
 from __future__ import annotations
