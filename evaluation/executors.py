@@ -193,10 +193,19 @@ class LocalExecutor:
                     drain()  # a job's phases are in the queue before its result is back
                     for future in done:
                         yield _outcome(futures[future], *future.result())
-            except BaseException:  # Ctrl-C or a broken pool: drop the queued jobs
+            except BaseException:  # Ctrl-C, SIGTERM or a broken pool: drop every job
                 for future in futures:
                     future.cancel()
+                _terminate_workers(pool)
                 raise
+
+
+def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:
+    """Stop ``pool``'s processes now, not after their running jobs (minutes, for the engine)."""
+    # the executor has no public way to do this before Python 3.14's terminate_workers()
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        if process.is_alive():
+            process.terminate()
 
 
 class RayExecutor:

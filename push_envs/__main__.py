@@ -121,4 +121,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    from push_envs.processes import interrupt_on_sigterm
+
+    interrupt_on_sigterm()  # a killed run stops as Ctrl-C stops it, its workers too
     sys.exit(main())

@@ -107,3 +107,60 @@ def test_a_pool_worker_gets_the_pushes_of_this_process(tmp_path, block, folds):
         for a, b in zip(mine, read, strict=True):
             np.testing.assert_array_equal(a.object_poses, b.object_poses)
             assert a.seed == b.seed
+
+
+def report_pid_then_sleep(folder: str, k: int) -> int:
+    import os
+    import time
+    from pathlib import Path
+
+    Path(folder, f"{k}.pid").write_text(str(os.getpid()))
+    time.sleep(120)
+    return k
+
+
+def _alive(pid: int) -> bool:
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie (dead, not yet reaped by its parent) counts as stopped
+    with open(f"/proc/{pid}/stat") as fh:
+        return fh.read().split(")")[-1].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_sigterm_stops_the_pool_workers_with_the_run(tmp_path):
+    """A killed run's workers stop with it instead of running their jobs to the end."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from push_envs.processes import interrupt_on_sigterm
+
+    before = signal.getsignal(signal.SIGTERM)
+    interrupt_on_sigterm()
+    try:
+        jobs = [(str(tmp_path), k) for k in range(4)]
+
+        def kill_once_started() -> None:
+            while len(list(tmp_path.glob("*.pid"))) < 2:
+                time.sleep(0.05)
+            os.kill(os.getpid(), signal.SIGTERM)
+
+        threading.Thread(target=kill_once_started, daemon=True).start()
+        t0 = time.monotonic()
+        with pytest.raises(KeyboardInterrupt):
+            list(LocalExecutor(2).run(report_pid_then_sleep, jobs))
+        pids = [int(p.read_text()) for p in tmp_path.glob("*.pid")]
+        assert len(pids) == 2  # the queued jobs never started
+        deadline = time.monotonic() + 10
+        while any(_alive(p) for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert not any(_alive(p) for p in pids)
+        assert time.monotonic() - t0 < 60  # not the jobs' 120 s
+    finally:
+        signal.signal(signal.SIGTERM, before)
