@@ -23,10 +23,12 @@ policy is evaluated deterministically on ``--eval-episodes`` (30) seeded episode
 simulated env before and after training.
 
 Measured on this machine (2 CPU cores shared with another job, torch on 1 thread):
-``python examples/sb3_goal_push.py`` (12000 timesteps, seed 0) trains in 90-135 s
-(1 min 40 s in all) and reaches 60% evaluation success, the box ending 1.8 cm from the
-goal on average (5.2 cm at the start); before training: 0%, the box never moves.
-``--seed 1``: 40% (2.2 cm); ``--timesteps 20000``: 63% (1.9 cm) in 2 min 50 s.
+``python examples/sb3_goal_push.py`` (12000 timesteps, seed 0) trains in 90-185 s,
+depending on the other job, and reaches 57% evaluation success, the box ending 1.9 cm
+from the goal on average (5.2 cm at the start); before training: 0%, the box never
+moves (its slow test checks 40-70% and at most 2.5 cm). The training episodes' success
+over the last 20 was 65% at 10000 timesteps and 50% at 12000: a figure of 20 or 30
+episodes is noisy by fifteen points or so.
 """
 
 from __future__ import annotations
