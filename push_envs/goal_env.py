@@ -132,11 +132,14 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
     the finger's start.
 
     ## Episode End
-    Truncation after 150 steps (10 s at 15 Hz) through ``gym.make``'s time limit (success
-    does not end an episode, as in Fetch). Termination when the object leaves the 1.2 m
-    square around the origin or falls below the ground (``info["object_out_of_workspace"]``,
-    also what ``compute_terminated`` returns). Note that with the sparse reward such a
-    termination ends the stream of -1 rewards early.
+    Truncation after 150 steps (10 s at 15 Hz) through ``gym.make``'s time limit, and
+    truncation when the object leaves the 1.2 m square around the origin or falls below
+    the ground (``info["object_out_of_workspace"]``, what ``compute_truncated`` returns):
+    leaving is not an end of the task, so an agent that bootstraps through truncations
+    (SB3's ``TimeLimit.truncated``) gains nothing by shoving the object away to end its -1
+    rewards early. Success does not end an episode, as in Fetch, unless
+    ``terminate_on_success=True`` (as panda-gym's tasks): then ``compute_terminated``
+    returns ``is_success``; otherwise it is always ``False``.
 
     ## Info
     The same keys at reset and at every step: :class:`~push_envs.env.PushEnv`'s
@@ -161,6 +164,7 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
     | ``goal_distance`` | ``(0.08, 0.20)`` | range of the random goal's distance (m) |
     | ``max_yaw_change`` | ``deg2rad(45)`` | half-range of the random goal's yaw change (rad) |
     | ``finger_height`` | ``0.025`` | finger tip centre height at the start (m); ``None``: the cone push's own |
+    | ``terminate_on_success`` | ``False`` | end the episode (terminated) on success |
 
     ## Version History
     - v0: initial release.
@@ -196,8 +200,14 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
         goal_distance: tuple[float, float] = (0.08, 0.20),
         max_yaw_change: float = float(np.deg2rad(45.0)),
         finger_height: float | None = FINGER_HEIGHT,
+        terminate_on_success: bool = False,
     ) -> None:
         self.reward_type = check_choice(reward_type, "reward_type", REWARD_TYPES)
+        if not isinstance(terminate_on_success, (bool, np.bool_)):
+            raise ValueError(
+                f"terminate_on_success must be True or False, got {terminate_on_success!r}"
+            )
+        self.terminate_on_success = bool(terminate_on_success)
         self.distance_threshold = check_scalar(
             distance_threshold,
             "distance_threshold",
@@ -335,14 +345,17 @@ class PushGoalEnv(gym.Env[dict[str, Any], np.ndarray]):
     def compute_terminated(
         self, achieved_goal: npt.ArrayLike, desired_goal: npt.ArrayLike, info: dict[str, Any]
     ) -> bool:
-        """Whether the episode ends: the object left the workspace or fell (not on success)."""
-        return bool(info["object_out_of_workspace"])
+        """Whether the task ended: on success with ``terminate_on_success``, else never."""
+        return bool(self.terminate_on_success and info["is_success"])
 
     def compute_truncated(
         self, achieved_goal: npt.ArrayLike, desired_goal: npt.ArrayLike, info: dict[str, Any]
     ) -> bool:
-        """Always ``False``: the ``TimeLimit`` wrapper of ``gym.make`` truncates at 150 steps."""
-        return False
+        """Whether the episode is cut short: the object left the workspace or fell.
+
+        The ``TimeLimit`` wrapper of ``gym.make`` truncates at 150 steps besides.
+        """
+        return bool(info["object_out_of_workspace"])
 
     # ----------------------------------------------------------------- gym API
     def _outputs(

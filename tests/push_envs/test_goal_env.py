@@ -308,15 +308,43 @@ def test_achieved_goal_is_the_yaw_relative_to_the_rest_orientation(orientation):
     env.close()
 
 
-def test_object_leaving_the_workspace_terminates():
+def test_object_leaving_the_workspace_truncates_and_does_not_terminate():
+    """Leaving is a cut, not an end of the task: bootstrapping sees no reward for it."""
     env = make()
     env.reset(seed=0)
     scene = env.push_env.scene
     scene.client.resetBasePositionAndOrientation(scene.object_id, [0.7, 0.0, 0.06], [0, 0, 0, 1])
-    obs, _, terminated, truncated, info = env.step(np.zeros(3))
-    assert terminated is True and truncated is False and info["object_out_of_workspace"] is True
-    assert env.compute_terminated(obs["achieved_goal"], obs["desired_goal"], info) is True
+    obs, reward, terminated, truncated, info = env.step(np.zeros(3))
+    assert terminated is False and truncated is True and info["object_out_of_workspace"] is True
+    assert reward == -1.0
+    assert env.compute_truncated(obs["achieved_goal"], obs["desired_goal"], info) is True
+    assert env.compute_terminated(obs["achieved_goal"], obs["desired_goal"], info) is False
     env.close()
+
+
+def test_success_terminates_only_when_asked():
+    for flag in (False, True):
+        env = make(terminate_on_success=flag)
+        env.reset(seed=0, options={"goal": (0.0, 0.0, 0.0)})  # the goal at the start
+        _, reward, terminated, truncated, info = env.step(np.zeros(3))
+        assert info["is_success"] == 1.0 and reward == 0.0
+        assert terminated is flag and truncated is False
+        env.close()
+    with pytest.raises(ValueError, match="terminate_on_success"):
+        make(terminate_on_success="yes")
+
+
+def test_sb3_sees_a_workspace_exit_as_a_timeout():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    vec = DummyVecEnv([lambda: make()])
+    vec.seed(0)
+    vec.reset()
+    scene = vec.envs[0].unwrapped.push_env.scene
+    scene.client.resetBasePositionAndOrientation(scene.object_id, [0.7, 0.0, 0.06], [0, 0, 0, 1])
+    _, _, dones, infos = vec.step(np.zeros((1, 3)))
+    assert dones[0] and infos[0]["TimeLimit.truncated"] is True
+    vec.close()
 
 
 def test_bad_actions_raise_as_in_the_push_env():
