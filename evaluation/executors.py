@@ -15,7 +15,10 @@ Each also moves a job's pushes to where it runs (:meth:`Executor.ship`): the dat
 themselves in this process, their files and indices to a pool worker (read once per
 process, :class:`evaluation.jobs.DataSlice`), object-store references to a Ray task.
 
-A job that raises yields its exception with the traceback text; the others go on. Given
+A job that raises yields its exception with the traceback text; the others go on. A job
+whose pool worker dies (killed, or out of memory: the whole pool breaks then) yields a
+``WorkerDied`` error naming the exit code: the jobs that were running beside it are run
+again, each alone, which finds the one that died, and the rest on a fresh pool. Given
 ``on_phase``, ``run`` also passes on what each running job says it is doing
 (:func:`evaluation.progress.phase`), in this process, as it happens.
 :func:`make_executor` builds one by name (``"local"`` or ``"ray"``).
@@ -27,7 +30,7 @@ import concurrent.futures
 import os
 import sys
 import traceback
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any, NamedTuple, Protocol
 
 from evaluation import progress
@@ -129,10 +132,10 @@ def _pool_worker_init(queue: Any) -> None:
 
 
 def _pooled(position: int, fn: Callable[..., Any], args: tuple[Any, ...]) -> tuple[Any, str | None]:
-    """A pool worker's job: its phases go to the parent through the pool's queue."""
+    """A pool worker's job: a start mark and its phases go to the parent through the queue."""
     queue = _phase_queue
-    sink = None if queue is None else lambda pos, name: queue.put((pos, name))
-    return _guarded(fn, args, position, sink)
+    queue.put((position, None))
+    return _guarded(fn, args, position, lambda pos, name: queue.put((pos, name)))
 
 
 class LocalExecutor:
@@ -171,33 +174,104 @@ class LocalExecutor:
                 yield _outcome(index, *_guarded(fn, job, index, on_phase))
             return
         context = pool_context()
-        queue = None if on_phase is None else context.SimpleQueue()
+        # the workers' phases, and a mark as each job starts (to know which were running)
+        queue = context.SimpleQueue()
+        remaining = dict(enumerate(jobs))
+        suspects: list[int] = []  # running when a worker died: each reruns alone
+        while remaining:
+            alone = bool(suspects)
+            batch = [suspects.pop(0)] if alone else list(remaining)
+            started: set[int] = set()
+            pool_run = self._pool(fn, {i: remaining[i] for i in batch}, context, queue)
+            death = yield from self._drained(pool_run, started, on_phase, remaining)
+            if death is None:
+                continue
+            running = [i for i in batch if i in remaining and i in started]
+            if alone or not running:  # the job that was alone, or nothing ran: it is that
+                for i in running or [i for i in batch if i in remaining]:
+                    del remaining[i]
+                    yield _outcome(i, None, death)
+            else:
+                suspects += running
 
-        def drain() -> None:
-            while queue is not None and on_phase is not None and not queue.empty():
-                on_phase(*queue.get())
+    def _drained(
+        self,
+        pool_run: Generator[Outcome | tuple[int, str | None], None, str | None],
+        started: set[int],
+        on_phase: progress.Sink | None,
+        remaining: dict[int, tuple[Any, ...]],
+    ) -> Generator[Outcome, None, str | None]:
+        """Outcomes of ``pool_run``, its phases passed on; returns why its pool died, or ``None``."""
+        try:
+            while True:
+                item = next(pool_run)
+                if isinstance(item, Outcome):
+                    remaining.pop(item.position, None)
+                    yield item
+                else:
+                    position, name = item
+                    if name is None:
+                        started.add(position)
+                    elif on_phase is not None:
+                        on_phase(position, name)
+        except StopIteration as stop:
+            return stop.value  # the generator's return: why its pool died, or None
+
+    def _pool(
+        self,
+        fn: Callable[..., Any],
+        batch: dict[int, tuple[Any, ...]],
+        context: Any,
+        queue: Any,
+    ) -> Generator[Outcome | tuple[int, str | None], None, str | None]:
+        """One pool over ``batch``: outcomes and the workers' messages; returns why it died."""
+
+        def messages() -> Iterator[tuple[int, str | None]]:
+            while not queue.empty():
+                yield queue.get()
 
         with concurrent.futures.ProcessPoolExecutor(
-            max_workers=min(self.workers, len(jobs)),
+            max_workers=min(self.workers, len(batch)),
             mp_context=context,
             initializer=_pool_worker_init,
             initargs=(queue,),
         ) as pool:
-            futures = {pool.submit(_pooled, i, fn, job): i for i, job in enumerate(jobs)}
+            futures = {pool.submit(_pooled, i, fn, job): i for i, job in batch.items()}
+            processes: dict[int, Any] = {}  # every worker seen, for its exit code
             waiting = set(futures)
             try:
                 while waiting:
+                    processes.update(getattr(pool, "_processes", None) or {})
                     done, waiting = concurrent.futures.wait(
                         waiting, timeout=_POLL, return_when=concurrent.futures.FIRST_COMPLETED
                     )
-                    drain()  # a job's phases are in the queue before its result is back
+                    yield from messages()  # a job's phases are in before its result is back
                     for future in done:
-                        yield _outcome(futures[future], *future.result())
+                        try:
+                            result = future.result()
+                        except concurrent.futures.process.BrokenProcessPool:
+                            yield from messages()
+                            return _death(list(processes.values()))
+                        yield _outcome(futures[future], *result)
             except BaseException:  # Ctrl-C, SIGTERM or a broken pool: drop every job
                 for future in futures:
                     future.cancel()
                 _terminate_workers(pool)
                 raise
+        return None
+
+
+def _death(processes: Sequence[Any]) -> str:
+    """Why a pool broke: the exit code of the worker process that died."""
+    for p in processes:
+        p.join(timeout=5)  # its exit code is set once it is reaped
+    codes = [p.exitcode for p in processes if p.exitcode not in (None, 0)]
+    # the others are terminated (-15) by the pool once one dies on its own
+    code = next((c for c in codes if c != -15), codes[0] if codes else None)
+    cause = (
+        ", SIGKILL: killed from outside, or by the kernel for lack of memory" if code == -9 else ""
+    )
+    return f"WorkerDied: its worker process died (exit code {code}{cause}); the job did not finish"
 
 
 def _terminate_workers(pool: concurrent.futures.ProcessPoolExecutor) -> None:

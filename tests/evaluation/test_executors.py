@@ -164,3 +164,25 @@ def test_sigterm_stops_the_pool_workers_with_the_run(tmp_path):
         assert time.monotonic() - t0 < 60  # not the jobs' 120 s
     finally:
         signal.signal(signal.SIGTERM, before)
+
+
+def square_or_die(x: int) -> int:
+    import os
+    import signal
+    import time
+
+    if x == 1:
+        os.kill(os.getpid(), signal.SIGKILL)  # as the kernel's out-of-memory killer would
+    time.sleep(0.5)
+    return x * x
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="no SIGKILL")
+def test_a_worker_killed_mid_job_fails_that_job_and_the_others_go_on():
+    outcomes = list(LocalExecutor(2).run(square_or_die, [(k,) for k in range(5)]))
+    assert sorted(o.position for o in outcomes) == [0, 1, 2, 3, 4]  # each once
+    by_position = {o.position: o for o in outcomes}
+    assert [by_position[k].value for k in (0, 2, 3, 4)] == [0, 4, 9, 16]
+    died = by_position[1]
+    assert died.value is None and "exit code -9" in str(died.error)
+    assert "SIGKILL" in died.trace
