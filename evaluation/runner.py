@@ -37,6 +37,7 @@ from evaluation.blocks import DEFAULT_EXPERIMENTS, EXPERIMENTS, Experiment, expa
 from evaluation.board import JobBoard
 from evaluation.data import BlockData, collect_block, terrain_of
 from evaluation.executors import Executor, make_executor
+from evaluation.folder_lock import holding
 from evaluation.grid import Cell, Job, cell_key, cells_of
 from evaluation.jobs import JobOutput, fit_and_predict
 from evaluation.presets import (
@@ -113,53 +114,55 @@ def run(
         spec = only_models(spec, models)
     pool = make_executor(executor, workers=workers, address=address)
     root = Path(out) / label
-    store = Store(root / "scores")
+    # one run at a time in a folder: a second waits, then reuses every stored result
+    with holding(root, log):
+        store = Store(root / "scores")
 
-    datas: dict[str, BlockData] = {}
-    data_root = root / f"seed{seed}" / "data"
+        datas: dict[str, BlockData] = {}
+        data_root = root / f"seed{seed}" / "data"
 
-    def block_cells(name: str) -> list[Cell]:
-        exp = EXPERIMENTS[name]
-        n_train, n_test = spec.size(exp)
-        folds = spec.folds_of(exp)
-        log(
-            f"{exp.title}: {n_train} training, {n_test} test pushes"
-            + (f", {folds}-fold cross-validation" if folds > 1 else "")
+        def block_cells(name: str) -> list[Cell]:
+            exp = EXPERIMENTS[name]
+            n_train, n_test = spec.size(exp)
+            folds = spec.folds_of(exp)
+            log(
+                f"{exp.title}: {n_train} training, {n_test} test pushes"
+                + (f", {folds}-fold cross-validation" if folds > 1 else "")
+            )
+            datas[name] = collect_block(exp, spec, data_root, seed, workers)
+            terrain_of(datas[name].test)  # one terrain, checked before any fit
+            return cells_of(exp, spec, seed, JOB_WORKERS, datas[name])
+
+        cells = [cell for name in blocks for cell in block_cells(name)]
+        rollouts = run_grid(cells, datas, store, pool, block_cells, log)
+        rows = [c.row for c in cells if c.row is not None]
+        failed = {(c.exp.name, c.label): c.error for c in cells if c.error is not None}
+        # the table shows every result of these settings on disk, also of blocks not run now
+        every: list[ResultRow] = []
+        for name in EXPERIMENTS:
+            if name in blocks:
+                every += [r for r in rows if r.experiment == name]
+            else:
+                every += _stored_rows(EXPERIMENTS[name], spec, seed, store)
+        write_table([r for r in every if not EXPERIMENTS[r.experiment].curve], root, failed=failed)
+        figures = _figures(every, blocks, datas, rollouts, root, pictures)
+        from evaluation.report import DEFAULT_WORLD
+        from evaluation.report_settings import ReportSettings, write_run_report
+
+        settings = ReportSettings.of(
+            title=f"Kopicki et al. reproduced: the {label} preset, seed {seed}",
+            world=DEFAULT_WORLD,
+            expected_models={
+                name: spec.models_of(exp) for name, exp in EXPERIMENTS.items() if not exp.curve
+            },
+            failed=failed,
+            z=2.0,
+            figures=figures,
+            folder=root,
         )
-        datas[name] = collect_block(exp, spec, data_root, seed, workers)
-        terrain_of(datas[name].test)  # one terrain, checked before any fit
-        return cells_of(exp, spec, seed, JOB_WORKERS, datas[name])
-
-    cells = [cell for name in blocks for cell in block_cells(name)]
-    rollouts = run_grid(cells, datas, store, pool, block_cells, log)
-    rows = [c.row for c in cells if c.row is not None]
-    failed = {(c.exp.name, c.label): c.error for c in cells if c.error is not None}
-    # the table shows every result of these settings on disk, also of blocks not run now
-    every: list[ResultRow] = []
-    for name in EXPERIMENTS:
-        if name in blocks:
-            every += [r for r in rows if r.experiment == name]
-        else:
-            every += _stored_rows(EXPERIMENTS[name], spec, seed, store)
-    write_table([r for r in every if not EXPERIMENTS[r.experiment].curve], root, failed=failed)
-    figures = _figures(every, blocks, datas, rollouts, root, pictures)
-    from evaluation.report import DEFAULT_WORLD
-    from evaluation.report_settings import ReportSettings, write_run_report
-
-    settings = ReportSettings.of(
-        title=f"Kopicki et al. reproduced: the {label} preset, seed {seed}",
-        world=DEFAULT_WORLD,
-        expected_models={
-            name: spec.models_of(exp) for name, exp in EXPERIMENTS.items() if not exp.curve
-        },
-        failed=failed,
-        z=2.0,
-        figures=figures,
-        folder=root,
-    )
-    write_run_report(every, root, settings)
-    log(f"results in {root}/ (table.md, table.csv, REPORT.md, figures)")
-    return rows
+        write_run_report(every, root, settings)
+        log(f"results in {root}/ (table.md, table.csv, REPORT.md, figures)")
+        return rows
 
 
 def run_grid(

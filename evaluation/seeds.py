@@ -31,6 +31,7 @@ import numpy as np
 from evaluation.blocks import IDEAL, REALISTIC, Experiment, block
 from evaluation.data import collect_block, terrain_of
 from evaluation.executors import make_executor
+from evaluation.folder_lock import holding
 from evaluation.grid import Cell, cells_of
 from evaluation.presets import PRESETS, Preset, check_preset
 from evaluation.results import ResultRow, mean_over_seeds
@@ -125,10 +126,12 @@ def run_seeds(
     rows: dict[str, dict[int, ResultRow]] = {label: {} for label in preset.models_of(exp)}
     for seed in seeds:
         folder = root / f"seed{seed}"
-        data = collect_block(exp, preset, folder / "data", seed, workers)
-        terrain_of(data.test)
-        cells = cells_of(exp, preset, seed, JOB_WORKERS, data)
-        run_grid(cells, {exp.name: data}, Store(folder / "scores"), executor, _no_source, log)
+        with holding(folder, log):  # one study at a time in a seed's folder
+            data = collect_block(exp, preset, folder / "data", seed, workers)
+            terrain_of(data.test)
+            cells = cells_of(exp, preset, seed, JOB_WORKERS, data)
+            store = Store(folder / "scores")
+            run_grid(cells, {exp.name: data}, store, executor, _no_source, log)
         for cell in cells:
             if cell.row is None:
                 raise RuntimeError(f"{exp.name} seed {seed} {cell.label} failed: {cell.error}")
