@@ -13,6 +13,7 @@ results are saved and the same command resumes.
 from __future__ import annotations
 
 import argparse
+import errno
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -321,6 +322,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, FileNotFoundError) as err:  # bad input: one line that names it
         print(f"{parser.prog} {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        if err.errno != errno.ENOSPC:
+            raise
+        # every write is atomic: what was stored before stays whole
+        print(
+            f"{parser.prog} {args.command}: error: the disk is full ({err}); the results "
+            "stored before are intact: free some space and run the same command again",
+            file=sys.stderr,
+        )
+        return 1
     except KeyboardInterrupt:
         # every finished job is on disk already: say so instead of a traceback
         where = f"{args.out}/" if getattr(args, "out", None) else "the results folder"

@@ -36,3 +36,15 @@ def test_the_commands_explain_their_arguments(capsys):
     with pytest.raises(SystemExit):
         main(["--help"])
     assert "experiments P1 P1U P2 P3 P3B P1C" in " ".join(capsys.readouterr().out.split())
+
+
+def test_a_full_disk_is_one_line_saying_the_stored_results_are_intact(monkeypatch, capsys):
+    from evaluation import runner
+
+    def full(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(runner, "run", full)
+    assert main(["run", "--preset", "tiny"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "the disk is full" in err and "intact" in err
