@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
 from evaluation import progress
+from evaluation.memory import PeakMemory
 from forward_models.base import BaseForwardModel
 from push_envs.data import PushDataset
 
@@ -78,6 +79,8 @@ class JobOutput:
         n_train: training pushes the predictor was fitted on.
         selected: the hyperparameters it chose on held-out pushes, as the parameters
             that fix them (the fitted model's ``selected_params_``; empty if none).
+        peak_mb: the job's peak resident memory in its process (MB;
+            :class:`evaluation.memory.PeakMemory`; NaN: not measured).
     """
 
     predicted: NDArray[np.float64]
@@ -87,6 +90,7 @@ class JobOutput:
     tuned_parameters: Mapping[str, Any] | None
     n_train: int
     selected: Mapping[str, Any] = field(default_factory=dict)
+    peak_mb: float = float("nan")
 
 
 @functools.lru_cache(maxsize=8)
@@ -117,7 +121,7 @@ def fit_and_predict(
     pose0 = np.stack([e.object_poses[0] for e in test_set])
     finger = test_set.stack("finger_poses")
     t0 = time.perf_counter()
-    with warnings.catch_warnings(record=True) as caught:
+    with PeakMemory() as memory, warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", RuntimeWarning)
         model, name = build(spec, len(train_set.objects))
         progress.phase("fitting")
@@ -136,6 +140,7 @@ def fit_and_predict(
         tuned_parameters=model.tuned_params_,
         n_train=len(train_set),
         selected=dict(model.selected_params_),
+        peak_mb=memory.peak_mb,
     )
 
 

@@ -25,6 +25,7 @@ known finger trajectory. Into ``out/<preset>/`` (``custom`` for a :class:`Preset
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -403,6 +404,8 @@ class _Runner:
             line = f"  {job.name}: done in {outcome.value.seconds:.0f} s"
             if phases:
                 line += f" ({', '.join(f'{name} {t:.0f} s' for name, t in phases)})"
+            if math.isfinite(outcome.value.peak_mb):
+                line += f", peak {outcome.value.peak_mb:.0f} MB"
             if len(cell.outputs) == len(cell.jobs) and cell.error is None:
                 row = self.finish(cell)
                 line += f"; E_norm {row.norm:.3f} +/- {row.norm_se:.3f}"

@@ -62,6 +62,8 @@ def test_table_plots_and_pictures_are_written(tiny_run):
     assert linked == {p.name for p in root.glob("*.png")}
     assert "—, not run" in report  # P3 and P3B were not run: their cells are marked
     assert any("results in" in line for line in lines)
+    # each job's line gives its seconds and its peak memory
+    assert any(re.search(r": done in \d+ s.*, peak \d+ MB", line) for line in lines)
     assert (root / "seed0" / "data" / "P1-box_pool.h5").exists()
 
 
