@@ -350,7 +350,8 @@ class RayExecutor:
                 for item in queue.get_nowait_batch(queue.qsize()):
                     on_phase(*item)
 
-        remote = ray.remote(num_cpus=1)(_ray_job)
+        # a task whose worker or node is lost runs once more, then counts as failed
+        remote = ray.remote(num_cpus=1, max_retries=1)(_ray_job)
         pending = {remote.remote(i, queue, fn, *job): i for i, job in enumerate(jobs)}
         try:
             while pending:
@@ -358,7 +359,13 @@ class RayExecutor:
                 drain()  # a task's phases are in the queue before it returns
                 for ref in done:
                     index = pending.pop(ref)
-                    yield _outcome(index, *ray.get(ref))
+                    try:
+                        value, trace = ray.get(ref)
+                    except ray.exceptions.RayError as err:  # its worker or node died
+                        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+                        trace = f"WorkerDied: {type(err).__name__}: {first}"
+                        value = None
+                    yield _outcome(index, value, trace)
         except BaseException:
             for ref in pending:
                 ray.cancel(ref)

@@ -186,3 +186,21 @@ def test_a_worker_killed_mid_job_fails_that_job_and_the_others_go_on():
     died = by_position[1]
     assert died.value is None and "exit code -9" in str(died.error)
     assert "SIGKILL" in died.trace
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="no SIGKILL")
+def test_a_ray_worker_killed_mid_job_fails_that_job_and_the_others_go_on():
+    ray = pytest.importorskip("ray")
+    from evaluation.executors import RayExecutor
+
+    # the workers cannot import this test module: its functions travel by value
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        outcomes = list(RayExecutor(num_cpus=2).run(square_or_die, [(k,) for k in range(4)]))
+    finally:
+        ray.cloudpickle.unregister_pickle_by_value(sys.modules[__name__])
+        ray.shutdown()
+    by_position = {o.position: o for o in outcomes}
+    assert sorted(by_position) == [0, 1, 2, 3]
+    assert [by_position[k].value for k in (0, 2, 3)] == [0, 4, 9]
+    assert by_position[1].value is None and "WorkerDied" in str(by_position[1].error)
