@@ -18,7 +18,8 @@ process, :class:`evaluation.jobs.DataSlice`), object-store references to a Ray t
 A job that raises yields its exception with the traceback text; the others go on. A job
 whose pool worker dies (killed, or out of memory: the whole pool breaks then) yields a
 ``WorkerDied`` error naming the exit code: the jobs that were running beside it are run
-again, each alone, which finds the one that died, and the rest on a fresh pool. Given
+again, each alone, which finds the one that died, and the rest on a fresh pool; on Ray a
+task whose worker or node is lost runs once more and then fails the same way. Given
 ``on_phase``, ``run`` also passes on what each running job says it is doing
 (:func:`evaluation.progress.phase`), in this process, as it happens.
 :func:`make_executor` builds one by name (``"local"`` or ``"ray"``).
