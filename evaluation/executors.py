@@ -217,6 +217,8 @@ class LocalExecutor:
                         on_phase(position, name)
         except StopIteration as stop:
             return stop.value  # the generator's return: why its pool died, or None
+        finally:
+            pool_run.close()  # a consumer that stops early stops the pool now
 
     def _pool(
         self,

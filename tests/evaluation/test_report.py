@@ -515,37 +515,23 @@ def test_python_m_evaluation_report_runs_the_command(tmp_path, capsys):
 
 def test_saved_settings_and_curves_give_the_same_report_again(tmp_path):
     """A run's ideal tables without an engine row, the convergence note and failed jobs."""
-    from evaluation.report_settings import CURVES_FILE, ReportSettings
-    from evaluation.results import write_rows
+    from evaluation.report_settings import CURVES_FILE, ReportSettings, write_run_report
 
     rows = all_rows() + convergence()
-    table_rows = [r for r in rows if not EXPERIMENTS[r.experiment].curve]
-    write_table(table_rows, tmp_path)
-    write_rows([r for r in rows if EXPERIMENTS[r.experiment].curve], tmp_path / CURVES_FILE)
-    expected = {n: ["KDEF-GAq", "oracle"] for n in ("P2-ideal", "P3-ideal")}
-    failed = {("P2-ideal", "oracle"): "boom", "KDE-Gq": "every block"}
+    write_table([r for r in rows if not EXPERIMENTS[r.experiment].curve], tmp_path)
     (tmp_path / "P2.png").write_bytes(b"png")
     settings = ReportSettings.of(
         title="A run",
         world="a world",
-        expected_models=expected,
-        failed=failed,
+        expected_models={n: ["KDEF-GAq", "oracle"] for n in ("P2-ideal", "P3-ideal")},
+        failed={("P2-ideal", "oracle"): "boom", "KDE-Gq": "every block"},
         z=2.5,
         figures=[tmp_path / "P2.png"],
         folder=tmp_path,
     )
-    settings.save(tmp_path)
+    first = write_run_report(rows, tmp_path, settings).read_text()
     assert ReportSettings.load(tmp_path) == settings
-    first = write_report(
-        rows,
-        tmp_path,
-        title="A run",
-        world="a world",
-        expected_models=expected,
-        failed=failed,
-        z=2.5,
-        figures=[tmp_path / "P2.png"],
-    ).read_text()
+    assert (tmp_path / CURVES_FILE).is_file()
     assert "convergence rows" in first and "failed: boom" in first
     (tmp_path / "REPORT.md").unlink()
     assert cli.main(["report", "--table", str(tmp_path / "table.csv"), "--no-figures"]) == 0
