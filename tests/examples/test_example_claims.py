@@ -31,7 +31,7 @@ def _run(script: str, *args: str, cwd: Path) -> str:
 def test_plan_to_goal_seed_0_brings_the_box_within_3_cm(tmp_path):
     out = _run("plan_to_goal.py", cwd=tmp_path)
     start = re.search(r"start distance ([\d.]+) cm", out)
-    end = re.search(r"result: .* final distance ([\d.]+) cm, yaw error (\d+) deg", out)
+    end = re.search(r"result: .*final distance ([\d.]+) cm, yaw error (\d+) deg", out)
     assert start and end, out[-2000:]
     assert float(start.group(1)) == pytest.approx(17.7, abs=0.05)
     assert float(end.group(1)) <= 3.0 and int(end.group(2)) <= 15
