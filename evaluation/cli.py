@@ -239,7 +239,7 @@ def _report(args: argparse.Namespace) -> None:
     ``curves.csv``): the same report is written again unless a flag says otherwise.
     """
     from evaluation.figures import write_figures
-    from evaluation.report import DEFAULT_WORLD, write_report
+    from evaluation.report import write_report
     from evaluation.report_settings import CURVES_FILE, ReportSettings
     from evaluation.results import read_table
     from evaluation.verdicts import hypothesis_verdicts
@@ -248,9 +248,7 @@ def _report(args: argparse.Namespace) -> None:
     rows = read_table(table)
     if (table.parent / CURVES_FILE).is_file():
         rows += read_table(table.parent / CURVES_FILE)
-    saved = ReportSettings.load(table.parent) or ReportSettings(
-        title=f"Results of {table}", world=DEFAULT_WORLD
-    )
+    saved = ReportSettings.load(table.parent) or ReportSettings(title=f"Results of {table}")
     out = Path(args.out or table.parent)
     figures: list[Path] = []
     if not args.no_figures:

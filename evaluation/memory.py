@@ -10,7 +10,6 @@ counted.
 from __future__ import annotations
 
 import os
-import resource
 import sys
 import threading
 from types import TracebackType
@@ -22,11 +21,18 @@ _INTERVAL = 0.05  # s between samples: a fit allocates over seconds, not millise
 
 
 def resident_mb() -> float:
-    """This process's resident memory now (MB); its peak so far where ``/proc`` is missing."""
+    """This process's resident memory now (MB).
+
+    Its peak so far where ``/proc`` is missing; NaN where ``resource`` is too (Windows).
+    """
     try:
         with open("/proc/self/statm") as fh:
             return int(fh.read().split()[1]) * _PAGE / 1e6
     except (OSError, IndexError, ValueError):
+        try:
+            import resource  # POSIX only
+        except ImportError:
+            return float("nan")
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
         return peak / 1e6 if sys.platform == "darwin" else peak / 1e3  # bytes / kB
 

@@ -24,8 +24,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from push_envs.data import PushDataset, PushEpisode
-from push_envs.rendering import GHOST_ALPHA as _ALPHA
-from push_envs.rendering import OUTLINE_ALPHA, Camera, blend
+from push_envs.rendering import GHOST_ALPHA, OUTLINE_ALPHA, Camera, blend
 from push_envs.scene import CONTROL_HZ, FINGER_RGBA, OBJECT_RGBA, PushScene
 from push_envs.terrain import get_terrain
 
@@ -44,15 +43,12 @@ FINGER_RGB = FINGER_RGBA[:3]
 """Colour of the finger: the scene's own finger colour."""
 PREDICTION_RGB = (0.1, 0.8, 0.25)
 """Colour of a predicted pose (the ghost)."""
-GHOST_ALPHA = _ALPHA
-"""Opacity of the ghost's inside; its one-pixel outline is drawn at 0.85."""
 OVERLAP_RGB: tuple[float, float, float] = (
     (1 - GHOST_ALPHA) * TRUTH_RGB[0] + GHOST_ALPHA * PREDICTION_RGB[0],
     (1 - GHOST_ALPHA) * TRUTH_RGB[1] + GHOST_ALPHA * PREDICTION_RGB[1],
     (1 - GHOST_ALPHA) * TRUTH_RGB[2] + GHOST_ALPHA * PREDICTION_RGB[2],
 )
 """Colour where a ghost covers the true object (the two blended)."""
-_OUTLINE_ALPHA = OUTLINE_ALPHA
 
 DPI = 110
 PANEL_SIZE = (280, 210)  # pixels of one rendered panel (shown 1:1 at DPI)
@@ -140,7 +136,7 @@ def picture_strip(
             Patch(facecolor=TRUTH_RGB, edgecolor="black", label="truth (solid)"),
             Patch(
                 facecolor=(*PREDICTION_RGB, GHOST_ALPHA),
-                edgecolor=(*PREDICTION_RGB, _OUTLINE_ALPHA),
+                edgecolor=(*PREDICTION_RGB, OUTLINE_ALPHA),
                 label="prediction (translucent ghost)",
             ),
             Patch(facecolor=OVERLAP_RGB, edgecolor="black", label="prediction over truth"),
@@ -381,4 +377,4 @@ def _composite(
     base: NDArray[np.uint8], ghosted: NDArray[np.uint8], mask: NDArray[np.bool_]
 ) -> NDArray[np.uint8]:
     """``base`` with the ghost's pixels of ``ghosted`` (``mask``) blended translucently."""
-    return blend(base, ghosted, mask, GHOST_ALPHA, _OUTLINE_ALPHA)
+    return blend(base, ghosted, mask, GHOST_ALPHA, OUTLINE_ALPHA)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from evaluation.blocks import EXPERIMENTS
+from evaluation.report import DEFAULT_WORLD, write_report
 from evaluation.results import ResultRow, write_rows
 from push_envs.files import atomic_write
 
@@ -42,7 +43,7 @@ class ReportSettings:
     """
 
     title: str
-    world: str
+    world: str = DEFAULT_WORLD
     expected_models: list[str] | dict[str, list[str]] | None = None
     failed: list[tuple[str | None, str, str]] = field(default_factory=list)
     z: float = 2.0
@@ -53,12 +54,12 @@ class ReportSettings:
         cls,
         *,
         title: str,
-        world: str,
         expected_models: Sequence[str] | Mapping[str, Sequence[str]] | None,
         failed: Mapping[Any, str] | None,
-        z: float,
         figures: Sequence[str | Path],
         folder: str | Path,
+        world: str = DEFAULT_WORLD,
+        z: float = 2.0,
     ) -> ReportSettings:
         """The settings of a report written into ``folder`` (figure paths made relative)."""
         expected: list[str] | dict[str, list[str]] | None
@@ -118,8 +119,6 @@ def write_run_report(
     ``rows``: every row of the run, the convergence block's too (they go to
     ``curves.csv``; the table has the others). Returns the report's path.
     """
-    from evaluation.report import write_report
-
     folder = Path(folder)
     write_rows([r for r in rows if EXPERIMENTS[r.experiment].curve], folder / CURVES_FILE)
     settings.save(folder)

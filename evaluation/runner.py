@@ -147,17 +147,14 @@ def run(
                 every += _stored_rows(EXPERIMENTS[name], spec, seed, store)
         write_table([r for r in every if not EXPERIMENTS[r.experiment].curve], root, failed=failed)
         figures = _figures(every, blocks, datas, rollouts, root, pictures)
-        from evaluation.report import DEFAULT_WORLD
         from evaluation.report_settings import ReportSettings, write_run_report
 
         settings = ReportSettings.of(
             title=f"Kopicki et al. reproduced: the {label} preset, seed {seed}",
-            world=DEFAULT_WORLD,
             expected_models={
                 name: spec.models_of(exp) for name, exp in EXPERIMENTS.items() if not exp.curve
             },
             failed=failed,
-            z=2.0,
             figures=figures,
             folder=root,
         )

@@ -8,12 +8,7 @@ import numpy as np
 
 from push_envs.geometry import ConvexPart
 
-__all__ = ["mass_properties", "part_volumes"]
-
-
-def part_volumes(parts: tuple[ConvexPart, ...]) -> np.ndarray:
-    """``(P,)`` part volumes (m^3)."""
-    return np.array([p.to_trimesh().mass_properties.volume for p in parts])
+__all__ = ["mass_properties"]
 
 
 def mass_properties(

@@ -39,7 +39,7 @@ from push_envs.geometry import (
     surface_points,
     volume_points,
 )
-from push_envs.mass_properties import mass_properties, part_volumes
+from push_envs.mass_properties import mass_properties
 from push_envs.mesh_import import convex_parts, is_convex, load_mesh
 
 __all__ = ["LIBRARY_NAMES", "ObjectSpec", "get", "names"]
@@ -207,15 +207,6 @@ class ObjectSpec:
     def volume(self) -> float:
         """Volume in m^3."""
         return mass_properties(self.parts)[0]
-
-    @cached_property
-    def part_masses(self) -> np.ndarray:
-        """``(P,)`` the mass of each part (kg), summing to :attr:`mass`."""
-        volumes = part_volumes(self.parts)
-        weights = volumes * (
-            1.0 if self.part_densities is None else np.asarray(self.part_densities)
-        )
-        return self.mass * weights / weights.sum()
 
     @cached_property
     def centre_of_mass(self) -> np.ndarray:

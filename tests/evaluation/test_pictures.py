@@ -66,7 +66,7 @@ def test_the_ghost_is_translucent_over_what_it_covers(monkeypatch, test_set, tru
 
     def panel(alpha):
         monkeypatch.setattr(pictures, "GHOST_ALPHA", alpha)
-        monkeypatch.setattr(pictures, "_OUTLINE_ALPHA", alpha)
+        monkeypatch.setattr(pictures, "OUTLINE_ALPHA", alpha)
         return pictures._render_push(ep, 0, predictions, ["KDE"], [0], None, PANEL_SIZE)
 
     none, opaque = panel(0.0)["KDE"][0], panel(1.0)["KDE"][0]

@@ -539,7 +539,6 @@ def test_part_densities_set_the_mass_distribution() -> None:
     obj = ObjectSpec.from_parts("pair", parts, density=[1000.0, 3000.0])
     assert obj.mass == pytest.approx(4.0, rel=1e-12)
     assert obj.part_densities == (1000.0, 3000.0)
-    np.testing.assert_allclose(obj.part_masses, [1.0, 3.0], rtol=1e-12)
     np.testing.assert_allclose(obj.vertices.min(0), [-a, -a / 2, -a / 2], atol=1e-15)
     np.testing.assert_allclose(obj.centre_of_mass, [a / 4, 0.0, 0.0], atol=1e-15)
     # cube centres at x = -a/2 and +a/2: 3a/4 and a/4 from the centre of mass
