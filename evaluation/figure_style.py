@@ -27,6 +27,7 @@ __all__ = [
     "INFO_COLOURS",
     "NORM_LABEL",
     "ORACLE_COLOUR",
+    "PAPER_ALGORITHMS",
     "ROTATION_MARKERS",
     "ROTATION_WIDTHS",
     "ModelLabel",
@@ -39,16 +40,27 @@ __all__ = [
     "save",
 ]
 
-ALGORITHMS = ("KDE", "KDEF", "LWPR")
-"""The learning algorithms of the paper's Table 3, in the figures' order."""
+ALGORITHMS = ("KDE", "KDEF", "LWPR", "PE", "Hybrid")
+"""The learning algorithms of the paper's Table 3, then those beyond the paper (the
+probabilistic ensemble, the engine corrected by data), in the figures' order."""
+PAPER_ALGORITHMS = ALGORITHMS[:3]
+"""The paper's own learners (H1 is judged on them)."""
 INFOS = ("G", "GA", "GAE")
 """The input information: global, + agent-object, + object-environment."""
 _ROTATIONS = ("e", "q", "v", None)  # Euler, Gauss quaternion, Gauss + von Mises-Fisher, none
 DPI = 120
 """Resolution of the saved figures, dots per inch."""
 
-_LABEL = re.compile(r"(KDEF|KDE|LWPR)-(GAE|GA|G)([eqv]?)")
-ALGORITHM_COLOURS = {"KDE": "tab:blue", "KDEF": "tab:orange", "LWPR": "tab:green"}
+_LABEL = re.compile(r"(KDEF|KDE|LWPR|PE|Hybrid)-(GAE|GA|G)([eqv]?)")
+_UNROTATED = ("LWPR", "PE", "Hybrid")  # labels that need no rotation
+_NO_ROTATION = ("PE", "Hybrid")  # and may have none (LWPR-GAe is the paper's LWPR-GA)
+ALGORITHM_COLOURS = {
+    "KDE": "tab:blue",
+    "KDEF": "tab:orange",
+    "LWPR": "tab:green",
+    "PE": "tab:purple",
+    "Hybrid": "tab:brown",
+}
 ROTATION_MARKERS = {"e": "s", "q": "o", "v": "^", None: "D"}
 ROTATION_WIDTHS = {"e": 1.0, "q": 1.8, "v": 1.0, None: 1.8}  # the paper's choice (q) stands out
 INFO_COLOURS = {"G": "tab:blue", "GA": "tab:orange", "GAE": "tab:green"}
@@ -60,10 +72,11 @@ class ModelLabel(NamedTuple):
     """A learned predictor's label, parsed (:func:`parse_label`).
 
     Attributes:
-        algorithm: ``"KDE"``, ``"KDEF"`` (factorised) or ``"LWPR"``.
+        algorithm: ``"KDE"``, ``"KDEF"`` (factorised), ``"LWPR"``; beyond the paper
+            ``"PE"`` (probabilistic ensemble) or ``"Hybrid"`` (the engine corrected).
         info: ``"G"``, ``"GA"`` or ``"GAE"``.
         rotation: ``"e"`` (Euler), ``"q"`` (Gauss quaternion), ``"v"`` (Gauss + von
-            Mises-Fisher), or ``None`` (LWPR's labels name none).
+            Mises-Fisher), or ``None`` (LWPR's, PE's and Hybrid's labels name none).
     """
 
     algorithm: str
@@ -86,7 +99,7 @@ def parse_label(label: str) -> ModelLabel | None:
     if match is None:
         return None
     algorithm, info, rotation = match.groups()
-    if not rotation and algorithm != "LWPR":
+    if (not rotation and algorithm not in _UNROTATED) or (rotation and algorithm in _NO_ROTATION):
         return None
     return ModelLabel(algorithm, info, rotation or None)
 

@@ -16,10 +16,11 @@ fixed (:func:`selection_of` says which, as part of the key).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from evaluation.blocks import EXPERIMENTS, Experiment
+from evaluation.blocks import ENGINE, EXPERIMENTS, Experiment
 from evaluation.data import BlockData
 from evaluation.jobs import JobOutput, JobSpec, build, selects_hyperparameters
 from evaluation.presets import Preset, fold_indices, job_params, model_settings
@@ -28,7 +29,18 @@ from evaluation.store import result_key
 from forward_models.base import BaseForwardModel
 from forward_models.metrics import DEFAULT_RANGE_MEASURE
 
-__all__ = ["Cell", "Job", "build_predictor", "cell_key", "cells_of", "selection_of"]
+__all__ = [
+    "Cell",
+    "Job",
+    "build_predictor",
+    "cell_key",
+    "cells_of",
+    "chooser_of",
+    "choosers",
+    "engine_choice",
+    "selection_of",
+    "shares_engine_search",
+]
 
 
 @dataclass(frozen=True)
@@ -133,11 +145,15 @@ def selection_of(exp: Experiment, preset: Preset, seed: int, label: str) -> Any:
 
     ``None``: it chooses nothing; ``"own"``: every job on its own training pushes;
     ``"fold 0"``: fold 0 chooses and the other folds reuse the choice; ``{"from": block,
-    "key": ...}``: the choice of that P1 block's cell (its fold 0) is reused.
+    "key": ...}``: the choice of that P1 block's cell (its fold 0) is reused;
+    ``{"engine_from": key}``: a predictor built on the tuned engine takes the engine's
+    grid search from the block's engine cell (:func:`shares_engine_search`).
     """
     registered, params = model_settings(label, preset)
     if not selects_hyperparameters(registered, params):
         return None
+    if shares_engine_search(exp, preset, label):
+        return {"engine_from": cell_key(exp, preset, seed, ENGINE)[0]}
     if not preset.reuse_selection:
         return "own"
     if exp.select_from is not None:
@@ -146,6 +162,98 @@ def selection_of(exp: Experiment, preset: Preset, seed: int, label: str) -> Any:
             return {"from": source.name, "key": cell_key(source, preset, seed, label)[0]}
         return "own"
     return "fold 0" if preset.folds_of(exp) > 1 else "own"
+
+
+_ENGINE_SEARCH = (
+    "restitution_grid",
+    "friction_grid",
+    "finger_friction_grid",
+    "max_tuning_pushes",
+    "solver_iterations",
+    "random_state",
+)
+"""What decides the tuned engine's grid search (its tuning pushes and its grids)."""
+
+
+def shares_engine_search(exp: Experiment, preset: Preset, label: str) -> bool:
+    """Whether ``label`` is built on the tuned engine and can reuse the engine cell's search.
+
+    True for a subclass of :class:`~forward_models.TunedPyBullet` other than the engine
+    itself (``Hybrid-GA``) on a block that runs the engine with the same grid search
+    (:data:`_ENGINE_SEARCH`): the same search on the same pushes finds the same values,
+    so it is run once, and the predictor is fitted with the engine's choice as one-point
+    grids (its own choices, the residual's, it still makes).
+    """
+    import forward_models
+
+    registered, params = model_settings(label, preset)
+    cls = forward_models.registry.spec(registered).cls
+    if registered == ENGINE or not issubclass(cls, forward_models.TunedPyBullet):
+        return False
+    if ENGINE not in preset.models_of(exp):
+        return False
+    mine = forward_models.registry.resolved_params(registered, **params)
+    engine_name, engine_params = model_settings(ENGINE, preset)
+    engine = forward_models.registry.resolved_params(engine_name, **engine_params)
+    return all(mine.get(k) == engine.get(k) for k in _ENGINE_SEARCH)
+
+
+def chooser_of(cell: Cell, cells: Mapping[tuple[str, str], Cell]) -> Cell | None:
+    """The cell whose first job makes ``cell``'s choice of hyperparameters (``None``: its own).
+
+    Args:
+        cell: a cell of the run.
+        cells: ``{(block, label): cell}`` of the run and of the blocks whose choices
+            it reuses.
+    """
+    how = cell.produced_by["selection"]
+    if how == "fold 0":
+        return cell
+    if isinstance(how, dict) and "from" in how:
+        return cells[(how["from"], cell.label)]
+    if isinstance(how, dict) and "engine_from" in how:
+        engine = cells[(cell.exp.name, ENGINE)]
+        return chooser_of(engine, cells) or engine
+    return None
+
+
+def choosers(
+    pending: Sequence[Cell], cells: Sequence[Cell], cells_for: Callable[[str], list[Cell]]
+) -> dict[int, Cell]:
+    """``{id(cell): chooser}`` for the ``pending`` cells whose choice another cell's job makes.
+
+    Args:
+        pending: the cells with jobs to run.
+        cells: every cell of the run.
+        cells_for: the cells of a block not run whose choice is reused (its fold 0).
+    """
+    by_name = {(c.exp.name, c.label): c for c in cells if not c.exp.curve}
+    sources: dict[int, Cell] = {}
+    for cell in {id(c): c for c in pending}.values():
+        how = cell.produced_by["selection"]
+        engine_from = isinstance(how, dict) and "engine_from" in how
+        owner = by_name[(cell.exp.name, ENGINE)] if engine_from else cell
+        how = owner.produced_by["selection"]
+        if isinstance(how, dict) and (how["from"], owner.label) not in by_name:
+            by_name.update({(c.exp.name, c.label): c for c in cells_for(how["from"])})
+        chooser = chooser_of(cell, by_name)
+        if chooser is not None:
+            sources[id(cell)] = chooser
+    return sources
+
+
+def engine_choice(cell: Cell) -> dict[str, Any] | None:
+    """The one-point grids of a finished single-job engine cell's search (from its row).
+
+    What a predictor that shares the engine's search is fitted with when the engine's
+    row is stored but was not a chooser (a run before the predictor was added).
+    """
+    tuned = cell.row.tuned_parameters if cell.row is not None and cell.label == ENGINE else None
+    if not tuned or "friction" not in tuned:  # folds: a "fold k" mapping, with its own file
+        return None
+    import forward_models
+
+    return dict(forward_models.TunedPyBullet.grids_fixing(dict(tuned)))
 
 
 def cells_of(

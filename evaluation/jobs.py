@@ -25,7 +25,7 @@ from numpy.typing import NDArray
 
 import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
 from evaluation import progress
-from evaluation.memory import PeakMemory
+from push_envs.memory import PeakMemory
 from forward_models.base import BaseForwardModel
 from push_envs.data import PushDataset
 
@@ -80,7 +80,7 @@ class JobOutput:
         selected: the hyperparameters it chose on held-out pushes, as the parameters
             that fix them (the fitted model's ``selected_params_``; empty if none).
         peak_mb: the job's peak resident memory in its process (MB;
-            :class:`evaluation.memory.PeakMemory`; NaN: not measured).
+            :class:`push_envs.memory.PeakMemory`; NaN: not measured).
     """
 
     predicted: NDArray[np.float64]

@@ -25,6 +25,8 @@ import numpy as np
 from evaluation.blocks import ENGINE, EXPERIMENTS, GROUPS, IDEAL, ORACLE, Experiment
 
 __all__ = [
+    "BEYOND_THE_PAPER",
+    "HYBRIDS",
     "PICTURE_MODELS",
     "PRESETS",
     "VARIANTS",
@@ -94,8 +96,15 @@ class Preset:
         """The labels of ``exp``, without the engine in the ideal world (it is the world)."""
         labels = self.block_models.get(exp.name, self.block_models.get(exp.group, self.models))
         if exp.world == IDEAL and not self.ideal_engine:
-            labels = tuple(m for m in labels if model_settings(m, self)[0] != ENGINE)
+            labels = tuple(m for m in labels if not _engine_based(model_settings(m, self)[0]))
         return tuple(labels)
+
+
+def _engine_based(registered: str) -> bool:
+    """Whether a registered predictor is the tuned engine or built on it (``Hybrid-GA``)."""
+    import forward_models
+
+    return issubclass(forward_models.registry.spec(registered).cls, forward_models.TunedPyBullet)
 
 
 VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -104,23 +113,27 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 """Predictor labels of the tables that are a registered name with other hyperparameters."""
 
-PICTURE_MODELS = ("KDEF-Gq", "KDEF-GAq", "KDEF-GAEq", "LWPR-G", ENGINE, ORACLE)
+PICTURE_MODELS = ("KDEF-Gq", "KDEF-GAq", "KDEF-GAEq", "LWPR-G", ENGINE, "Hybrid-GA", ORACLE)
 """The predictors drawn in the pictures (those a block has), to keep them readable."""
 
 _LWPR = ("LWPR-G", "LWPR-GA", "LWPR-GAE")
+HYBRIDS = ("Hybrid-G", "Hybrid-GA")
+"""The tuned engine corrected by data (beyond the paper): the engine's grid, shared."""
+BEYOND_THE_PAPER = HYBRIDS
+"""The predictors beyond the paper's, in every table beside the paper's."""
 
 
 def _table3(rotations: str) -> tuple[str, ...]:
     """Table 3's predictors with the density models' ``rotations`` (``"eqv"``, ``"q"``)."""
     kde = (f"{a}-{i}{r}" for a in ("KDE", "KDEF") for i in ("G", "GA", "GAE") for r in rotations)
-    return ("Stationary", *kde, *_LWPR, ENGINE, ORACLE)
+    return ("Stationary", *kde, *_LWPR, ENGINE, *BEYOND_THE_PAPER, ORACLE)
 
 
 _TABLE3 = _table3("eqv")
 # P2 and P3: every algorithm x information with P1's best rotation (Gauss-quaternion)
 _TRANSFER = _table3("q")
-_UNEVEN = ("Stationary", "KDEF-GAq", ENGINE, ORACLE)
-_CURVE = ("KDEF-GAq", "LWPR-G", ENGINE)
+_UNEVEN = ("Stationary", "KDEF-GAq", ENGINE, "Hybrid-GA", ORACLE)
+_CURVE = ("KDEF-GAq", "LWPR-G", ENGINE, "Hybrid-GA")
 _QUICK_PHYSICS_GRID = {  # 2 x 2 x 2 of Table 2's 5 x 5 x 5 (the paper preset's)
     "restitution_grid": (0.125, 0.25),
     "friction_grid": (0.25, 0.5),
@@ -133,7 +146,8 @@ PRESETS: dict[str, Preset] = {
         10,
         _TRANSFER,
         model_params={
-            ENGINE: {**_QUICK_PHYSICS_GRID, "max_tuning_pushes": 10},
+            # the hybrids' engine searches the engine's grid (shares_engine_search)
+            **{m: {**_QUICK_PHYSICS_GRID, "max_tuning_pushes": 10} for m in (ENGINE, *HYBRIDS)},
             **{m: {"epochs": 2} for m in _LWPR},
         },
         folds=3,
@@ -147,7 +161,7 @@ PRESETS: dict[str, Preset] = {
         50,
         _TABLE3,
         model_params={
-            ENGINE: {"max_tuning_pushes": 50},
+            **{m: {"max_tuning_pushes": 50} for m in (ENGINE, *HYBRIDS)},
             **{m: {"epochs": 5, "init_D": "select"} for m in _LWPR},
         },
         sizes={

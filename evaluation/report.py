@@ -31,6 +31,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from evaluation import blocks
+from evaluation.beyond import beyond_the_paper_lines
 from evaluation.blocks import ENGINE, EXPERIMENTS, GROUP_TITLES, IDEAL, ORACLE
 from evaluation.paper import (
     MATCH_FACTOR,
@@ -291,6 +292,7 @@ def write_report(
     for v in verdicts.values():
         lines += [f"### {v.name}: {v.verdict}", "", f"{v.name}: {v.statement}.", ""]
         lines += [f"- {line}" for line in v.evidence] + [""]
+    lines += beyond_the_paper_lines(rows, z=z)
     for block in p1_blocks(rows):
         lines += _floor_table(rows, block, table4)
     if figures:

@@ -39,7 +39,7 @@ from evaluation.board import JobBoard
 from evaluation.data import BlockData, collect_block, terrain_of
 from evaluation.executors import Executor, make_executor
 from evaluation.folder_lock import holding
-from evaluation.grid import Cell, Job, cell_key, cells_of
+from evaluation.grid import Cell, Job, cell_key, cells_of, choosers, engine_choice
 from evaluation.jobs import JobOutput, fit_and_predict
 from evaluation.presets import (
     PICTURE_MODELS,
@@ -185,20 +185,11 @@ def run_grid(
     pending = _pending(cells, store, rollouts)
 
     # the cells whose choice of hyperparameters others reuse (a block not run: its fold 0)
-    by_name = {(c.exp.name, c.label): c for c in cells if not c.exp.curve}
-    sources: dict[int, Cell] = {}
-    for cell in {id(c): c for c, _ in pending}.values():
-        how = cell.produced_by["selection"]
-        if how == "fold 0":
-            sources[id(cell)] = cell
-        elif isinstance(how, dict):
-            if (how["from"], cell.label) not in by_name:
-                by_name.update({(c.exp.name, c.label): c for c in cells_for(how["from"])})
-            sources[id(cell)] = by_name[(how["from"], cell.label)]
+    sources = choosers([c for c, _ in pending], cells, cells_for)
     selections: dict[str, Mapping[str, Any]] = {}
     first: list[tuple[Cell, Job]] = []
     for source in {id(c): c for c in sources.values()}.values():
-        chosen = _load_selection(store, source)
+        chosen = _load_selection(store, source) or engine_choice(source)
         if chosen is not None:
             selections[source.stem] = chosen
         else:

@@ -24,6 +24,7 @@ from forward_models.contract import (
     RolloutInfo,
     resolve_object,
 )
+from forward_models.hybrid import HybridPyBullet
 from forward_models.io import load_model as load
 from forward_models.kde import KDE, KDEF
 from forward_models.lwpr.model import LWPRModel
@@ -39,6 +40,7 @@ __all__ = [
     "BaseForwardModel",
     "FittedForwardModel",
     "ForwardModel",
+    "HybridPyBullet",
     "KeptStillWarning",
     "LWPRModel",
     "ModelEnv",

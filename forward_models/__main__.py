@@ -1,4 +1,4 @@
-"""Command line: ``python -m forward_models bench [features|lwpr|kdef|pybullet]``."""
+"""Command line: ``python -m forward_models bench [features|lwpr|kdef|pybullet|models]``."""
 
 from __future__ import annotations
 
@@ -12,15 +12,23 @@ def main(argv: list[str] | None = None) -> int:
     sub = parser.add_subparsers(dest="command", required=True)
     bench = sub.add_parser("bench", help="speed figures of the forward models")
     bench.add_argument(
-        "what", nargs="?", default="all", choices=["all", "features", "lwpr", "kdef", "pybullet"]
+        "what",
+        nargs="?",
+        default="all",
+        choices=["all", "features", "lwpr", "kdef", "pybullet", "models"],
     )
-    bench.add_argument("--pushes", type=int, default=700, help="pushes for the feature extraction")
+    bench.add_argument(
+        "--pushes", type=int, default=None, help="pushes (features: 700; models: 400)"
+    )
+    bench.add_argument(
+        "--models", nargs="+", default=None, help="predictors of 'models' (default: a few)"
+    )
     args = parser.parse_args(argv)
 
     if args.what in ("all", "features"):
         from forward_models.bench import bench_features
 
-        bench_features(n_pushes=args.pushes)
+        bench_features(n_pushes=args.pushes or 700)
     if args.what in ("all", "lwpr"):
         from forward_models.lwpr.bench import bench_lwpr, bench_push_fits
 
@@ -34,6 +42,10 @@ def main(argv: list[str] | None = None) -> int:
         from forward_models.bench import bench_pybullet
 
         bench_pybullet()
+    if args.what in ("all", "models"):
+        from forward_models.bench_models import DEFAULT_BENCH_MODELS, bench_models
+
+        bench_models(args.models or DEFAULT_BENCH_MODELS, n_pushes=args.pushes or 400)
     return 0
 
 

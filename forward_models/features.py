@@ -23,7 +23,16 @@ from forward_models.contacts import (
 from forward_models.rollout import first_contact_mask
 from push_envs.data import PushDataset, PushEpisode
 
-__all__ = ["Transitions", "first_contact_index", "training_transitions"]
+__all__ = [
+    "MIN_SPREAD",
+    "Transitions",
+    "first_contact_index",
+    "training_transitions",
+    "transform_scales",
+]
+
+MIN_SPREAD = 1e-4
+"""Floor of :func:`transform_scales`: spreads below 0.1 mm or 0.1 mrad count as none."""
 
 
 class Transitions(NamedTuple):
@@ -147,3 +156,25 @@ def training_transitions(
     )
     _CACHE.setdefault(source, {})[key] = result
     return result
+
+
+def transform_scales(values: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Scales of Euler vectors ``(M, 6k)``: one per transform and kind (LWPR's ``norm_in``).
+
+    The three position numbers of a transform share one scale, the largest of their
+    standard deviations over the training set, and so do its three angles; scales are
+    floored at :data:`MIN_SPREAD`. Sharing keeps a number that barely varies (the
+    finger's height change, the tilt of a resting object, which the tracking noise alone
+    moves) from being blown up to the weight of the numbers that carry the push, as a
+    per-number standard deviation would: distances stay those of each transform's own
+    geometry, in units of its spread (docs/design-notes.md, "LWPR input scaling").
+
+    Args:
+        values: ``(M, 6k)`` Euler vectors of ``k`` transforms (metres, radians).
+
+    Returns:
+        ``(6k,)`` scales, metres for positions and radians for angles.
+    """
+    std = values.std(axis=0).reshape(-1, 2, 3)
+    shared = np.broadcast_to(std.max(axis=-1, keepdims=True), std.shape).reshape(-1)
+    return np.maximum(shared, MIN_SPREAD)

@@ -249,8 +249,12 @@ class TunedPyBullet(BaseForwardModel):
     @property
     def selected_params_(self) -> dict[str, Any]:
         """The three grids as one-point tuples of the tuned values (a refit searches nothing)."""
-        self._check_fitted()
-        return {name: (float(getattr(self, attr)),) for name, attr in _TUNED.items()}
+        return self.grids_fixing(self.tuned_params_)
+
+    @staticmethod
+    def grids_fixing(tuned: dict[str, Any]) -> dict[str, tuple[float]]:
+        """The one-point grids that make a search find ``tuned`` (a :attr:`tuned_params_`)."""
+        return {name: (float(tuned[attr[:-1]]),) for name, attr in _TUNED.items()}
 
     @property
     def tuned_params_(self) -> dict[str, Any]:
@@ -333,6 +337,10 @@ class TunedPyBullet(BaseForwardModel):
     def physical_(self) -> PhysicalObject:
         """The tuned surface parameters, as the scene takes them."""
         self._check_fitted()
+        return self._tuned_physical()
+
+    def _tuned_physical(self) -> PhysicalObject:
+        """The tuned surface parameters (set by the grid search, before ``fit`` ends)."""
         return PhysicalObject(
             friction=self.friction_,
             finger_friction=self.finger_friction_,

@@ -361,6 +361,24 @@ class PushScene:
         )
         return np.array([*pos, *orn])
 
+    def set_object_pose(self, pose: npt.ArrayLike) -> None:
+        """Move the object frame to ``pose`` ``(7,)``, keeping its velocity (a state correction).
+
+        The inverse of :meth:`object_pose`: the inertial frame PyBullet holds is put where
+        the object frame at ``pose`` carries it.
+        """
+        pose = np.asarray(pose, dtype=np.float64)
+        link_to_inertial = self.client.invertTransform(*self._inertial_to_link)
+        pos, orn = pybullet.multiplyTransforms(
+            pose[:3].tolist(), pose[3:].tolist(), *link_to_inertial, physicsClientId=self._cid
+        )
+        # a reset zeroes the velocity: put it back
+        lin, ang = pybullet.getBaseVelocity(self.object_id, physicsClientId=self._cid)
+        pybullet.resetBasePositionAndOrientation(
+            self.object_id, pos, orn, physicsClientId=self._cid
+        )
+        pybullet.resetBaseVelocity(self.object_id, lin, ang, physicsClientId=self._cid)
+
     def object_velocity(self) -> tuple[np.ndarray, np.ndarray]:
         """Linear (m/s) and angular (rad/s) velocity ``(3,)`` each of the object, frame O."""
         lin, ang = pybullet.getBaseVelocity(self.object_id, physicsClientId=self._cid)

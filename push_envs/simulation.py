@@ -33,10 +33,12 @@ __all__ = [
     "LIFT_TOLERANCE",
     "MAX_FRICTION",
     "REST_SPEED",
+    "SteppedPush",
     "approach_step",
     "check_buildable",
     "close_shared_scenes",
     "shared_scene",
+    "shared_scenes",
     "simulate_batch",
     "simulate_push",
     "simulate_rollout",
@@ -104,6 +106,94 @@ def _resting(scene: PushScene) -> bool:
     return bool(np.linalg.norm(lin) < REST_SPEED[0] and np.linalg.norm(ang) < REST_SPEED[1])
 
 
+class SteppedPush:
+    """A push simulated one control step at a time: what :func:`simulate_push` loops over.
+
+    Built, the scene holds the object created at ``object_pose`` (lifted out of the ground
+    if ``lift``) and settled for ``settle_steps`` control steps with the finger at row
+    ``start``. Each :meth:`step` simulates the next row; :meth:`correct` may then replace
+    the pose just simulated (the scene's object moves there and keeps its velocity), and
+    :meth:`skip_rest` jumps over the steps that cannot move a resting object. Several
+    pushes, each in a scene of its own, can so be stepped in lockstep by a caller that
+    corrects them together (a learned correction of the engine's steps).
+
+    Args: as :func:`simulate_push`, without ``skip_rest`` (call :meth:`skip_rest`).
+
+    Attributes:
+        poses: ``(T+1, 7)`` object poses: rows ``0..start`` the settled pose, the rows up
+            to :attr:`t` (exclusive) simulated (and corrected) so far.
+        t: the next row to simulate; the push is :attr:`done` at ``T+1``.
+    """
+
+    def __init__(
+        self,
+        scene: PushScene,
+        obj: ObjectSpec,
+        object_pose: ArrayLike,
+        finger_positions: ArrayLike,
+        physical: PhysicalObject | None = None,
+        *,
+        settle_steps: int = SETTLE_STEPS,
+        lift: bool = True,
+        start: int = 0,
+    ) -> None:
+        finger = np.asarray(finger_positions, dtype=np.float64)[:, :3]
+        if not 0 <= start < len(finger):
+            raise ValueError(
+                f"start={start} is not a step of a {len(finger)}-pose finger trajectory"
+            )
+        pose = start_pose(obj, object_pose, scene.terrain) if lift else np.asarray(object_pose)
+        scene.load(obj, pose, finger[start], physical)
+        for _ in range(settle_steps):
+            scene.step(finger[start])
+        self.scene, self.obj, self.finger = scene, obj, finger
+        self.poses = np.empty((len(finger), 7))
+        self.poses[: start + 1] = scene.object_pose()
+        self.t = start + 1
+
+    @property
+    def done(self) -> bool:
+        """Whether every row has been simulated."""
+        return self.t >= len(self.finger)
+
+    def step(self) -> int:
+        """Simulate row :attr:`t` (the finger driven to its target there); returns that row."""
+        t = self.t
+        self.scene.step(self.finger[t])
+        self.poses[t] = self.scene.object_pose()
+        self.t = t + 1
+        return t
+
+    def correct(self, pose: ArrayLike) -> None:
+        """Replace the pose of the row just simulated, in the scene too (velocity kept)."""
+        pose = np.asarray(pose, dtype=np.float64)
+        self.scene.set_object_pose(pose)
+        self.poses[self.t - 1] = pose
+
+    def skip_rest(self) -> None:
+        """While the object rests out of the finger's reach, repeat its pose (no simulation).
+
+        Resting is speeds under :data:`REST_SPEED`; out of reach, the finger more than
+        :data:`APPROACH_CLEARANCE` from the object. The finger is put, at rest, where it
+        is one step before it comes close again.
+        """
+        t, finger = self.t, self.finger
+        if t >= len(finger) or not _resting(self.scene):
+            return
+        ahead = approach_step(
+            self.obj,
+            self.poses[t - 1],
+            finger[t - 1 :],
+            tip_radius=self.scene.finger_geometry.tip_radius,
+        )
+        if ahead > 0:  # the finger is away: jump to one step before it is close again
+            resume = t - 1 + ahead
+            self.poses[t : resume + 1] = self.poses[t - 1]
+            if resume + 1 < len(finger):
+                self.scene.place_finger(finger[resume])
+            self.t = resume + 1
+
+
 def simulate_push(
     scene: PushScene,
     obj: ObjectSpec,
@@ -134,37 +224,27 @@ def simulate_push(
         skip_rest: while the object rests (speeds under :data:`REST_SPEED`) and the
             finger is more than :data:`APPROACH_CLEARANCE` from it, nothing can move it:
             skip those steps (the rest pose is repeated) and put the finger, at rest, where
-            it is one step before it comes close again.
+            it is one step before it comes close again (:meth:`SteppedPush.skip_rest`).
 
     Returns:
         The simulated poses: rows ``0..start`` the pose after settling, row ``t`` the pose
         after step ``t``.
     """
-    finger = np.asarray(finger_positions, dtype=np.float64)[:, :3]
-    if not 0 <= start < len(finger):
-        raise ValueError(f"start={start} is not a step of a {len(finger)}-pose finger trajectory")
-    pose = start_pose(obj, object_pose, scene.terrain) if lift else np.asarray(object_pose)
-    scene.load(obj, pose, finger[start], physical)
-    for _ in range(settle_steps):
-        scene.step(finger[start])
-    out = np.empty((len(finger), 7))
-    out[: start + 1] = scene.object_pose()
-    t = start + 1
-    while t < len(finger):
-        scene.step(finger[t])
-        out[t] = scene.object_pose()
-        t += 1
-        if skip_rest and t < len(finger) and _resting(scene):
-            ahead = approach_step(
-                obj, out[t - 1], finger[t - 1 :], tip_radius=scene.finger_geometry.tip_radius
-            )
-            if ahead > 0:  # the finger is away: jump to one step before it is close again
-                resume = t - 1 + ahead
-                out[t : resume + 1] = out[t - 1]
-                if resume + 1 < len(finger):
-                    scene.place_finger(finger[resume])
-                t = resume + 1
-    return out
+    push = SteppedPush(
+        scene,
+        obj,
+        object_pose,
+        finger_positions,
+        physical,
+        settle_steps=settle_steps,
+        lift=lift,
+        start=start,
+    )
+    while not push.done:
+        push.step()
+        if skip_rest:
+            push.skip_rest()
+    return push.poses
 
 
 def simulate_rollout(
@@ -195,7 +275,7 @@ def simulate_rollout(
 
 
 # --------------------------------------------------------------------- the scene pool
-_POOL: dict[tuple[Terrain, int], PushScene] = {}
+_POOL: dict[tuple[Terrain, int, int], PushScene] = {}
 
 
 def simulate_batch(
@@ -237,7 +317,9 @@ def simulate_steps(
     )
 
 
-def shared_scene(terrain: Terrain | str = "flat", solver_iterations: int = 20) -> PushScene:
+def shared_scene(
+    terrain: Terrain | str = "flat", solver_iterations: int = 20, *, index: int = 0
+) -> PushScene:
     """This process's scene on ``terrain`` with ``solver_iterations``, created on first use.
 
     Sharing is safe: every simulation rebuilds the scene's world, so whoever used the
@@ -248,12 +330,21 @@ def shared_scene(terrain: Terrain | str = "flat", solver_iterations: int = 20) -
     Args:
         terrain: the ground (a :class:`~push_envs.terrain.Terrain` or its name).
         solver_iterations: constraint-solver iterations per substep (the envs use 20).
+        index: which of several such scenes (pushes stepped side by side each need one,
+            :func:`shared_scenes`).
     """
-    key = (get_terrain(terrain), solver_iterations)  # Terrain hashes by its name
+    key = (get_terrain(terrain), solver_iterations, index)  # Terrain hashes by its name
     scene = _POOL.get(key)
     if scene is None or scene.closed:  # a caller may have closed it
         scene = _POOL[key] = PushScene(key[0], solver_iterations=solver_iterations)
     return scene
+
+
+def shared_scenes(
+    terrain: Terrain | str = "flat", solver_iterations: int = 20, n: int = 1
+) -> list[PushScene]:
+    """``n`` distinct :func:`shared_scene` scenes (indices ``0..n-1``), for lockstep pushes."""
+    return [shared_scene(terrain, solver_iterations, index=i) for i in range(n)]
 
 
 def close_shared_scenes() -> None:

@@ -25,7 +25,7 @@ Training (one LWPR with ``n_out = 6``): every transition after first contact of 
 dataset (:func:`forward_models.features.training_transitions`), presented one at a time
 for ``epochs`` passes, each in a fresh seeded random order. Inputs and outputs are scaled
 by their spread over the training set (LWPR's ``norm_in`` / ``norm_out``, one scale per
-transform and kind, :func:`_scales`), so one isotropic ``init_D`` means the same in metres
+transform and kind, :func:`forward_models.features.transform_scales`), so one isotropic ``init_D`` means the same in metres
 and radians, in every variant.
 
 Model selection: :func:`select_init_D` scores a few ``init_D`` on hold-out pushes (the
@@ -67,7 +67,7 @@ from forward_models.contacts import (
     shared_env_points,
     step_information,
 )
-from forward_models.features import training_transitions
+from forward_models.features import training_transitions, transform_scales
 from forward_models.lwpr.core import LWPR
 from forward_models.parameterisation import EULER
 from forward_models.registry import register
@@ -82,9 +82,6 @@ __all__ = ["INIT_D_CANDIDATES", "LWPRModel", "input_dim", "lwpr_inputs", "select
 
 INIT_D_CANDIDATES: tuple[float, ...] = (0.25, 0.5, 1.0)
 """Default grid of :func:`select_init_D` (normalised units: ``D = init_D * I``)."""
-
-_MIN_SPREAD = 1e-4
-"""Floor of the input and output scales: spreads below 0.1 mm or 0.1 mrad count as none."""
 
 
 def input_dim(info: str, n_env_points: int) -> int:
@@ -272,8 +269,8 @@ class LWPRModel(BaseForwardModel):
             Y.shape[1],
             init_D=float(init_D),
             init_alpha=float(self.init_alpha),
-            norm_in=_scales(X),
-            norm_out=_scales(Y),
+            norm_in=transform_scales(X),
+            norm_out=transform_scales(Y),
             **(self.lwpr_kwargs or {}),
         )
         rng = np.random.default_rng(self.random_state)
@@ -357,28 +354,6 @@ class LWPRModel(BaseForwardModel):
         self.init_D_ = float(arrays["init_D"])
         self.n_transitions_ = int(arrays["n_transitions"])
         self.smoothing_window_ = int(arrays.get("smoothing_window", 0)) or None
-
-
-def _scales(values: NDArray[np.float64]) -> NDArray[np.float64]:
-    """LWPR's ``norm_in`` / ``norm_out`` for Euler vectors ``(M, 6k)``: one per transform and kind.
-
-    The three position numbers of a transform share one scale, the largest of their
-    standard deviations over the training set, and so do its three angles; scales are
-    floored at :data:`_MIN_SPREAD`. Sharing keeps a number that barely varies (the
-    finger's height change, the tilt of a resting object, which the tracking noise alone
-    moves) from being blown up to the weight of the numbers that carry the push, as a
-    per-number standard deviation would: distances stay those of each transform's own
-    geometry, in units of its spread (docs/design-notes.md, "LWPR input scaling").
-
-    Args:
-        values: ``(M, 6k)`` Euler vectors of ``k`` transforms (metres, radians).
-
-    Returns:
-        ``(6k,)`` scales, metres for positions and radians for angles.
-    """
-    std = values.std(axis=0).reshape(-1, 2, 3)
-    shared = np.broadcast_to(std.max(axis=-1, keepdims=True), std.shape).reshape(-1)
-    return np.maximum(shared, _MIN_SPREAD)
 
 
 def _candidates(

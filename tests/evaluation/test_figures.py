@@ -88,17 +88,20 @@ def test_parse_label_of_every_registered_predictor():
     learned = {name: p for name, p in parsed.items() if p is not None}
     others = {"PyBullet", "Stationary", "Modular", "oracle"}
     assert {n for n in names if parsed[n] is None} == others
-    assert len(learned) == 21  # 3 x 3 x 3 of KDE and KDEF, LWPR's three
+    # 3 x 3 x 3 of KDE and KDEF, LWPR's three; beyond the paper Hybrid's two
+    assert len(learned) == 21 + 2
     for name, label in learned.items():
-        # the label reads back as the name, and each part is one of the paper's
+        # the label reads back as the name, and each part is one of the known ones
         rotation = label.rotation or ""
         assert f"{label.algorithm}-{label.info}{rotation}" == name
         assert label.algorithm in figures.ALGORITHMS and label.info in figures.INFOS
-        assert (label.rotation is None) == (label.algorithm == "LWPR")
+        assert (label.rotation is None) == (label.algorithm in ("LWPR", "PE", "Hybrid"))
     assert {(p.algorithm, p.rotation) for p in learned.values()} == {
         *((a, r) for a in ("KDE", "KDEF") for r in "eqv"),
         ("LWPR", None),
+        ("Hybrid", None),
     }
+    assert parse_label("PE-GAq") is None and parse_label("Hybrid-Ge") is None
 
 
 @pytest.mark.parametrize(

@@ -171,10 +171,14 @@ def test_ideal_blocks_leave_the_engine_out():
     quick = presets.PRESETS["quick"]
     assert "PyBullet" in quick.models_of(blocks.EXPERIMENTS["P2"])
     assert "PyBullet" not in quick.models_of(blocks.EXPERIMENTS["P2-ideal"])
+    # and so are the predictors built on it, there the world
+    assert "Hybrid-GA" in quick.models_of(blocks.EXPERIMENTS["P2"])
+    assert "Hybrid-GA" not in quick.models_of(blocks.EXPERIMENTS["P2-ideal"])
     assert quick.models_of(blocks.EXPERIMENTS["P1U-side"]) == (
         "Stationary",
         "KDEF-GAq",
         "PyBullet",
+        "Hybrid-GA",
         "oracle",
     )
 

@@ -545,3 +545,31 @@ def test_a_corrupted_settings_file_is_named(tmp_path):
     (tmp_path / "report.json").write_text('{"title": 1}')
     with pytest.raises(ValueError, match=r"report\.json"):
         ReportSettings.load(tmp_path)
+
+
+# --- beyond the paper --------------------------------------------------------------------
+
+
+def test_the_predictors_beyond_the_paper_get_their_own_table_and_no_verdict(tmp_path):
+    from evaluation.beyond import beyond_the_paper_lines, is_beyond_the_paper
+
+    assert is_beyond_the_paper("Hybrid-GA") and is_beyond_the_paper("PE-G")
+    assert not is_beyond_the_paper("KDEF-GAq") and not is_beyond_the_paper("PyBullet")
+    rows = [
+        result_row("P1-box", "PyBullet", 0.20),
+        result_row("P1-box", "oracle", 0.10),
+        result_row("P1-box", "KDEF-GAq", 0.22),
+        result_row("P1-box", "Hybrid-GA", 0.14),  # 0.06 below: beyond 2 x 0.014
+        result_row("P1-box", "PE-GA", 0.21),
+        result_row("P2-ideal", "PE-GA", 0.05),  # ideal: not tabled
+    ]
+    lines = beyond_the_paper_lines(rows)
+    assert "| P1-box | Hybrid-GA | 0.140 ± 0.010 | held | 0.40 |" in lines
+    assert "| P1-box | PE-GA | 0.210 ± 0.010 | inconclusive | 1.10 |" in lines
+    assert not any("ideal" in line for line in lines if line.startswith("| P1"))
+    # the verdicts judge the paper's learners only: the hybrid's row changes no verdict
+    without = hypothesis_verdicts([r for r in rows if not is_beyond_the_paper(r.model)])
+    assert hypothesis_verdicts(rows)["H1"].verdict == without["H1"].verdict
+    text = write_report(rows, tmp_path, title="t").read_text()
+    assert "## Beyond the paper" in text
+    assert beyond_the_paper_lines([r for r in rows if not is_beyond_the_paper(r.model)]) == []

@@ -493,3 +493,52 @@ def test_the_report_command_writes_the_runs_report_again(tiny_run, tmp_path, cap
     main(["report", "--table", str(copy / "table.csv"), "--title", "Mine", "--no-figures"])
     text = (copy / "REPORT.md").read_text()
     assert text.startswith("# Mine\n") and "## Figures" not in text
+
+
+_CORNER = {  # one point of Table 2's grid and two tuning pushes: seconds, not minutes
+    "restitution_grid": (0.125,),
+    "friction_grid": (0.25, 0.5),
+    "finger_friction_grid": (0.5,),
+    "max_tuning_pushes": 2,
+}
+
+
+def test_a_hybrid_takes_the_engines_search_from_the_engine_cell(tmp_path, monkeypatch):
+    specs = _spy_specs(monkeypatch)
+    labels = ("PyBullet", "Hybrid-G", "Hybrid-GA")
+    preset = presets.Preset(6, 2, labels, model_params=dict.fromkeys(labels, _CORNER))
+    exp = blocks.EXPERIMENTS["P1-box"]
+    engine_key = grid.cell_key(exp, preset, 0, "PyBullet")[0]
+    for label in labels[1:]:
+        assert grid.shares_engine_search(exp, preset, label)
+        assert grid.cell_key(exp, preset, 0, label)[1]["selection"] == {"engine_from": engine_key}
+    rows = runner.run(
+        preset, experiments=("P1-box",), out=tmp_path, workers=1, pictures=False, log=quiet
+    )
+    # the engine searched its grid once; the hybrids were fitted with its choice
+    engine_spec, *hybrid_specs = specs
+    assert engine_spec.label == "PyBullet" and engine_spec.params["friction_grid"] == (0.25, 0.5)
+    by_model = {r.model: r for r in rows}
+    chosen = by_model["PyBullet"].tuned_parameters
+    for spec in hybrid_specs:
+        assert spec.params["friction_grid"] == (chosen["friction"],)
+        assert by_model[spec.label].tuned_parameters == chosen
+        assert np.isfinite(by_model[spec.label].norm)
+    # another grid, or no engine in the block: a search of its own
+    other = dataclasses.replace(preset, model_params={**preset.model_params, "Hybrid-G": {}})
+    assert not grid.shares_engine_search(exp, other, "Hybrid-G")
+    alone = presets.Preset(6, 2, ("Hybrid-G",))
+    assert grid.cell_key(exp, alone, 0, "Hybrid-G")[1]["selection"] == "own"
+
+
+def test_a_hybrid_added_later_reads_the_stored_engine_search(tmp_path, monkeypatch):
+    specs = _spy_specs(monkeypatch)
+    params = dict.fromkeys(("PyBullet", "Hybrid-G"), _CORNER)
+    first = presets.Preset(6, 2, ("PyBullet",), model_params=params)
+    run = dict(experiments=("P1-box",), out=tmp_path, workers=1, pictures=False, log=quiet)
+    (engine,) = runner.run(first, **run)
+    specs.clear()
+    rows = runner.run(dataclasses.replace(first, models=("PyBullet", "Hybrid-G")), **run)
+    assert [s.label for s in specs] == ["Hybrid-G"]  # the engine's row is reused
+    assert specs[0].params["friction_grid"] == (engine.tuned_parameters["friction"],)
+    assert rows[1].tuned_parameters == engine.tuned_parameters

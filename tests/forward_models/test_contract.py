@@ -30,12 +30,19 @@ QUICK_FIT = {
     },
     "Modular": {"base": "KDEF-Gq"},  # a modular scheme needs a base predictor
 }
+# the engine corrected by data tunes the same corner of the grid
+QUICK_FIT.update({f"Hybrid-{info}": QUICK_FIT["PyBullet"] for info in ("G", "GA")})
 
 
 # What a model chose, computed from the outside by its hyperparameters and fitted
 # attributes (as the evaluation did before models reported it): the twins of
 # selects_hyperparameters, selected_params_ and tuned_params_.
-_SELECT = {"bandwidth_scale": "bandwidth_scale_", "init_D": "init_D_"}
+_SELECT = {
+    "bandwidth_scale": "bandwidth_scale_",
+    "init_D": "init_D_",
+    "bandwidth": "bandwidth_",
+    "prior": "prior_",
+}
 _GRIDS = {
     "restitution_grid": "restitution_",
     "friction_grid": "friction_",

@@ -1,4 +1,4 @@
-"""A job's peak memory (evaluation.memory)."""
+"""A job's peak memory (push_envs.memory)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from evaluation.memory import PeakMemory, resident_mb
+from push_envs.memory import PeakMemory, resident_mb
 
 
 def test_the_peak_sees_an_allocation_freed_before_the_end():
