@@ -50,6 +50,17 @@ class EngineSteps(NamedTuple):
     finger_next: NDArray[np.float64]
     engine: NDArray[np.float64]
 
+    def rows(self, index: slice | NDArray[np.int64]) -> EngineSteps:
+        """The steps ``index`` of these."""
+        return EngineSteps(
+            self.push[index],
+            self.step[index],
+            self.before[index],
+            self.finger[index],
+            self.finger_next[index],
+            self.engine[index],
+        )
+
 
 Correction = Callable[[EngineSteps], NDArray[np.float64]]
 """``correct(steps) -> (m, 7)`` the poses the stepped pushes continue from."""

@@ -102,7 +102,11 @@ class HybridPyBullet(TunedPyBullet):
         bandwidth_candidates, prior_candidates: the grids of ``"select"``; ``None``:
             :data:`BANDWIDTH_CANDIDATES`, :data:`PRIOR_CANDIDATES`.
         k: neighbours of a residual query.
-        select_fraction: share of pushes held out when selecting.
+        support_quantile: the share of held-out training steps whose distance to the
+            nearest fitted step the support admits; beyond the support a step gets no
+            correction (the engine's step), so pushes unlike the training ones (another
+            side, another object) fall back on the engine.
+        select_fraction: share of pushes held out when selecting and for the support.
         smoothing: Savitzky-Golay window of the observed poses the residual is learned
             from, ``"auto"`` (smooth data with tracking noise only) or ``None``.
         n_scenes: pushes simulated side by side (one PyBullet scene each).
@@ -114,6 +118,7 @@ class HybridPyBullet(TunedPyBullet):
     Attributes:
         residual_: the fitted :class:`~forward_models.hybrid.residual.KernelResidual`.
         bandwidth_, prior_: the settings used (the chosen ones with ``"select"``).
+        support_: the support (input spreads; ``inf`` when nothing could be held out).
         residual_scores_: ``(len(bandwidths), len(priors))`` held-out residual error
             relative to no correction (empty without selection).
         n_residual_steps_: engine steps the residual is learned from.
@@ -131,6 +136,7 @@ class HybridPyBullet(TunedPyBullet):
         "bandwidth_candidates": Satisfies(positive_numbers),
         "prior_candidates": Satisfies(positive_numbers),
         "k": Interval(int, 1),
+        "support_quantile": Interval(float, 0.0, 1.0, closed="right"),
         "select_fraction": Interval(float, 0.0, 1.0, closed="neither"),
         "smoothing": Satisfies(check_smoothing),
         "n_scenes": Interval(int, 1),
@@ -145,6 +151,7 @@ class HybridPyBullet(TunedPyBullet):
         bandwidth_candidates: Sequence[float] | None = None,
         prior_candidates: Sequence[float] | None = None,
         k: int = 32,
+        support_quantile: float = 0.99,
         select_fraction: float = 0.2,
         smoothing: int | str | None = "auto",
         n_scenes: int = 64,
@@ -171,6 +178,7 @@ class HybridPyBullet(TunedPyBullet):
         self.bandwidth_candidates = bandwidth_candidates
         self.prior_candidates = prior_candidates
         self.k = k
+        self.support_quantile = support_quantile
         self.select_fraction = select_fraction
         self.smoothing = smoothing
         self.n_scenes = n_scenes
@@ -206,41 +214,49 @@ class HybridPyBullet(TunedPyBullet):
         inputs, residuals, push = self._residual_rows(observed)
         if len(inputs) == 0:
             raise ValueError(f"{self.name}: no engine step of the training pushes to learn from")
-        bandwidth, prior = self.bandwidth, self.prior
+        # held-out pushes choose the settings and measure how far in-distribution
+        # queries lie from the fitted ones (the support); one push alone: no split
+        n_hold = round(self.select_fraction * len(dataset))
+        if self._selecting() and not 1 <= n_hold < len(dataset):
+            raise ValueError(
+                f"{self.name}: selection needs pushes to hold out: {len(dataset)} pushes "
+                f"with select_fraction={self.select_fraction} leave {n_hold}"
+            )
+        order = np.random.default_rng(self.random_state).permutation(len(dataset))
+        held_out = np.isin(push, order[:n_hold])
+        bandwidth, prior, support = self.bandwidth, self.prior, np.inf
         self.residual_scores_ = np.empty((0, 0))
-        if self._selecting():
-            n_hold = round(self.select_fraction * len(dataset))
-            if n_hold < 1 or n_hold >= len(dataset):
-                raise ValueError(
-                    f"{self.name}: selection needs pushes to hold out: {len(dataset)} pushes "
-                    f"with select_fraction={self.select_fraction} leave {n_hold}"
-                )
-            order = np.random.default_rng(self.random_state).permutation(len(dataset))
-            held_out = np.isin(push, order[:n_hold])
-            bandwidths = self._grid("bandwidth") if bandwidth == "select" else [float(bandwidth)]
-            priors = self._grid("prior") if prior == "select" else [float(prior)]
+        if held_out.any() and not held_out.all():
             chosen = select_kernel_residual(
                 inputs,
                 residuals,
                 held_out,
-                bandwidths=bandwidths,
-                priors=priors,
+                bandwidths=self._grid("bandwidth", bandwidth),
+                priors=self._grid("prior", prior),
                 k=self.k,
                 scale=transform_scales(inputs[~held_out]),
+                support_quantile=self.support_quantile,
             )
-            bandwidth, prior, self.residual_scores_ = chosen
+            bandwidth, prior, scores, support = chosen
+            if self._selecting():
+                self.residual_scores_ = scores
         self.residual_ = KernelResidual(
             inputs,
             residuals,
             bandwidth=float(bandwidth),
             prior=float(prior),
             k=self.k,
+            support=support,
             scale=transform_scales(inputs),
         )
         self.bandwidth_, self.prior_ = float(bandwidth), float(prior)
+        self.support_ = float(support)
         self.n_residual_steps_ = len(inputs)
 
-    def _grid(self, name: str) -> list[float]:
+    def _grid(self, name: str, value: float | str) -> list[float]:
+        """The values ``name`` is chosen from: its candidates if ``"select"``, else ``value``."""
+        if value != "select":
+            return [float(value)]
         given = getattr(self, f"{name}_candidates")
         default = BANDWIDTH_CANDIDATES if name == "bandwidth" else PRIOR_CANDIDATES
         return [float(v) for v in (default if given is None else given)]
@@ -267,9 +283,7 @@ class HybridPyBullet(TunedPyBullet):
             # in chunks: the contact geometry of 10^5 steps at once takes gigabytes
             x = np.concatenate(
                 [
-                    residual_inputs(
-                        obj, EngineSteps(*(f[lo : lo + _CHUNK] for f in steps)), self.info, terrain
-                    )
+                    residual_inputs(obj, steps.rows(slice(lo, lo + _CHUNK)), self.info, terrain)
                     for lo in range(0, len(steps.push), _CHUNK)
                 ]
             )
@@ -360,6 +374,7 @@ class HybridPyBullet(TunedPyBullet):
             **self.residual_.to_arrays("residual."),
             "bandwidth": np.asarray(self.bandwidth_),
             "prior": np.asarray(self.prior_),
+            "support": np.asarray(self.support_),
             "residual_scores": self.residual_scores_,
             "n_residual_steps": np.asarray(self.n_residual_steps_, dtype=np.int64),
             "smoothing_window": np.asarray(self.smoothing_window_ or 0, dtype=np.int64),
@@ -370,6 +385,7 @@ class HybridPyBullet(TunedPyBullet):
         self.residual_ = KernelResidual.from_arrays(arrays, "residual.")
         self.bandwidth_ = float(arrays["bandwidth"])
         self.prior_ = float(arrays["prior"])
+        self.support_ = float(arrays["support"])
         self.residual_scores_ = np.asarray(arrays["residual_scores"], dtype=np.float64)
         self.n_residual_steps_ = int(arrays["n_residual_steps"])
         self.smoothing_window_ = int(arrays["smoothing_window"]) or None

@@ -4,11 +4,15 @@
 
     r(x) = sum_i w_i r_i / (sum_i w_i + prior),   w_i = exp(-|x - x_i|^2 / (2 h^2)),
 
-over the ``k`` training inputs nearest to ``x`` (inputs standardised by their training
+over the ``k`` training inputs nearest to ``x`` (inputs divided by their training
 spread). ``prior`` is the weight of a zero residual: where the data have no kernel the
 correction fades and the engine carries the step alone, which is what a physics-residual
-model is for. A draw (``sample``) picks one neighbour's residual with probability
-``w_i / (sum w + prior)``, or none with the prior's share: a draw from the kernel mixture.
+model is for. Beyond ``support`` (the distance to the nearest training input that held-out
+queries of the same data stay within, :func:`select_kernel_residual`) there is no
+correction at all: a query from pushes unlike the training ones (another side of the
+object, another object) gets the engine's step. A draw (``sample``) picks one
+neighbour's residual with probability ``w_i / (sum w + prior)``, or none with the prior's
+share: a draw from the kernel mixture.
 
 Shapes: inputs ``(n, d)``, residuals ``(n, p)``; any units (each input dimension is
 divided by its training standard deviation, so ``h`` is in spreads).
@@ -38,6 +42,8 @@ class KernelResidual:
         bandwidth: kernel width ``h``, in training spreads of the inputs.
         prior: weight of the zero residual (``>= 0``).
         k: neighbours per query.
+        support: no correction where the nearest training input is farther than this
+            (in spreads; ``inf``: everywhere).
         mean, scale: ``(d,)`` centre and spread of the inputs (``None``: the training
             mean and per-dimension standard deviation).
 
@@ -54,6 +60,7 @@ class KernelResidual:
         bandwidth: float,
         prior: float,
         k: int = 32,
+        support: float = np.inf,
         mean: NDArray[np.float64] | None = None,
         scale: NDArray[np.float64] | None = None,
     ) -> None:
@@ -68,9 +75,10 @@ class KernelResidual:
             raise ValueError("a kernel residual needs at least one training row")
         if not (np.isfinite(x).all() and np.isfinite(y).all()):
             raise ValueError("the training inputs and residuals must be finite")
-        if not bandwidth > 0 or not prior >= 0 or k < 1:
+        if not bandwidth > 0 or not prior >= 0 or k < 1 or not support > 0:
             raise ValueError(
-                f"bandwidth must be > 0, prior >= 0 and k >= 1, got {bandwidth}, {prior}, {k}"
+                "bandwidth and support must be > 0, prior >= 0 and k >= 1, got "
+                f"{bandwidth}, {support}, {prior}, {k}"
             )
         if mean is None:
             mean = x.mean(axis=0)
@@ -88,6 +96,7 @@ class KernelResidual:
         self.bandwidth = float(bandwidth)
         self.prior = float(prior)
         self.k = int(min(k, len(x)))
+        self.support = float(support)
         self._tree = cKDTree((x - self.mean) / self.scale)
 
     @property
@@ -107,9 +116,11 @@ class KernelResidual:
         return index.astype(np.int64), dist * dist
 
     def weights(self, dist: NDArray[np.float64], bandwidth: float | None = None) -> NDArray:
-        """Kernel weights ``(m, k)`` of squared distances ``(m, k)``."""
+        """Kernel weights ``(m, k)`` of squared distances ``(m, k)`` (0 beyond the support)."""
         h = self.bandwidth if bandwidth is None else bandwidth
-        return np.exp(-0.5 * dist / (h * h))
+        w = np.exp(-0.5 * dist / (h * h))
+        w[dist[:, 0] > self.support**2] = 0.0
+        return w
 
     def predict(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """The residual estimates ``(m, p)`` at inputs ``(m, d)``."""
@@ -126,6 +137,7 @@ class KernelResidual:
         pick = (cum < u[:, None]).sum(axis=1)  # k: the prior's share, a zero residual
         out = np.zeros((len(w), self.n_outputs))
         hit = pick < w.shape[1]
+        hit[hit] = w[hit, pick[hit]] > 0  # no weight at all (beyond the support): none
         out[hit] = self.residuals[index[hit, pick[hit]]]
         return out
 
@@ -137,7 +149,9 @@ class KernelResidual:
             prefix + "residuals": self.residuals,
             prefix + "mean": self.mean,
             prefix + "scale": self.scale,
-            prefix + "settings": np.array([self.bandwidth, self.prior, self.k], dtype=np.float64),
+            prefix + "settings": np.array(
+                [self.bandwidth, self.prior, self.k, self.support], dtype=np.float64
+            ),
         }
 
     @classmethod
@@ -146,13 +160,20 @@ class KernelResidual:
         try:
             inputs, residuals = arrays[prefix + "inputs"], arrays[prefix + "residuals"]
             mean, scale = arrays[prefix + "mean"], arrays[prefix + "scale"]
-            bandwidth, prior, k = (float(v) for v in arrays[prefix + "settings"])
+            bandwidth, prior, k, support = (float(v) for v in arrays[prefix + "settings"])
         except (KeyError, ValueError, TypeError) as err:
             raise ValueError(
                 f"the kernel residual's arrays are missing or malformed ({err})"
             ) from err
         return cls(
-            inputs, residuals, bandwidth=bandwidth, prior=prior, k=int(k), mean=mean, scale=scale
+            inputs,
+            residuals,
+            bandwidth=bandwidth,
+            prior=prior,
+            k=int(k),
+            support=support,
+            mean=mean,
+            scale=scale,
         )
 
 
@@ -171,11 +192,14 @@ class ResidualFit(NamedTuple):
         bandwidth, prior: the chosen settings.
         scores: ``(len(bandwidths), len(priors))`` held-out error of every pair, relative
             to predicting no residual (1: no better than the engine alone).
+        support: the ``support_quantile`` of the held-out rows' distances to their
+            nearest fitted row (in spreads).
     """
 
     bandwidth: float
     prior: float
     scores: NDArray[np.float64]
+    support: float
 
 
 def select_kernel_residual(
@@ -187,6 +211,7 @@ def select_kernel_residual(
     priors: Sequence[float],
     k: int = 32,
     scale: NDArray[np.float64] | None = None,
+    support_quantile: float = 1.0,
 ) -> ResidualFit:
     """Choose ``bandwidth`` and ``prior`` by the held-out rows' residual error.
 
@@ -202,6 +227,8 @@ def select_kernel_residual(
         priors: the zero-residual weights searched.
         k: neighbours per query.
         scale: ``(d,)`` input spreads (``None``: per dimension, as :class:`KernelResidual`).
+        support_quantile: the share of held-out rows the support keeps corrected; the
+            pairs are scored with that support.
     """
     train = ~held_out
     if not train.any() or not held_out.any():
@@ -210,6 +237,8 @@ def select_kernel_residual(
         inputs[train], residuals[train], bandwidth=1.0, prior=0.0, k=k, scale=scale
     )
     index, dist = base.neighbours(inputs[held_out])
+    support = float(np.sqrt(np.quantile(dist[:, 0], support_quantile)))
+    base.support = max(support, np.finfo(float).tiny)
     target = residuals[held_out]
     spread = residuals[train].std(axis=0)
     spread = np.where(spread > 0, spread, 1.0)
@@ -221,6 +250,9 @@ def select_kernel_residual(
         for j, prior in enumerate(priors):
             estimate = _shrunk_mean(w, values, float(prior))
             err = float(np.mean(np.sum(((estimate - target) / spread) ** 2, axis=1)))
-            scores[i, j] = err / none if none > 0 else np.nan
+            # held-out residuals all zero: an exact zero scores 0, anything else worse
+            scores[i, j] = err / none if none > 0 else (0.0 if err == 0 else np.inf)
     best = np.unravel_index(int(np.nanargmin(scores)), scores.shape)
-    return ResidualFit(float(bandwidths[int(best[0])]), float(priors[int(best[1])]), scores)
+    return ResidualFit(
+        float(bandwidths[int(best[0])]), float(priors[int(best[1])]), scores, base.support
+    )

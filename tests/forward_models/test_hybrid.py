@@ -216,3 +216,24 @@ def test_hybrid_names_and_bad_settings():
         forward_models.make("Hybrid-G", info="GAE")
     with pytest.raises(ValueError, match="bandwidth"):
         forward_models.make("Hybrid-GA", bandwidth=-1.0)
+
+
+def test_beyond_the_support_there_is_no_correction():
+    x = np.array([[0.0], [1.0], [2.0]])
+    y = np.ones((3, 1))
+    model = KernelResidual(x, y, bandwidth=10.0, prior=0.0, k=3, support=1.5, scale=np.ones(1))
+    inside, outside = model.predict(np.array([[3.4], [3.6]]))  # 1.4 and 1.6 from x = 2
+    np.testing.assert_allclose(inside, 1.0)
+    np.testing.assert_array_equal(outside, 0.0)
+    rng = np.random.default_rng(0)
+    assert (model.sample(np.full((50, 1), 3.6), rng) == 0).all()
+
+
+def test_the_support_is_the_held_out_quantile_of_nearest_distances():
+    x = np.arange(10.0)[:, None]
+    held = np.zeros(10, dtype=bool)
+    held[[3, 7]] = True
+    chosen = select_kernel_residual(
+        x, x.copy(), held, bandwidths=[1.0], priors=[0.1], scale=np.ones(1)
+    )
+    assert chosen.support == 1.0  # every held-out row is one step from a fitted one
