@@ -23,7 +23,13 @@ from typing import Any
 from evaluation.blocks import ENGINE, EXPERIMENTS, Experiment
 from evaluation.data import BlockData
 from evaluation.jobs import JobOutput, JobSpec, build, selects_hyperparameters
-from evaluation.presets import Preset, fold_indices, job_params, model_settings
+from evaluation.presets import (
+    NO_RESULT_SETTINGS,
+    Preset,
+    fold_indices,
+    job_params,
+    model_settings,
+)
 from evaluation.results import ResultRow
 from evaluation.store import result_key
 from forward_models.base import BaseForwardModel
@@ -101,14 +107,16 @@ def cell_key(
     """Short hash of what produces ``label``'s result on ``exp``, and that (JSON-ready).
 
     The predictor enters with every hyperparameter it resolves to (its defaults too), so
-    a changed default recomputes; ``workers`` is left out: it changes no result.
+    a changed default recomputes; :data:`~evaluation.presets.NO_RESULT_SETTINGS` (``workers``,
+    ``n_scenes``) are left out: they change no result.
     ``n_train`` is a convergence point's training size.
     """
     import forward_models
 
     registered, params = job_params(label, preset, exp, workers=1)
     resolved = forward_models.registry.resolved_params(registered, **params)
-    resolved.pop("workers", None)
+    for setting in NO_RESULT_SETTINGS:  # how the work is spread, not what it computes
+        resolved.pop(setting, None)
     n, m = preset.size(exp)
     produced_by: dict[str, Any] = {
         "experiment": {k: v for k, v in asdict(exp).items() if k != "subtitle"},

@@ -25,9 +25,9 @@ from numpy.typing import NDArray
 
 import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
 from evaluation import progress
-from push_envs.memory import PeakMemory
 from forward_models.base import BaseForwardModel
 from push_envs.data import PushDataset
+from push_envs.memory import PeakMemory
 
 __all__ = [
     "DataSlice",

@@ -41,7 +41,7 @@ from numpy.typing import NDArray
 
 from evaluation.blocks import GROUPS, block
 from evaluation.plan_pictures import plan_pictures
-from evaluation.presets import PRESETS, VARIANTS, model_settings, preset_named
+from evaluation.presets import NO_RESULT_SETTINGS, PRESETS, VARIANTS, model_settings, preset_named
 from evaluation.store import Store, result_key
 from forward_models.base import BaseForwardModel
 from forward_models.metrics import DEFAULT_RANGE_MEASURE, standard_error
@@ -62,7 +62,7 @@ _P1_SIZES = {
     for exp in (block(name) for name in GROUPS["P1"])
     if exp.p1_object is not None
 }
-DEFAULT_MODELS = ("Stationary", "KDEF-GAq", "LWPR-G", "PyBullet", "oracle")
+DEFAULT_MODELS = ("Stationary", "KDEF-GAq", "LWPR-G", "PyBullet", "Hybrid-GA", "PE-GA", "oracle")
 
 
 @dataclass(frozen=True)
@@ -142,7 +142,8 @@ def _resolved(label: str, preset: PlanPreset) -> dict[str, Any]:
 
     name, params = _model_params(label, preset)
     resolved = forward_models.registry.resolved_params(name, **params)
-    resolved.pop("workers", None)  # processes: no part of the result
+    for setting in NO_RESULT_SETTINGS:  # how the work is spread, not what it computes
+        resolved.pop(setting, None)
     return json.loads(json.dumps({"name": name, **resolved}, default=repr))
 
 

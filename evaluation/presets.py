@@ -26,7 +26,9 @@ from evaluation.blocks import ENGINE, EXPERIMENTS, GROUPS, IDEAL, ORACLE, Experi
 
 __all__ = [
     "BEYOND_THE_PAPER",
+    "ENSEMBLES",
     "HYBRIDS",
+    "NO_RESULT_SETTINGS",
     "PICTURE_MODELS",
     "PRESETS",
     "VARIANTS",
@@ -113,13 +115,29 @@ VARIANTS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 """Predictor labels of the tables that are a registered name with other hyperparameters."""
 
-PICTURE_MODELS = ("KDEF-Gq", "KDEF-GAq", "KDEF-GAEq", "LWPR-G", ENGINE, "Hybrid-GA", ORACLE)
+PICTURE_MODELS = (
+    "KDEF-Gq",
+    "KDEF-GAq",
+    "KDEF-GAEq",
+    "LWPR-G",
+    ENGINE,
+    "Hybrid-GA",
+    "PE-GA",
+    ORACLE,
+)
 """The predictors drawn in the pictures (those a block has), to keep them readable."""
+
+NO_RESULT_SETTINGS = ("workers", "n_scenes")
+"""Hyperparameters that spread the work (processes, scenes side by side) and change no
+result beyond rounding (a hybrid's rollouts agree to 1e-9 m for any ``n_scenes``): left
+out of the result keys."""
 
 _LWPR = ("LWPR-G", "LWPR-GA", "LWPR-GAE")
 HYBRIDS = ("Hybrid-G", "Hybrid-GA")
 """The tuned engine corrected by data (beyond the paper): the engine's grid, shared."""
-BEYOND_THE_PAPER = HYBRIDS
+ENSEMBLES = ("PE-G", "PE-GA", "PE-GAE")
+"""The probabilistic ensembles of neural networks (beyond the paper)."""
+BEYOND_THE_PAPER = (*HYBRIDS, *ENSEMBLES)
 """The predictors beyond the paper's, in every table beside the paper's."""
 
 
@@ -132,8 +150,8 @@ def _table3(rotations: str) -> tuple[str, ...]:
 _TABLE3 = _table3("eqv")
 # P2 and P3: every algorithm x information with P1's best rotation (Gauss-quaternion)
 _TRANSFER = _table3("q")
-_UNEVEN = ("Stationary", "KDEF-GAq", ENGINE, "Hybrid-GA", ORACLE)
-_CURVE = ("KDEF-GAq", "LWPR-G", ENGINE, "Hybrid-GA")
+_UNEVEN = ("Stationary", "KDEF-GAq", ENGINE, "Hybrid-GA", "PE-GA", ORACLE)
+_CURVE = ("KDEF-GAq", "LWPR-G", ENGINE, "Hybrid-GA", "PE-GA")
 _QUICK_PHYSICS_GRID = {  # 2 x 2 x 2 of Table 2's 5 x 5 x 5 (the paper preset's)
     "restitution_grid": (0.125, 0.25),
     "friction_grid": (0.25, 0.5),

@@ -43,7 +43,17 @@ __all__ = ["DEFAULT_MODELS", "EXPERIMENTS", "default_sizes", "run_seeds", "seeds
 EXPERIMENTS = ("P1-polyflap", "P1-box", "P1-cylinder", "P2", "P3")
 """The blocks a seeds study runs: P1 per object, P2 and P3.A."""
 
-DEFAULT_MODELS = ("Stationary", "KDEF-GAq", "KDEF-GAEq", "LWPR-G", "PyBullet", "oracle")
+DEFAULT_MODELS = (
+    "Stationary",
+    "KDEF-GAq",
+    "KDEF-GAEq",
+    "LWPR-G",
+    "PyBullet",
+    "Hybrid-G",
+    "Hybrid-GA",
+    "PE-GA",
+    "oracle",
+)
 _TRANSFER_SIZES = (400, 50)
 
 

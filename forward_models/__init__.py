@@ -24,6 +24,7 @@ from forward_models.contract import (
     RolloutInfo,
     resolve_object,
 )
+from forward_models.ensemble import ProbabilisticEnsemble
 from forward_models.hybrid import HybridPyBullet
 from forward_models.io import load_model as load
 from forward_models.kde import KDE, KDEF
@@ -46,6 +47,7 @@ __all__ = [
     "ModelEnv",
     "ModularPredictor",
     "NotFittedError",
+    "ProbabilisticEnsemble",
     "RolloutInfo",
     "RolloutStepper",
     "Stationary",

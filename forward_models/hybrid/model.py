@@ -109,7 +109,7 @@ class HybridPyBullet(TunedPyBullet):
         select_fraction: share of pushes held out when selecting and for the support.
         smoothing: Savitzky-Golay window of the observed poses the residual is learned
             from, ``"auto"`` (smooth data with tracking noise only) or ``None``.
-        n_scenes: pushes simulated side by side (one PyBullet scene each).
+        n_scenes: pushes simulated side by side (one PyBullet scene each, about 30 MB).
         restitution_grid, friction_grid, finger_friction_grid, max_tuning_pushes,
             workers, solver_iterations, random_state: the engine's grid search, as
             :class:`~forward_models.TunedPyBullet` (``random_state`` also seeds the
@@ -154,7 +154,7 @@ class HybridPyBullet(TunedPyBullet):
         support_quantile: float = 0.99,
         select_fraction: float = 0.2,
         smoothing: int | str | None = "auto",
-        n_scenes: int = 64,
+        n_scenes: int = 16,
         restitution_grid: Sequence[float] | None = None,
         friction_grid: Sequence[float] | None = None,
         finger_friction_grid: Sequence[float] | None = None,

@@ -88,8 +88,8 @@ def test_parse_label_of_every_registered_predictor():
     learned = {name: p for name, p in parsed.items() if p is not None}
     others = {"PyBullet", "Stationary", "Modular", "oracle"}
     assert {n for n in names if parsed[n] is None} == others
-    # 3 x 3 x 3 of KDE and KDEF, LWPR's three; beyond the paper Hybrid's two
-    assert len(learned) == 21 + 2
+    # 3 x 3 x 3 of KDE and KDEF, LWPR's three; beyond the paper PE's three, Hybrid's two
+    assert len(learned) == 21 + 3 + 2
     for name, label in learned.items():
         # the label reads back as the name, and each part is one of the known ones
         rotation = label.rotation or ""
@@ -99,6 +99,7 @@ def test_parse_label_of_every_registered_predictor():
     assert {(p.algorithm, p.rotation) for p in learned.values()} == {
         *((a, r) for a in ("KDE", "KDEF") for r in "eqv"),
         ("LWPR", None),
+        ("PE", None),
         ("Hybrid", None),
     }
     assert parse_label("PE-GAq") is None and parse_label("Hybrid-Ge") is None

@@ -179,6 +179,7 @@ def test_ideal_blocks_leave_the_engine_out():
         "KDEF-GAq",
         "PyBullet",
         "Hybrid-GA",
+        "PE-GA",
         "oracle",
     )
 

@@ -32,6 +32,13 @@ QUICK_FIT = {
 }
 # the engine corrected by data tunes the same corner of the grid
 QUICK_FIT.update({f"Hybrid-{info}": QUICK_FIT["PyBullet"] for info in ("G", "GA")})
+# and the ensembles are small and short: the contract is not about accuracy
+QUICK_FIT.update(
+    {
+        f"PE-{info}": {"n_members": 2, "hidden": 16, "layers": 2, "max_epochs": 3}
+        for info in ("G", "GA", "GAE")
+    }
+)
 
 
 # What a model chose, computed from the outside by its hyperparameters and fitted
