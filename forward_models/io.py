@@ -107,7 +107,13 @@ def model_from_arrays(
                 )
             )
         state = {k[len("state/") :]: v for k, v in arrays.items() if k.startswith("state/")}
-        model._set_state(state)
+        try:
+            model._set_state(state)
+        except (KeyError, ValueError, IndexError, TypeError) as exc:
+            raise ValueError(
+                f"{source}: the fitted state of this {name} is missing or corrupted ({exc}); "
+                "refit the model on its training pushes and save it again"
+            ) from exc
         model.objects_ = tuple(objects)
         model.terrain_ = Terrain(meta["terrain"])
         model.n_train_pushes_ = meta["n_train_pushes"]

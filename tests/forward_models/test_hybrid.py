@@ -237,3 +237,21 @@ def test_the_support_is_the_held_out_quantile_of_nearest_distances():
         x, x.copy(), held, bandwidths=[1.0], priors=[0.1], scale=np.ones(1)
     )
     assert chosen.support == 1.0  # every held-out row is one step from a fitted one
+
+
+def test_a_saved_hybrid_loads_bit_for_bit_and_a_corrupted_one_says_refit(box_pushes, tmp_path):
+    model = forward_models.make("Hybrid-GA", **TRUE_SURFACE, bandwidth=1.0, prior=0.1)
+    model.fit(box_pushes)
+    path = tmp_path / "hybrid.npz"
+    model.save(path)
+    loaded = forward_models.load(path)
+    pose0, finger = _inputs(box_pushes)
+    np.testing.assert_array_equal(
+        loaded.predict_rollout(pose0, finger), model.predict_rollout(pose0, finger)
+    )
+    arrays = dict(np.load(path, allow_pickle=False))
+    arrays["state/residual.mean"] = arrays["state/residual.mean"][:-1]
+    broken = tmp_path / "broken.npz"
+    np.savez(broken, **arrays)
+    with pytest.raises(ValueError, match=r"broken\.npz.*HybridPyBullet.*refit"):
+        forward_models.load(broken)
