@@ -141,15 +141,18 @@ BEYOND_THE_PAPER = (*HYBRIDS, *ENSEMBLES)
 """The predictors beyond the paper's, in every table beside the paper's."""
 
 
-def _table3(rotations: str) -> tuple[str, ...]:
-    """Table 3's predictors with the density models' ``rotations`` (``"eqv"``, ``"q"``)."""
+def _table3(rotations: str, beyond: tuple[str, ...] = BEYOND_THE_PAPER) -> tuple[str, ...]:
+    """Table 3's predictors with the density models' ``rotations`` (``"eqv"``, ``"q"``),
+    the engine, then the predictors ``beyond`` the paper and the oracle."""
     kde = (f"{a}-{i}{r}" for a in ("KDE", "KDEF") for i in ("G", "GA", "GAE") for r in rotations)
-    return ("Stationary", *kde, *_LWPR, ENGINE, *BEYOND_THE_PAPER, ORACLE)
+    return ("Stationary", *kde, *_LWPR, ENGINE, *beyond, ORACLE)
 
 
 _TABLE3 = _table3("eqv")
 # P2 and P3: every algorithm x information with P1's best rotation (Gauss-quaternion)
 _TRANSFER = _table3("q")
+# the quick preset: one of each beyond the paper, to stay within minutes
+_QUICK = _table3("q", ("Hybrid-GA", "PE-GA"))
 _UNEVEN = ("Stationary", "KDEF-GAq", ENGINE, "Hybrid-GA", "PE-GA", ORACLE)
 _CURVE = ("KDEF-GAq", "LWPR-G", ENGINE, "Hybrid-GA", "PE-GA")
 _QUICK_PHYSICS_GRID = {  # 2 x 2 x 2 of Table 2's 5 x 5 x 5 (the paper preset's)
@@ -162,7 +165,7 @@ PRESETS: dict[str, Preset] = {
     "quick": Preset(
         40,
         10,
-        _TRANSFER,
+        _QUICK,
         model_params={
             # the hybrids' engine searches the engine's grid (shares_engine_search)
             **{m: {**_QUICK_PHYSICS_GRID, "max_tuning_pushes": 10} for m in (ENGINE, *HYBRIDS)},
