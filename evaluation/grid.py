@@ -188,7 +188,8 @@ def shares_engine_search(exp: Experiment, preset: Preset, label: str) -> bool:
 
     True for a subclass of :class:`~forward_models.TunedPyBullet` other than the engine
     itself (``Hybrid-GA``) on a block that runs the engine with the same grid search
-    (:data:`_ENGINE_SEARCH`): the same search on the same pushes finds the same values,
+    (:data:`_ENGINE_SEARCH`), but for the convergence block (one engine cell per
+    training size): the same search on the same pushes finds the same values,
     so it is run once, and the predictor is fitted with the engine's choice as one-point
     grids (its own choices, the residual's, it still makes).
     """
@@ -198,7 +199,7 @@ def shares_engine_search(exp: Experiment, preset: Preset, label: str) -> bool:
     cls = forward_models.registry.spec(registered).cls
     if registered == ENGINE or not issubclass(cls, forward_models.TunedPyBullet):
         return False
-    if ENGINE not in preset.models_of(exp):
+    if ENGINE not in preset.models_of(exp) or exp.curve:  # a curve: a search per size
         return False
     mine = forward_models.registry.resolved_params(registered, **params)
     engine_name, engine_params = model_settings(ENGINE, preset)

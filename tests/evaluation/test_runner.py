@@ -542,3 +542,11 @@ def test_a_hybrid_added_later_reads_the_stored_engine_search(tmp_path, monkeypat
     assert [s.label for s in specs] == ["Hybrid-G"]  # the engine's row is reused
     assert specs[0].params["friction_grid"] == (engine.tuned_parameters["friction"],)
     assert rows[1].tuned_parameters == engine.tuned_parameters
+
+
+def test_the_convergence_block_hybrid_searches_its_own_engine_grid():
+    exp = blocks.EXPERIMENTS["P1C-box"]
+    preset = presets.PRESETS["quick"]
+    assert "Hybrid-GA" in preset.models_of(exp) and "PyBullet" in preset.models_of(exp)
+    assert not grid.shares_engine_search(exp, preset, "Hybrid-GA")
+    assert grid.shares_engine_search(blocks.EXPERIMENTS["P1-box"], preset, "Hybrid-GA")
