@@ -142,8 +142,10 @@ BEYOND_THE_PAPER = (*HYBRIDS, *ENSEMBLES)
 
 
 def _table3(rotations: str, beyond: tuple[str, ...] = BEYOND_THE_PAPER) -> tuple[str, ...]:
-    """Table 3's predictors with the density models' ``rotations`` (``"eqv"``, ``"q"``),
-    the engine, then the predictors ``beyond`` the paper and the oracle."""
+    """Table 3's predictors (density models with ``rotations``), then ``beyond`` and the oracle.
+
+    ``rotations``: ``"eqv"`` or ``"q"``; the engine follows the paper's learners.
+    """
     kde = (f"{a}-{i}{r}" for a in ("KDE", "KDEF") for i in ("G", "GA", "GAE") for r in rotations)
     return ("Stationary", *kde, *_LWPR, ENGINE, *beyond, ORACLE)
 
