@@ -35,7 +35,12 @@ from numpy.typing import NDArray
 from forward_models.constraints import Interval, Options, Satisfies, Selectable, positive_numbers
 from forward_models.contacts import ContactConfig, step_information
 from forward_models.features import transform_scales
-from forward_models.hybrid.lockstep import EngineSteps, corrected_rollouts, teacher_forced_steps
+from forward_models.hybrid.lockstep import (
+    Correction,
+    EngineSteps,
+    corrected_rollouts,
+    teacher_forced_steps,
+)
 from forward_models.hybrid.residual import KernelResidual, select_kernel_residual
 from forward_models.parameterisation import EULER
 from forward_models.registry import register
@@ -305,7 +310,7 @@ class HybridPyBullet(TunedPyBullet):
         return x[finite], y[finite], push[finite]
 
     # ----------------------------------------------------------------- prediction
-    def _corrector(self, obj: ObjectSpec, rng: np.random.Generator | None) -> Any:
+    def _corrector(self, obj: ObjectSpec, rng: np.random.Generator | None) -> Correction:
         """``correct(steps)``: the engine's poses times the residual (drawn if ``rng``)."""
 
         def correct(steps: EngineSteps) -> NDArray[np.float64]:
@@ -317,7 +322,7 @@ class HybridPyBullet(TunedPyBullet):
                 r[finite] = (
                     self.residual_.predict(rows)
                     if rng is None
-                    else (self.residual_.sample(rows, rng))
+                    else self.residual_.sample(rows, rng)
                 )
             out = compose(steps.engine, EULER.decode(r))
             none = ~r.any(axis=1)  # no correction: the engine's pose, bit for bit
