@@ -277,7 +277,8 @@ def step_information(
         info: ``"G"``, ``"GA"`` or ``"GAE"``; unused sets are returned empty.
         config: contact parameters.
         terrain: the ground.
-        points: precomputed :func:`env_points` ``(N, 3)`` (else computed from ``config``).
+        points: precomputed :func:`env_points` ``(N, 3)`` (else ``config``'s, memoised per
+            object by :func:`shared_env_points`).
     """
     if info not in INFO_SETS:
         raise ValueError(f"unknown information set {info!r}; valid: {list(INFO_SETS)}")
@@ -320,7 +321,7 @@ def step_information(
     env_frames = np.zeros((0, 7))
     env_on = np.zeros((*shape, 0), dtype=bool)
     if "E" in info:
-        pts = env_points(obj, config.n_env_points) if points is None else np.asarray(points)
+        pts = shared_env_points(obj, config.n_env_points) if points is None else np.asarray(points)
         env_frames = np.concatenate([pts, np.tile([0.0, 0, 0, 1], (len(pts), 1))], axis=1)
         bs = compose(b[..., None, :], env_frames)  # (..., N, 7) B^Sk_t in frame O
         ground = terrain.nearest_points(bs[..., :3])

@@ -56,7 +56,6 @@ from forward_models.contacts import (
     INFO_SETS,
     ContactConfig,
     StepInformation,
-    shared_env_points,
     step_information,
 )
 from forward_models.ensemble.network import (
@@ -270,7 +269,6 @@ class ProbabilisticEnsemble(BaseForwardModel):
         finger_pose: NDArray[np.float64],
         finger_next: NDArray[np.float64],
     ) -> NDArray[np.float64]:
-        points = shared_env_points(obj, self.n_env_points) if "E" in self.info else None
         si = step_information(
             obj,
             object_pose,
@@ -279,7 +277,6 @@ class ProbabilisticEnsemble(BaseForwardModel):
             info=self.info,
             config=self._config,
             terrain=self.terrain_,
-            points=points,
         )
         return ensemble_inputs(si, self.info)
 

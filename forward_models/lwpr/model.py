@@ -64,7 +64,6 @@ from forward_models.contacts import (
     INFO_SETS,
     ContactConfig,
     StepInformation,
-    shared_env_points,
     step_information,
 )
 from forward_models.features import training_transitions, transform_scales
@@ -301,7 +300,6 @@ class LWPRModel(BaseForwardModel):
         finger_pose: NDArray[np.float64],
         finger_next: NDArray[np.float64],
     ) -> NDArray[np.float64]:
-        points = shared_env_points(obj, self.n_env_points) if "E" in self.info else None
         si = step_information(
             obj,
             object_pose,
@@ -310,7 +308,6 @@ class LWPRModel(BaseForwardModel):
             info=self.info,
             config=self._config,
             terrain=self.terrain_,
-            points=points,
         )
         return lwpr_inputs(si, self.info)
 
