@@ -186,26 +186,48 @@ def _add_plan(sub: argparse._SubParsersAction) -> None:
     cmd.add_argument("--out", default="results", help="results folder (default: results)")
     cmd.add_argument("--workers", type=int, default=2, help="processes (collection, tuning)")
     cmd.add_argument("--no-pictures", action="store_true", help="skip the picture strip")
+    cmd.add_argument(
+        "--rounds",
+        type=int,
+        help="learning rounds: each adds the planner's own episodes to the model's training "
+        "pushes and refits; every round is scored on the held-out goals (--episodes); "
+        "writes loop.md, loop.csv and learning_curve.png",
+    )
+    cmd.add_argument(
+        "--episodes-per-round",
+        type=int,
+        default=10,
+        help="training episodes each learning round adds (default: 10)",
+    )
 
 
 def _plan(args: argparse.Namespace) -> None:
+    from evaluation.plan_loop import run_plan_loop
     from evaluation.planning import plan_folder, run_plan
 
-    run_plan(
-        args.object,
-        args.reality,
-        args.models,
-        preset=args.preset,
-        planner=args.planner,
-        episodes=args.episodes,
-        seed=args.seed,
-        train_side=args.train_side,
-        out=args.out,
-        workers=args.workers,
-        pictures=not args.no_pictures,
-    )
+    common = {
+        "preset": args.preset,
+        "planner": args.planner,
+        "episodes": args.episodes,
+        "seed": args.seed,
+        "train_side": args.train_side,
+        "out": args.out,
+        "workers": args.workers,
+        "pictures": not args.no_pictures,
+    }
+    if args.rounds is None:
+        run_plan(args.object, args.reality, args.models, **common)
+    else:
+        run_plan_loop(
+            args.object,
+            args.reality,
+            args.models,
+            rounds=args.rounds,
+            episodes_per_round=args.episodes_per_round,
+            **common,
+        )
     root = plan_folder(args.out, args.preset, args.object, args.reality, args.seed, args.train_side)
-    print((root / "plan.md").read_text())
+    print((root / ("plan.md" if args.rounds is None else "loop.md")).read_text())
 
 
 def _add_report(sub: argparse._SubParsersAction) -> None:

@@ -40,6 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation.blocks import GROUPS, block
+from evaluation.closed_loop import EpisodeResult, run_episode
 from evaluation.plan_pictures import plan_pictures
 from evaluation.presets import NO_RESULT_SETTINGS, PRESETS, VARIANTS, model_settings, preset_named
 from evaluation.store import Store, result_key
@@ -54,7 +55,17 @@ if TYPE_CHECKING:
     from forward_models import ForwardModel
     from forward_models.planning import RecedingHorizonAgent
 
-__all__ = ["PLAN_PRESETS", "EpisodeResult", "PlanPreset", "plan_folder", "run_plan"]
+__all__ = [
+    "PLAN_PRESETS",
+    "EpisodeResult",
+    "PlanPreset",
+    "PlanRun",
+    "episode_seed",
+    "plan_folder",
+    "prepare_run",
+    "produced_by_of",
+    "run_plan",
+]
 
 PLANNERS = ("mppi", "cem")
 _P1_SIZES = {
@@ -100,33 +111,7 @@ PLAN_PRESETS: dict[str, PlanPreset] = {
 }
 
 
-@dataclass(frozen=True)
-class EpisodeResult:
-    """One planned episode.
-
-    Attributes:
-        model: the planner's model label.
-        episode: index of the seeded goal.
-        success: the true object pose came within the env's thresholds of the goal.
-        steps: control steps taken.
-        position_error: final distance of the true object position to the goal (m).
-        yaw_error: final absolute yaw error of the true pose (rad).
-        seconds_per_step: the planner's wall time per control step (s).
-        unsupported_fraction: of the candidate rollouts' predicted steps, the fraction the
-            model could not support (it kept the object still there).
-    """
-
-    model: str
-    episode: int
-    success: bool
-    steps: int
-    position_error: float
-    yaw_error: float
-    seconds_per_step: float
-    unsupported_fraction: float = 0.0
-
-
-def _episode_seed(seed: int, episode: int) -> int:
+def episode_seed(seed: int, episode: int) -> int:
     """The env seed of goal ``episode`` of run ``seed`` (the same for every model)."""
     return int(np.random.SeedSequence([seed, episode]).generate_state(1)[0])
 
@@ -147,8 +132,8 @@ def _resolved(label: str, preset: PlanPreset) -> dict[str, Any]:
     return json.loads(json.dumps({"name": name, **resolved}, default=repr))
 
 
-def _fit(label: str, preset: PlanPreset, train: PushDataset, workers: int) -> BaseForwardModel:
-    """The model ``label`` fitted on ``train`` (``"oracle"``: the world's own physics)."""
+def unfitted_model(label: str, preset: PlanPreset, workers: int) -> BaseForwardModel:
+    """The unfitted model ``label`` (``"oracle"``: the world's own physics)."""
     import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
     import forward_models
 
@@ -156,62 +141,21 @@ def _fit(label: str, preset: PlanPreset, train: PushDataset, workers: int) -> Ba
     model = forward_models.make(name, **params)
     if "workers" in model.get_params() and "workers" not in params:
         model.set_params(workers=workers)
-    return model.fit(train)
+    return model
 
 
-def _planner(kind: str, model: ForwardModel, preset: PlanPreset, seed: int) -> RecedingHorizonAgent:
+def _fit(label: str, preset: PlanPreset, train: PushDataset, workers: int) -> BaseForwardModel:
+    """The model ``label`` fitted on ``train``."""
+    return unfitted_model(label, preset, workers).fit(train)
+
+
+def make_planner(
+    kind: str, model: ForwardModel, preset: PlanPreset, seed: int
+) -> RecedingHorizonAgent:
     from forward_models.planning import CEM, MPPI
 
     planners: dict[str, Callable[..., RecedingHorizonAgent]] = {"mppi": MPPI, "cem": CEM}
     return planners[kind](model, seed=seed, **preset.planner)
-
-
-def _run_episode(
-    env: Any,
-    planner: RecedingHorizonAgent,
-    label: str,
-    episode: int,
-    env_seed: int,
-    max_steps: int,
-) -> tuple[EpisodeResult, dict[str, NDArray[np.float64]]]:
-    """Plan one episode in ``env``; its result and its trajectory (actions, true poses)."""
-    obs, info = env.reset(seed=env_seed)
-    planner.reset(seed=env_seed)
-    actions, poses = [], [info["object_pose_true"]]
-    seconds = 0.0
-    rollouts0, unsupported0 = planner.stats.rollouts, planner.stats.unsupported_steps
-    success = bool(info["is_success"])
-    for _ in range(max_steps):
-        if success:
-            break
-        t0 = time.perf_counter()
-        action = planner.act(obs)
-        seconds += time.perf_counter() - t0
-        obs, _, terminated, truncated, info = env.step(action)
-        actions.append(action)
-        poses.append(info["object_pose_true"])
-        success = bool(info["is_success"])
-        if terminated or truncated:
-            break
-    steps = len(actions)
-    predicted = (planner.stats.rollouts - rollouts0) * planner.horizon
-    unsupported = planner.stats.unsupported_steps - unsupported0
-    result = EpisodeResult(
-        model=label,
-        episode=episode,
-        success=success,
-        steps=steps,
-        position_error=float(info["position_error"]),
-        yaw_error=float(info["yaw_error"]),
-        seconds_per_step=seconds / max(steps, 1),
-        unsupported_fraction=float(unsupported / predicted) if predicted else 0.0,
-    )
-    trajectory = {
-        "actions": np.asarray(actions, dtype=np.float64).reshape(-1, 3),
-        "object_poses_true": np.asarray(poses, dtype=np.float64),
-        "goal": np.asarray(env.unwrapped.goal_pose, dtype=np.float64),
-    }
-    return result, trajectory
 
 
 def _read_episode(store: Store, stem: str, key: str) -> EpisodeResult | None:
@@ -265,60 +209,22 @@ def run_plan(
     import gymnasium as gym
     from tqdm import tqdm
 
-    import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
-    import forward_models
-    from push_envs import objects
-
-    if obj not in ENV_OF_OBJECT:
-        raise ValueError(f"unknown object {obj!r}; valid: {list(ENV_OF_OBJECT)}")
-    objects.get(obj)
-    if reality not in ("ideal", "realistic"):
-        raise ValueError(f"unknown reality {reality!r}; valid: ['ideal', 'realistic']")
-    if planner not in PLANNERS:
-        raise ValueError(f"unknown planner {planner!r}; valid: {list(PLANNERS)}")
-    name, settings = preset_named(preset, PLAN_PRESETS)
-    known = {*forward_models.available(), *VARIANTS}
-    unknown = [m for m in models if m not in known]
-    if unknown:
-        raise ValueError(f"unknown models {unknown}; valid: {sorted(known)}")
-    n_episodes = settings.episodes if episodes is None else int(episodes)
-    if n_episodes < 1:
-        raise ValueError(f"episodes must be at least 1, got {n_episodes}")
-    train_side = _train_side(obj, train_side)
-    n_train = settings.n_train or _P1_SIZES.get(obj, (400, 50))[0]
-    root = plan_folder(out, name, obj, reality, seed, train_side)
-    store = Store(root / "episodes")
-    train = collect(
-        ENV_OF_OBJECT[obj],
-        n_train,
-        seed=seed,
-        path=root / "data.h5",
-        workers=workers,
-        progress=False,
-        reality=reality,
-        push_side=train_side,
+    run = prepare_run(obj, reality, models, preset, planner, episodes, seed, train_side, out)
+    name, settings, n_episodes, n_train, root = (
+        run.preset,
+        run.settings,
+        run.episodes,
+        run.n_train,
+        run.root,
     )
+    store = Store(root / "episodes")
+    train = run.collect(workers)
     results: dict[str, list[EpisodeResult]] = {}
     trajectories: dict[str, dict[str, NDArray[np.float64]]] = {}
     env = gym.make(GOAL_ENV_OF_OBJECT[obj], reality=reality)
     try:
         for label in models:
-            produced_by = {
-                "model": _resolved(label, settings),
-                "planner": planner,
-                # a planner setting may be an object: its repr
-                "planner_settings": json.loads(json.dumps(settings.planner, default=repr)),
-                "max_steps": settings.max_steps,
-                "object": obj,
-                "object_digest": get_object(obj).digest(),
-                "reality": reality,
-                "n_train": n_train,
-                "seed": seed,
-                # the default (P1's front pushes) is left out: keys from before the option
-                **({} if train_side == "front" else {"train_side": train_side}),
-                # the range of the errors a model's fit selects its settings by
-                "metric": {"range_measure": DEFAULT_RANGE_MEASURE},
-            }
+            produced_by = produced_by_of(label, run, planner)
             key, produced_by = result_key(produced_by)
             rows: list[EpisodeResult] = []
             planner_obj = None
@@ -338,11 +244,11 @@ def run_plan(
                     log(
                         f"  {label}: fitted on {n_train} pushes in {time.perf_counter() - t0:.1f} s"
                     )
-                    planner_obj = _planner(planner, model, settings, seed)
+                    planner_obj = make_planner(planner, model, settings, seed)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)
-                    row, trajectory = _run_episode(
-                        env, planner_obj, label, i, _episode_seed(seed, i), settings.max_steps
+                    row, trajectory = run_episode(
+                        env, planner_obj, label, i, episode_seed(seed, i), settings.max_steps
                     )
                 store.write_arrays(f"{stem}.npz", trajectory)  # the arrays first, the record last
                 record = {"produced_by": produced_by, "result": asdict(row)}
@@ -366,9 +272,113 @@ def run_plan(
             for label, (r, *_) in results.items()
         }
         plan_pictures(
-            trajectories, firsts, obj, reality, _episode_seed(seed, 0), root / "plan_pictures.png"
+            trajectories, firsts, obj, reality, episode_seed(seed, 0), root / "plan_pictures.png"
         )
     return results
+
+
+@dataclass(frozen=True)
+class PlanRun:
+    """The checked settings of a planning run (:func:`prepare_run`).
+
+    Attributes:
+        obj, reality, seed, train_side: as :func:`run_plan` takes them (the side resolved).
+        preset: the preset's name; settings: the preset.
+        episodes: goals per model; n_train: training pushes; root: the run's folder.
+    """
+
+    obj: str
+    reality: str
+    seed: int
+    train_side: str
+    preset: str
+    settings: PlanPreset
+    episodes: int
+    n_train: int
+    root: Path
+
+    def collect(self, workers: int) -> PushDataset:
+        """The training pushes (collected into ``root/data.h5``, or read from it)."""
+        return collect(
+            ENV_OF_OBJECT[self.obj],
+            self.n_train,
+            seed=self.seed,
+            path=self.root / "data.h5",
+            workers=workers,
+            progress=False,
+            reality=self.reality,
+            push_side=self.train_side,
+        )
+
+
+def prepare_run(
+    obj: str,
+    reality: str,
+    models: Sequence[str],
+    preset: str | PlanPreset,
+    planner: str,
+    episodes: int | None,
+    seed: int,
+    train_side: str | None,
+    out: str | Path,
+) -> PlanRun:
+    """Check the settings of a planning run and resolve its sizes and folder.
+
+    Raises:
+        ValueError: an unknown object, reality, planner, preset or model, or fewer than
+            one episode.
+    """
+    import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
+    import forward_models
+    from push_envs import objects
+
+    if obj not in ENV_OF_OBJECT:
+        raise ValueError(f"unknown object {obj!r}; valid: {list(ENV_OF_OBJECT)}")
+    objects.get(obj)
+    if reality not in ("ideal", "realistic"):
+        raise ValueError(f"unknown reality {reality!r}; valid: ['ideal', 'realistic']")
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r}; valid: {list(PLANNERS)}")
+    name, settings = preset_named(preset, PLAN_PRESETS)
+    known = {*forward_models.available(), *VARIANTS}
+    unknown = [m for m in models if m not in known]
+    if unknown:
+        raise ValueError(f"unknown models {unknown}; valid: {sorted(known)}")
+    n_episodes = settings.episodes if episodes is None else int(episodes)
+    if n_episodes < 1:
+        raise ValueError(f"episodes must be at least 1, got {n_episodes}")
+    side = _train_side(obj, train_side)
+    return PlanRun(
+        obj=obj,
+        reality=reality,
+        seed=seed,
+        train_side=side,
+        preset=name,
+        settings=settings,
+        episodes=n_episodes,
+        n_train=settings.n_train or _P1_SIZES.get(obj, (400, 50))[0],
+        root=plan_folder(out, name, obj, reality, seed, side),
+    )
+
+
+def produced_by_of(label: str, run: PlanRun, planner: str) -> dict[str, Any]:
+    """What defines the episodes of model ``label`` in ``run`` (hashed into their keys)."""
+    return {
+        "model": _resolved(label, run.settings),
+        "planner": planner,
+        # a planner setting may be an object: its repr
+        "planner_settings": json.loads(json.dumps(run.settings.planner, default=repr)),
+        "max_steps": run.settings.max_steps,
+        "object": run.obj,
+        "object_digest": get_object(run.obj).digest(),
+        "reality": run.reality,
+        "n_train": run.n_train,
+        "seed": run.seed,
+        # the default (P1's front pushes) is left out: keys from before the option
+        **({} if run.train_side == "front" else {"train_side": run.train_side}),
+        # the range of the errors a model's fit selects its settings by
+        "metric": {"range_measure": DEFAULT_RANGE_MEASURE},
+    }
 
 
 def _train_side(obj: str, train_side: str | None) -> str:
@@ -404,7 +414,7 @@ def wilson_interval(successes: int, n: int) -> tuple[float, float]:
     return float(ci.low), float(ci.high)
 
 
-def _mean_se(values: Sequence[float]) -> tuple[float, float]:
+def mean_se(values: Sequence[float]) -> tuple[float, float]:
     return float(np.mean(values)), standard_error(values)
 
 
@@ -435,8 +445,8 @@ def _write_tables(results: dict[str, list[EpisodeResult]], root: Path, title: st
         n = len(rows)
         k = sum(r.success for r in rows)
         low, high = wilson_interval(k, n)
-        pos, pos_se = _mean_se([1e3 * r.position_error for r in rows])
-        yaw, yaw_se = _mean_se([np.rad2deg(r.yaw_error) for r in rows])
+        pos, pos_se = mean_se([1e3 * r.position_error for r in rows])
+        yaw, yaw_se = mean_se([np.rad2deg(r.yaw_error) for r in rows])
         total_steps = max(sum(r.steps for r in rows), 1)
         ms = 1e3 * sum(r.seconds_per_step * r.steps for r in rows) / total_steps
         unsupported = 100 * float(np.mean([r.unsupported_fraction for r in rows]))

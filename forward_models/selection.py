@@ -17,10 +17,12 @@ from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
+from numpy.typing import NDArray
 
 from forward_models.base import BaseForwardModel, clone
-from forward_models.metrics import normalised_error
+from forward_models.metrics import first_contact_steps, normalised_error
 from push_envs.data import PushDataset
+from push_envs.objects import ObjectSpec
 
 __all__ = [
     "Selection",
@@ -53,8 +55,9 @@ def holdout_error(
     Args:
         model: a fitted predictor.
         holdout: pushes on one terrain, not used to fit ``model``; of several objects,
-            each object's pushes are rolled out for that object and the score is the
-            mean over all pushes (as the metric averages over pushes).
+            each object's pushes are rolled out for that object (pushes of different
+            lengths in groups of one length) and the score is the mean over all pushes
+            (as the metric averages over pushes).
         random_state: seed of the rollouts (density models).
 
     Returns:
@@ -71,20 +74,40 @@ def holdout_error(
         raise ValueError(f"the hold-out pushes mix terrains {sorted(terrains)}")
     terrain = terrains.pop()
     per_push = []
-    for obj in holdout.objects:
-        group = holdout.subset([i for i, ep in enumerate(holdout) if ep.obj is obj])
+    groups: dict[tuple[int, int], list[int]] = {}  # rolled out together: one object, one length
+    for i, ep in enumerate(holdout):
+        groups.setdefault((id(ep.obj), ep.n_steps), []).append(i)
+    for index in groups.values():
+        group = holdout.subset(index)
+        obj = group[0].obj
         pose0 = np.stack([ep.object_poses[0] for ep in group])
         finger = group.stack("finger_poses")
         # scored, not warned: steps kept still at a hold-out push are the model's error
         # there, and this is no call of the user's (fit's selection, say)
+        observed = group.stack("object_poses")
+        if not _touched(obj, observed, finger).any():
+            continue  # e.g. a planner's episode that never reached the object: no score
         predicted = model._predict(pose0, finger, obj=obj, random_state=random_state).poses
         result = normalised_error(
-            group.stack("object_poses"), predicted, obj=obj, finger_poses=finger, terrain=terrain
+            observed, predicted, obj=obj, finger_poses=finger, terrain=terrain
         )
         per_push.append(result.per_push_norm)
+    if not per_push:
+        raise ValueError(
+            f"no hold-out push has a step after first finger-object contact (of {len(holdout)} "
+            "pushes): the hold-out error is undefined"
+        )
     values = np.concatenate(per_push)
     values = values[np.isfinite(values)]
     return float(values.mean()) if len(values) else float("nan")
+
+
+def _touched(
+    obj: ObjectSpec, observed: NDArray[np.float64], finger: NDArray[np.float64]
+) -> NDArray[np.bool_]:
+    """``(K,)`` whether each push has a step after first contact (what the metric scores)."""
+    t0 = np.atleast_1d(first_contact_steps(obj, observed, finger))
+    return (t0 >= 0) & (t0 < observed.shape[1] - 1)
 
 
 def select_hyperparameter(

@@ -191,7 +191,7 @@ def check_context(path: str | Path, context: PushContext) -> None:
             group = f["contexts"][key]
             if group.attrs["settings"] == settings and _same_object(group["object"], arrays):
                 continue
-            stored = _read_context(group, path)
+            stored = _read_context(group, path, {})
             raise ValueError(
                 f"{str(path)!r} holds pushes of {stored.obj!r} with {stored.settings()}; this "
                 f"collection records {context.obj!r} with {context.settings()}. The object "
@@ -200,10 +200,18 @@ def check_context(path: str | Path, context: PushContext) -> None:
             )
 
 
-def _read_context(group: h5py.Group, path: str | Path) -> PushContext:
+def _read_context(
+    group: h5py.Group, path: str | Path, objects: dict[str, ObjectSpec]
+) -> PushContext:
+    """The context stored in ``group``.
+
+    Its object is the one of ``objects`` with the same digest, if any: contexts of one
+    object share one :class:`ObjectSpec`, as the pushes of a dataset of one object do.
+    """
     try:
         settings = json.loads(group.attrs["settings"])
         obj = ObjectSpec.from_arrays({k: group["object"][k][()] for k in group["object"]})
+        obj = objects.setdefault(obj.digest(), obj)
         return PushContext(
             obj=obj,
             env_id=settings.get("env_id"),
@@ -224,7 +232,11 @@ def read_dataset(path: str | Path) -> PushDataset:
     """
     with _open(path, "r") as f:
         _check_format(f, path)
-        contexts = {int(k): _read_context(f["contexts"][k], path) for k in f["contexts"]}
+        objects: dict[str, ObjectSpec] = {}
+        contexts = {
+            int(k): _read_context(f["contexts"][k], path, objects)
+            for k in sorted(f["contexts"], key=int)
+        }
         names = sorted(n for n in f["episodes"] if _EPISODE_NAME.match(n))
         episodes = []
         for name in names:

@@ -31,7 +31,7 @@ def test_tiny_benchmark_writes_table_and_pictures_and_reuses_episodes(tmp_path, 
     def no_rerun(*args, **kwargs):
         raise AssertionError("a finished episode was planned again")
 
-    monkeypatch.setattr(planning, "_run_episode", no_rerun)
+    monkeypatch.setattr(planning, "run_episode", no_rerun)
     again = planning.run_plan(
         "box",
         "ideal",
