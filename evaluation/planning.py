@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation.blocks import GROUPS, block
-from evaluation.closed_loop import EpisodeResult, run_episode
+from evaluation.episodes import EpisodeResult, run_episode
 from evaluation.plan_pictures import plan_pictures
 from evaluation.presets import NO_RESULT_SETTINGS, PRESETS, VARIANTS, model_settings, preset_named
 from evaluation.store import Store, result_key

@@ -25,6 +25,12 @@ CASES: dict[str, tuple[str, str, list[str]]] = {
         "evaluation: success rate",
         ["sb3_goal_push.png"],
     ),
+    "learn_by_planning.py": (
+        "--pushes 3 --rounds 1 --episodes-per-round 1 --heldout 1 --steps 3 --horizon 4 "
+        "--candidates 8 --model KDEF-GAq --out {out}/loop",
+        "round 1: 4 training pushes, 0 of 1 held-out goals reached",
+        [],
+    ),
     "plan_to_goal.py": (
         "--pushes 3 --steps 3 --horizon 4 --candidates 8",
         "result: no success after 3 steps with MPPI on KDEF-GAq",

@@ -120,6 +120,45 @@ def test_holdout_of_several_objects_scores_each_on_its_own(box_pushes, cylinder_
     )
 
 
+# kept still on purpose: the twin rolls out hold-out pushes by hand
+@pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
+def test_holdout_of_several_lengths_scores_every_push(box_pushes):
+    from push_envs.data import PushDataset, PushEpisode
+
+    def cut(ep, n):  # the first n steps of a push, as a planner's shorter episode
+        return PushEpisode(
+            finger_poses=ep.finger_poses[: n + 1],
+            object_poses=ep.object_poses[: n + 1],
+            object_poses_true=ep.object_poses_true[: n + 1],
+            contacts=ep.contacts[: n + 1],
+            context=ep.context,
+        )
+
+    model = forward_models.make("KDEF-Gq").fit(box_pushes[:3])
+    still = box_pushes[3].object_poses[:1].repeat(31, axis=0)
+    away = PushEpisode(  # the finger never reaches the object: nothing to score
+        finger_poses=box_pushes[3].finger_poses[:1].repeat(31, axis=0) + [0, 0.3, 0, 0, 0, 0, 0],
+        object_poses=still,
+        object_poses_true=still,
+        contacts=np.zeros(31, bool),
+        context=box_pushes[3].context,
+    )
+    hold = PushDataset((box_pushes[3], cut(box_pushes[4], 60), away, box_pushes[5]))
+    expected = []  # rolled out as holdout_error batches them: by length, in order
+    for part in (PushDataset((box_pushes[3], box_pushes[5])), PushDataset((hold[1],))):
+        pose0 = np.stack([ep.object_poses[0] for ep in part])
+        finger = part.stack("finger_poses")
+        pred = model.predict_rollout(pose0, finger, random_state=0)
+        expected.extend(
+            normalised_error(
+                part.stack("object_poses"), pred, obj=part.obj, finger_poses=finger
+            ).per_push_norm
+        )
+    assert holdout_error(model, hold) == pytest.approx(np.mean(expected), rel=1e-12)
+    with pytest.raises(ValueError, match="no hold-out push has a step after first"):
+        holdout_error(model, PushDataset((away,)))
+
+
 @pytest.mark.parametrize(
     ("params", "message"),
     [

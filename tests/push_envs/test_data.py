@@ -251,6 +251,21 @@ def test_round_trip_of_mixed_contexts_and_missing_fields(
     assert last.context.orientation == "side" and last.context.push_side == "back"
 
 
+def test_contexts_of_one_object_load_with_one_object_spec(tmp_path: Path) -> None:
+    # cone pushes and a planner's goal-env episodes of the same box: two contexts, one object
+    box = objects.get("box")
+    cone = _episode(context=PushContext(obj=box, env_id="push_envs/PushBox-v0"))
+    planned = _episode(
+        context=PushContext(obj=box, env_id="push_envs/PushBoxGoal-v0", push_side="any")
+    )
+    path = tmp_path / "grown.h5"
+    PushDataset((cone, planned)).save(path)
+    loaded = PushDataset.load(path)
+    assert len(loaded.contexts) == 2
+    assert len(loaded.objects) == 1 and loaded.obj.digest() == box.digest()
+    assert loaded[0].context.obj is loaded[1].context.obj
+
+
 def test_save_replaces_an_existing_file(realistic_box: PushDataset, cylinder, tmp_path) -> None:
     path = tmp_path / "d.h5"
     realistic_box.save(path)
