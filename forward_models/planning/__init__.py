@@ -21,6 +21,9 @@ vectorised over candidates). The model dominates: where one batched step of a le
 model costs ~20 ms, a horizon-15 rollout costs ~0.3 s, so closing the loop at 15 Hz takes
 a shorter horizon, fewer iterations or a larger ``replan_every``.
 ``python -m forward_models.planning bench`` times ``act`` per control step.
+
+A planner written elsewhere takes :class:`GatedDynamics` (``dynamics(state, action) ->
+next_state``, batched), which predicts what ``predict_rollout`` and these planners do.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from __future__ import annotations
 from forward_models.planning.agent import PlannerStats, RecedingHorizonAgent
 from forward_models.planning.cem import CEMOptimiser
 from forward_models.planning.cost import DecomposedCost, PlanningCost, PushGoalCost
+from forward_models.planning.dynamics import STATE_DIM, GatedDynamics
 from forward_models.planning.mppi import MPPIOptimiser
 from forward_models.planning.optimiser import (
     Objective,
@@ -49,9 +53,11 @@ __all__ = [
     "CEM",
     "MAX_STEP",
     "MPPI",
+    "STATE_DIM",
     "WORKSPACE",
     "CEMOptimiser",
     "DecomposedCost",
+    "GatedDynamics",
     "MPPIOptimiser",
     "Objective",
     "OptimiserResult",

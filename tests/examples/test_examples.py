@@ -31,6 +31,11 @@ CASES: dict[str, tuple[str, str, list[str]]] = {
         "round 1: 4 training pushes, 0 of 1 held-out goals reached",
         [],
     ),
+    "outside_planner.py": (
+        "--pushes 3 --steps 2",
+        "dynamics against predict_rollout over a 150-step push: 0.0e+00 m",
+        [],
+    ),
     "plan_to_goal.py": (
         "--pushes 3 --steps 3 --horizon 4 --candidates 8",
         "result: no success after 3 steps with MPPI on KDEF-GAq",
