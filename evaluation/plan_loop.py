@@ -10,8 +10,8 @@ on the benchmark's held-out goals. It writes, beside ``plan.md``, in the run's f
 - ``loop/<model>/round<r>/``: the episodes (resumable, as the plain benchmark's), and
   ``loop/<model>/data_round<r>.h5``: the training set of round ``r``;
 - ``loop.md`` / ``loop.csv``: per model and round the training pushes, the success rate
-  on the held-out goals with a 95% Wilson interval, the final errors and the planning
-  time per control step;
+  on the held-out goals with a 95% Wilson interval, the final errors, the planning
+  time per control step and the share of candidate steps the model could not support;
 - ``learning_curve.png``: success against training pushes, one line per model, with the
   95% intervals;
 - ``loop_pictures.png``: each model's first held-out episode of the last round.
@@ -144,6 +144,7 @@ LOOP_HEADER = (
     "yaw_error_deg",
     "yaw_error_se_deg",
     "ms_per_step",
+    "unsupported_percent",
     "fit_seconds",
 )
 
@@ -156,8 +157,8 @@ def write_loop_tables(results: Mapping[str, LoopResult], root: Path, title: str)
         "control step",
         "",
         "| model | round | training pushes | success | final position error | "
-        "final yaw error | planning per step |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "final yaw error | planning per step | unsupported |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     table = []
     for label, result in results.items():
@@ -169,14 +170,15 @@ def write_loop_tables(results: Mapping[str, LoopResult], root: Path, title: str)
             yaw, yaw_se = mean_se([float(np.rad2deg(r.yaw_error)) for r in rows])
             total = max(sum(r.steps for r in rows), 1)
             ms = 1e3 * sum(r.seconds_per_step * r.steps for r in rows) / total
+            unsupported = 100 * float(np.mean([r.unsupported_fraction for r in rows]))
             table.append(
                 [label, rnd.round, rnd.n_pushes, n, k / n, low, high]
-                + [pos, pos_se, yaw, yaw_se, ms, rnd.fit_seconds]
+                + [pos, pos_se, yaw, yaw_se, ms, unsupported, rnd.fit_seconds]
             )
             lines.append(
                 f"| {label} | {rnd.round} | {rnd.n_pushes} | {100 * k / n:.0f}% "
                 f"[{100 * low:.0f}, {100 * high:.0f}] | {pos:.0f} ± {pos_se:.0f} mm | "
-                f"{yaw:.1f} ± {yaw_se:.1f}° | {ms:.0f} ms |"
+                f"{yaw:.1f} ± {yaw_se:.1f}° | {ms:.0f} ms | {unsupported:.1f}% |"
             )
     (root / "loop.md").write_text("\n".join(lines) + "\n")
     with open(root / "loop.csv", "w", newline="") as f:
