@@ -48,15 +48,29 @@ def separate_finger(
     Returns:
         ``(n, 7)`` object poses, a new array.
     """
+    from push_envs._poses_jit import retreat_rows
+
     out = np.array(object_poses, dtype=np.float64, copy=True)
     for _ in range(iterations):
         local = relative(out, finger_poses)[:, :3]  # finger centres in the object frame
         _, distance, normal = closest_points(obj.parts, local)  # outward unit normals
         overlap = tip_radius - distance
-        inside = overlap > 0.0
-        if not inside.any():
+        if not (overlap > 0.0).any():
             break
-        rotation = to_matrix(out[inside])[:, :3, :3]
-        normal_world = np.einsum("nij,nj->ni", rotation, normal[inside])
-        out[inside, :3] -= overlap[inside, None] * normal_world
+        # compiled, as _retreat_reference (~30 us of scipy calls a pass) does it bit for bit
+        if retreat_rows(out, normal, overlap) >= 0:
+            raise ValueError("Found zero norm quaternions in `quat`.")  # scipy's words
     return out
+
+
+def _retreat_reference(
+    out: NDArray[np.float64], normal: NDArray[np.float64], overlap: NDArray[np.float64]
+) -> None:
+    """The object poses ``out`` moved by ``overlap`` along ``-normal`` (object frame), in place.
+
+    The slow twin of :func:`push_envs._poses_jit.retreat_rows`.
+    """
+    inside = overlap > 0.0
+    rotation = to_matrix(out[inside])[:, :3, :3]
+    normal_world = np.einsum("nij,nj->ni", rotation, normal[inside])
+    out[inside, :3] -= overlap[inside, None] * normal_world

@@ -153,8 +153,33 @@ def _frames_from_axes(
     """Poses ``(..., 7)`` with z along ``z_axis`` and x along ``x_hint`` projected on its plane.
 
     Where the hint is (nearly) along z, ``x_fallback`` is projected instead, and where both
-    are, the coordinate axis most orthogonal to z.
+    are, the coordinate axis most orthogonal to z. Compiled
+    (:func:`push_envs._poses_jit.frames_from_axes_rows`, bit for bit the same);
+    :func:`_frames_from_axes_reference` is its numpy twin, and takes the batches the
+    kernel leaves (a degenerate axis, which scipy's ``from_matrix`` would orthogonalise).
     """
+    from push_envs._poses_jit import frames_from_axes_rows
+
+    z = np.asarray(z_axis, dtype=np.float64)
+    o, zs, hint, fallback = (_rows3(v, z.shape) for v in (origin, z, x_hint, x_fallback))
+    out = np.empty((zs.shape[0], 7))
+    if out.shape[0] == 0 or frames_from_axes_rows(o, zs, hint, fallback, out) >= 0:
+        return _frames_from_axes_reference(origin, z_axis, x_hint, x_fallback)
+    return out.reshape(*z.shape[:-1], 7)
+
+
+def _rows3(vectors: ArrayLike, shape: tuple[int, ...]) -> NDArray[np.float64]:
+    """``vectors`` as rows ``(M, 3)`` of the batch ``shape``, or one row for a single vector."""
+    v = np.asarray(vectors, dtype=np.float64)
+    if v.shape == shape or v.shape == (3,):
+        return v.reshape(-1, 3)
+    return np.broadcast_to(v, shape).reshape(-1, 3)
+
+
+def _frames_from_axes_reference(
+    origin: np.ndarray, z_axis: np.ndarray, x_hint: np.ndarray, x_fallback: np.ndarray
+) -> np.ndarray:
+    """:func:`_frames_from_axes` with numpy and scipy, the slow twin of the kernel."""
     z = z_axis / np.linalg.norm(z_axis, axis=-1, keepdims=True)
     last_resort = np.eye(3)[np.argmin(np.abs(z), axis=-1)]
     x = np.zeros_like(z)
@@ -245,13 +270,9 @@ def agent_local_frames(
     b = np.asarray(object_pose, dtype=np.float64)
     a = np.asarray(finger_pose, dtype=np.float64)
     shape = np.broadcast_shapes(b.shape[:-1], a.shape[:-1])
-    local_finger = relative(np.broadcast_to(b, (*shape, 7)), np.broadcast_to(a, (*shape, 7)))[
-        ..., :3
-    ]
-    point, distance, normal = closest_points(obj.parts, local_finger)
-    world_up = _rotate(
-        np.broadcast_to(b[..., 3:], (*shape, 4)), np.array([0.0, 0.0, 1.0]), inverse=True
-    )
+    b, a = (v if v.shape[:-1] == shape else np.broadcast_to(v, (*shape, 7)) for v in (b, a))
+    point, distance, normal = closest_points(obj.parts, relative(b, a)[..., :3])
+    world_up = _rotate_z(b[..., 3:], inverse=True)
     frames = _frames_from_axes(point, normal, world_up, np.array([1.0, 0.0, 0.0]))
     return frames, distance - tip_radius
 
@@ -288,7 +309,7 @@ def step_information(
     a = np.asarray(finger_pose, dtype=np.float64)
     a1 = np.asarray(finger_next, dtype=np.float64)
     shape = np.broadcast_shapes(b.shape[:-1], a.shape[:-1], a1.shape[:-1])
-    b, a, a1 = (np.broadcast_to(v, (*shape, 7)) for v in (b, a, a1))
+    b, a, a1 = (v if v.shape[:-1] == shape else np.broadcast_to(v, (*shape, 7)) for v in (b, a, a1))
     origin = np.array([0, 0, 0, 0, 0, 0, 1.0])
 
     frame = config.global_frame
@@ -308,7 +329,7 @@ def step_information(
         agent_frame, finger_distance = agent_local_frames(obj, b, a, config.tip_radius)
         bl = compose(b, agent_frame)  # B^L_t in frame O
         # A^L_t: on the finger sphere, facing the object along the inward normal, same axes
-        normal_world = _rotate(bl[..., 3:], np.array([0.0, 0.0, 1.0]))
+        normal_world = _rotate_z(bl[..., 3:])
         al = bl.copy()
         al[..., :3] = a[..., :3] - config.tip_radius * normal_world
         al1 = compose(a1, relative(a, al))  # carried rigidly by the finger's motion
@@ -354,8 +375,27 @@ def heading_global_inputs(
     three transforms are ``T^{A'_t,A'_t+1}`` (the finger's motion in the heading axes),
     ``T^{A'_t,B_t}`` (where the object is from the finger, in the heading axes, and its
     tilt) and ``T^{H_t,B_t}`` (height ``(0, 0, z)`` and tilt): a planar translation or a
-    turn about the vertical of the whole scene leaves all three unchanged.
+    turn about the vertical of the whole scene leaves all three unchanged. Compiled
+    (:func:`push_envs._poses_jit.heading_inputs_rows`, bit for bit the same) for two or
+    more steps; :func:`_heading_global_inputs_reference` is its numpy twin.
     """
+    from push_envs._poses_jit import heading_inputs_rows, layout
+
+    b, a, a1 = object_pose, finger_pose, finger_next
+    flat = b.reshape(-1, 7)  # for other layouts the twin's relative sums in another order
+    if not (b.shape == a.shape == a1.shape and flat.shape[0] > 1 and layout(flat) != "other"):
+        return _heading_global_inputs_reference(b, a, a1)
+    out = np.empty((flat.shape[0], 3, 7))
+    heading_inputs_rows(flat, a.reshape(-1, 7), a1.reshape(-1, 7), out)
+    return out.reshape(*b.shape[:-1], 3, 7)
+
+
+def _heading_global_inputs_reference(
+    object_pose: NDArray[np.float64],
+    finger_pose: NDArray[np.float64],
+    finger_next: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """:func:`heading_global_inputs` with numpy and scipy, the slow twin of the kernel."""
     twist = _twist(object_pose[..., 3:])
     finger = np.concatenate([finger_pose[..., :3], twist], axis=-1)
     finger_moved = np.concatenate([finger_next[..., :3], twist], axis=-1)
@@ -422,6 +462,23 @@ def _rotate(quats: np.ndarray, vector: np.ndarray, *, inverse: bool = False) -> 
     """``vector`` ``(3,)`` rotated by each quaternion ``(..., 4)`` (or by its inverse)."""
     flat = np.asarray(quats).reshape(-1, 4)
     return Rotation.from_quat(flat).apply(vector, inverse=inverse).reshape(*np.shape(quats)[:-1], 3)
+
+
+def _rotate_z(quats: np.ndarray, *, inverse: bool = False) -> np.ndarray:
+    """``_rotate(quats, [0, 0, 1], inverse=inverse)``, compiled for two or more rotations.
+
+    (:func:`push_envs._poses_jit.rotate_z_rows`; for one, scipy rotates with ``matmul``.)
+    """
+    from push_envs._poses_jit import rotate_z_rows
+
+    q = np.asarray(quats, dtype=np.float64)
+    flat = q.reshape(-1, 4)
+    if flat.shape[0] < 2:
+        return _rotate(q, np.array([0.0, 0.0, 1.0]), inverse=inverse)
+    out = np.empty((flat.shape[0], 3))
+    if rotate_z_rows(flat, inverse, out) >= 0:
+        raise ValueError("Found zero norm quaternions in `quat`.")  # scipy's words
+    return out.reshape(*q.shape[:-1], 3)
 
 
 def factor_outputs(object_motion: ArrayLike, frames: ArrayLike) -> NDArray[np.float64]:

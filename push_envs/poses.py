@@ -13,10 +13,14 @@ taking coordinates in ``A`` to coordinates in ``I``. Then
 * ``inverse(a)`` is ``T_a^{-1}``;
 * ``relative(a, b)`` is ``T_a^{-1} T_b = T^{A,B}``, the pose of ``B`` expressed in ``A``.
 
-All rotation arithmetic is delegated to :class:`~scipy.spatial.transform.Rotation`
-(vectorised over the flattened batch); this module only does bookkeeping and quaternion sign
-handling. Functions that return poses return *canonical* quaternions (see
-:func:`canonical_quaternion`), so equal rotations give bitwise-comparable output.
+The rotation arithmetic is that of :class:`~scipy.spatial.transform.Rotation`, vectorised
+over the flattened batch in :func:`compose_reference`, :func:`inverse_reference` and
+:func:`relative_reference`. :func:`compose`, :func:`inverse` and :func:`relative` run it as
+compiled loops over the rows (:mod:`push_envs._poses_jit`), bit for bit the same, since
+the dozen numpy calls of the vectorised form cost ~70 us however small the batch
+(docs/design-notes.md, "Pose algebra: compiled kernels"). Functions that return poses
+return *canonical* quaternions (see :func:`canonical_quaternion`), so equal rotations
+give bitwise-comparable output.
 
 The algebra functions check only the trailing dimension (naming the offending argument) and
 treat quaternions as rotations (scipy normalises them). Use :func:`validate_poses` at public
@@ -38,13 +42,16 @@ __all__ = [
     "as_poses",
     "canonical_quaternion",
     "compose",
+    "compose_reference",
     "from_matrix",
     "identity_pose",
     "inverse",
+    "inverse_reference",
     "mean_pose",
     "normalise_quaternions",
     "planar_yaw",
     "relative",
+    "relative_reference",
     "to_matrix",
     "transform_points",
     "validate_poses",
@@ -115,14 +122,6 @@ def _broadcast_flat(*arrays: NDArray[np.float64]) -> tuple[tuple[int, ...], list
     shape = np.broadcast_shapes(*(a.shape for a in arrays))
     flat = [np.broadcast_to(a, shape).reshape(-1, POSE_DIM) for a in arrays]
     return shape[:-1], flat
-
-
-def _pose_pair(
-    a: ArrayLike, b: ArrayLike
-) -> tuple[tuple[int, ...], NDArray[np.float64], NDArray[np.float64]]:
-    """Validated poses ``a`` and ``b`` broadcast together: batch shape and ``(N, 7)`` views."""
-    batch, (fa, fb) = _broadcast_flat(as_poses(a, "a"), as_poses(b, "b"))
-    return batch, fa, fb
 
 
 def _canonical_flat(quats: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -263,7 +262,14 @@ def compose(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Poses of the broadcast shape ``(..., 7)`` with canonical quaternions.
     """
-    batch, fa, fb = _pose_pair(a, b)
+    from push_envs._poses_jit import on_rows
+
+    return on_rows("compose", as_poses(a, "a"), as_poses(b, "b"), compose_reference)
+
+
+def compose_reference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """:func:`compose` with numpy and scipy: the slow twin of the compiled kernel."""
+    batch, (fa, fb) = _broadcast_flat(as_poses(a, "a"), as_poses(b, "b"))
     if fa.shape[0] == 0:
         return np.empty((*batch, POSE_DIM))
     qa = _unit(fa[:, 3:])
@@ -280,6 +286,14 @@ def inverse(a: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Poses ``(..., 7)`` with canonical quaternions.
     """
+    from push_envs._poses_jit import on_rows
+
+    a = as_poses(a, "a")
+    return on_rows("inverse", a, a, lambda x, _: inverse_reference(x))
+
+
+def inverse_reference(a: ArrayLike) -> NDArray[np.float64]:
+    """:func:`inverse` with numpy and scipy: the slow twin of the compiled kernel."""
     a = as_poses(a, "a")
     batch = a.shape[:-1]
     flat = a.reshape(-1, POSE_DIM)
@@ -335,7 +349,14 @@ def relative(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     Returns:
         Poses of the broadcast shape ``(..., 7)`` with canonical quaternions.
     """
-    batch, fa, fb = _pose_pair(a, b)
+    from push_envs._poses_jit import on_rows
+
+    return on_rows("relative", as_poses(a, "a"), as_poses(b, "b"), relative_reference)
+
+
+def relative_reference(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
+    """:func:`relative` with numpy and scipy: the slow twin of the compiled kernel."""
+    batch, (fa, fb) = _broadcast_flat(as_poses(a, "a"), as_poses(b, "b"))
     if fa.shape[0] == 0:
         return np.empty((*batch, POSE_DIM))
     qa_inv = _unit(fa[:, 3:]) * np.array([-1.0, -1.0, -1.0, 1.0])

@@ -22,6 +22,7 @@ from push_envs.motions import body_motion
 from push_envs.poses import compose
 
 IDENTITY = np.array([0, 0, 0, 0, 0, 0, 1.0])
+S2 = np.sqrt(0.5)
 
 
 def _pose(xyz, yaw_deg=0.0):
@@ -245,3 +246,134 @@ def test_environment_frames_stay_continuous_while_the_box_topples():
             ).magnitude()
             assert np.degrees(step).max() < 2.5
         previous = env_x
+
+
+# ------------------------------------------------ compiled kernels and their numpy twins
+def _random_steps(rng: np.random.Generator, n: int):
+    """Object, finger and next finger poses ``(n, 7)`` around the box, some tilted or inside."""
+    tilt = Rotation.from_rotvec(rng.normal(0.0, 0.3, (n, 3)) * (rng.random((n, 1)) < 0.5))
+    yaw = Rotation.from_euler("z", rng.uniform(-np.pi, np.pi, (n, 1)))
+    b = np.concatenate([rng.normal(0, 0.05, (n, 2)), rng.uniform(0.04, 0.08, (n, 1)),
+                        (yaw * tilt).as_quat()], axis=1)  # fmt: skip
+    a = b.copy()
+    a[:, :3] += rng.normal(0.0, 0.04, (n, 3))
+    a[:, 3:] = Rotation.random(n, random_state=rng).as_quat()
+    a1 = a.copy()
+    a1[:, :3] += rng.normal(0.0, 0.003, (n, 3))
+    return b, a, a1
+
+
+def test_step_information_matches_its_numpy_twin(monkeypatch):
+    # every compiled piece swapped for its numpy twin gives the same information
+    from forward_models import contacts
+    from push_envs import motions, poses
+
+    rng = np.random.default_rng(7)
+    box = objects.get("box")
+    b, a, a1 = _random_steps(rng, 64)
+    cases = [
+        (b, a, a1),
+        (b, a[0], a1[0]),  # one finger pose for every object pose
+        (b[:1], a[:1], a1[:1]),
+        tuple(x.reshape(4, 16, 7) for x in (b, a, a1)),
+    ]
+    fast = [step_information(box, *case, info="GAE") for case in cases]
+    for module in (contacts, motions):
+        for name in ("compose", "relative", "inverse"):
+            monkeypatch.setattr(module, name, getattr(poses, f"{name}_reference"))
+    monkeypatch.setattr(contacts, "_frames_from_axes", contacts._frames_from_axes_reference)
+    monkeypatch.setattr(
+        contacts, "heading_global_inputs", contacts._heading_global_inputs_reference
+    )
+    monkeypatch.setattr(
+        contacts,
+        "_rotate_z",
+        lambda q, inverse=False: contacts._rotate(q, np.array([0.0, 0.0, 1.0]), inverse=inverse),
+    )
+    slow = [step_information(box, *case, info="GAE") for case in cases]
+    for f, s in zip(fast, slow, strict=True):
+        for field, x, y in zip(f._fields, f, s, strict=True):
+            assert x.shape == y.shape, field
+            np.testing.assert_allclose(x, y, atol=1e-12, rtol=0, err_msg=field)
+
+
+def test_frames_from_axes_matches_its_numpy_twin():
+    from forward_models.contacts import _frames_from_axes, _frames_from_axes_reference
+
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 64):
+        z = rng.normal(size=(n, 3))
+        z[: n // 2] = rng.choice([0.0, -0.0, 1.0, -1.0], size=(n // 2, 3))
+        z[np.all(z == 0.0, axis=1), 2] = 1.0
+        hints = [rng.normal(size=(n, 3)), np.array([0.0, 0.0, 1.0]), -2.0 * z]  # the last along z
+        for hint in hints:
+            for fallback in (np.array([1.0, 0.0, 0.0]), z, rng.normal(size=(n, 3))):
+                origin = rng.normal(size=(n, 3))
+                fast = _frames_from_axes(origin, z, hint, fallback)
+                slow = _frames_from_axes_reference(origin, z, hint, fallback)
+                assert fast.shape == slow.shape == (n, 7)
+                np.testing.assert_allclose(fast, slow, atol=1e-12, rtol=0)
+    # batches of frames (..., N, 3), as for the environment points
+    g, h = rng.normal(size=(4, 8, 3)), rng.normal(size=(4, 8, 3))
+    up = np.broadcast_to([0.0, 0.0, 1.0], (4, 8, 3))
+    args = (g, up, h, np.cross([0.0, 0.0, 1.0], h))
+    np.testing.assert_allclose(_frames_from_axes(*args), _frames_from_axes_reference(*args),
+                               atol=1e-12, rtol=0)  # fmt: skip
+    # a zero axis is left to the twin, which fails as before
+    with pytest.raises(np.linalg.LinAlgError), np.errstate(invalid="ignore"):
+        _frames_from_axes(np.zeros(3), np.zeros((2, 3)), np.array([1.0, 0, 0]), np.eye(3)[1])
+
+
+def test_rotations_of_the_vertical_match_scipy():
+    from forward_models.contacts import _rotate, _rotate_z
+
+    rng = np.random.default_rng(9)
+    for n in (1, 2, 64):
+        q = rng.normal(size=(n, 4))
+        q[: n // 2] = rng.choice([0.0, -0.0, 1.0, -1.0], size=(n // 2, 4))
+        q[np.all(q == 0.0, axis=1), 3] = 1.0
+        for inverse in (False, True):
+            fast = _rotate_z(q, inverse=inverse)
+            slow = _rotate(q, np.array([0.0, 0.0, 1.0]), inverse=inverse)
+            assert fast.tobytes() == slow.tobytes()  # exact: the other columns meet zeros
+    with pytest.raises(ValueError, match="Found zero norm quaternions"):
+        _rotate_z(np.zeros((3, 4)))
+
+
+@pytest.mark.parametrize("layout", ["C", "F", "one step repeated"])
+def test_heading_inputs_match_their_numpy_twin(layout):
+    from forward_models.contacts import _heading_global_inputs_reference, heading_global_inputs
+
+    rng = np.random.default_rng(10)
+    b, a, a1 = _random_steps(rng, 64)
+    b[:4, 3:] = [[1.0, 0, 0, 0], [0, 1.0, 0, 0], [S2, S2, 0, 0], [0, 0, -1.0, 0]]  # swing 180
+    change = {"C": lambda x: x, "F": np.asfortranarray,
+              "one step repeated": lambda x: np.broadcast_to(x[:1], x.shape)}[layout]  # fmt: skip
+    for steps in (
+        (b, a, a1),
+        (b[:1], a[:1], a1[:1]),
+        tuple(x.reshape(4, 16, 7) for x in (b, a, a1)),
+    ):
+        args = [change(x) if x.ndim == 2 else x for x in steps]
+        fast, slow = heading_global_inputs(*args), _heading_global_inputs_reference(*args)
+        assert fast.shape == slow.shape == (*args[0].shape[:-1], 3, 7)
+        np.testing.assert_allclose(fast, slow, atol=1e-12, rtol=0)
+
+
+def test_separate_finger_matches_its_numpy_twin(monkeypatch):
+    from forward_models import consistency
+    from push_envs import _poses_jit
+
+    rng = np.random.default_rng(11)
+    box = objects.get("box")
+    b, a, _ = _random_steps(rng, 200)
+    a[:, :3] = b[:, :3] + rng.normal(0.0, 0.03, (200, 3))  # many fingers inside the box
+    fast = consistency.separate_finger(box, b, a)
+    assert (fast != b).any(axis=1).sum() > 20
+
+    def twin(out, normal, overlap):
+        consistency._retreat_reference(out, normal, overlap)
+        return -1
+
+    monkeypatch.setattr(_poses_jit, "retreat_rows", twin)
+    np.testing.assert_allclose(fast, consistency.separate_finger(box, b, a), atol=1e-12, rtol=0)

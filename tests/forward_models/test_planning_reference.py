@@ -1,4 +1,7 @@
-"""MPPI and CEM repeat, bit for bit, the actions recorded from the planners of commit 92d99c6.
+"""MPPI and CEM repeat the actions recorded from the planners of commit 92d99c6.
+
+Bit for bit on the machine that recorded them; to 1e-12 m on any (a CPU with other vector
+units rounds numpy's reductions differently in the last bits).
 
 ``data/planner_actions.json`` holds, for each case, the planar actions ``(steps, 2)`` (m)
 that ``MPPI`` or ``CEM`` (``seed=11`` and the case's keyword arguments) chose in a closed
@@ -60,7 +63,9 @@ def test_the_recorded_actions_are_reproduced_exactly(box_pushes, goal_env, case)
             actions.append(action[:2])
             obs, *_ = goal_env.step(action)
     expected = np.array(case["actions_xy"])
-    assert np.array_equal(np.array(actions), expected), np.abs(np.array(actions) - expected).max()
-    assert planner.last_cost == case["last_cost"]
+    # the same arithmetic gives the same bits on one machine; another CPU's vector units
+    # round numpy's reductions differently by ~1e-17 m, which the loop does not amplify here
+    np.testing.assert_allclose(np.array(actions), expected, rtol=0, atol=1e-12)
+    assert planner.last_cost == pytest.approx(case["last_cost"], rel=1e-9)
     stats = planner.stats
     assert [stats.model_calls, stats.rollouts, stats.optimisations] == case["stats"]

@@ -507,3 +507,135 @@ def test_the_pose_algebra_is_a_group(a, b, c):
 @given(_poses(), _poses())
 def test_a_body_motion_applied_gives_the_next_pose(a, b):
     _same(M.apply_body_motion(a, M.body_motion(a, b)), b)
+
+
+# ------------------------------------------------ compiled kernels and their numpy twins
+_TWINS = [
+    (P.compose, P.compose_reference),
+    (P.relative, P.relative_reference),
+    (lambda a, _: P.inverse(a), lambda a, _: P.inverse_reference(a)),
+]
+_LAYOUTS = {
+    "C": lambda x: x,
+    "F": np.asfortranarray,
+    "reversed": lambda x: x[::-1],
+    "one row repeated": lambda x: np.broadcast_to(x[:1], x.shape),
+    "strided rows": lambda x: np.concatenate([x, x], axis=-1)[..., 7:],
+}
+
+
+def axis_aligned_poses(rng: np.random.Generator, shape) -> np.ndarray:
+    """Poses whose components are 0, -0.0, +-1 or +-sqrt(1/2): exact zeros and ties."""
+    shape = (shape,) if isinstance(shape, int) else tuple(shape)
+    q = rng.choice([0.0, -0.0, 1.0, -1.0, S, -S], size=(*shape, 4))
+    q[..., 3] += np.all(q == 0.0, axis=-1)  # no zero quaternion
+    return np.concatenate([rng.choice([0.0, -0.0, 1.0], size=(*shape, 3)), q], axis=-1)
+
+
+def assert_twins(fast: np.ndarray, slow: np.ndarray) -> None:
+    """The compiled result agrees with its numpy twin: shape, and values to 1e-12."""
+    assert fast.shape == slow.shape
+    assert fast.dtype == np.float64
+    np.testing.assert_allclose(fast, slow, atol=1e-12, rtol=0)
+
+
+@pytest.mark.parametrize("layout", list(_LAYOUTS))
+@pytest.mark.parametrize("make", [random_poses, axis_aligned_poses])
+def test_kernels_match_their_numpy_twins(rng, layout, make):
+    for n in (2, 3, 64, 257):
+        a, b = (_LAYOUTS[layout](make(rng, n)) for _ in range(2))
+        for fast, slow in _TWINS:
+            assert_twins(fast(a, b), slow(a, b))
+            assert_twins(fast(a, b[0]), slow(a, b[0]))  # one pose against a batch
+            assert_twins(fast(a[0], b), slow(a[0], b))
+
+
+@pytest.mark.parametrize(
+    ("shape_a", "shape_b"),
+    [
+        ((5, 1), (1, 4)),
+        ((3, 1, 2), (2,)),
+        ((2, 3), ()),
+        ((), (2, 3)),
+        ((1, 1), (2, 3)),
+        ((2, 1), (1,)),
+        ((4, 6), (4, 6)),
+        ((1,), (1,)),
+        ((), ()),
+        ((1, 1), (1, 1)),
+    ],
+)
+def test_kernels_broadcast_as_their_twins(rng, shape_a, shape_b):
+    a, b = random_poses(rng, shape_a), random_poses(rng, shape_b)
+    for fast, slow in _TWINS:
+        assert_twins(fast(a, b), slow(a, b))
+
+
+@pytest.mark.parametrize(("shape_a", "shape_b"), [((0,), ()), ((), (0,)), ((3, 0), (1,))])
+def test_kernels_on_empty_batches(rng, shape_a, shape_b):
+    a, b = random_poses(rng, shape_a), random_poses(rng, shape_b)
+    for fast, slow in _TWINS:
+        assert fast(a, b).shape == slow(a, b).shape
+
+
+def test_kernels_repeat_scipy_to_the_last_bits(rng):
+    # The kernels repeat the arithmetic of scipy 1.17's Rotation (normalisation, matrix,
+    # einsum order) and of numpy's norm, so on the machine they were written on they agree
+    # to the last bit (docs/design-notes.md, "Pose algebra:
+    # compiled kernels"). Another CPU's vector units or a scipy release that sums in
+    # another order may move the last bit or two: a couple of units in the last place.
+    for make in (random_poses, axis_aligned_poses):
+        for layout in ("C", "one row repeated"):
+            a, b = (_LAYOUTS[layout](make(rng, 64)) for _ in range(2))
+            for fast, slow in _TWINS:
+                for other in (b, b[0]):
+                    np.testing.assert_allclose(fast(a, other), slow(a, other), rtol=0, atol=1e-15)
+
+
+def test_kernels_return_canonical_quaternions(rng):
+    a, b = axis_aligned_poses(rng, 200), random_poses(rng, 200)
+    for fast, _ in _TWINS:
+        for out in (fast(a, b), fast(b, a), fast(a, a)):
+            np.testing.assert_array_equal(out, P.canonical_quaternion(out))
+            assert not np.signbit(out[..., 3:][out[..., 3:] == 0.0]).any()  # no -0.0
+            assert np.all(out[..., 6] >= 0.0)
+    # q and -q give the same bits
+    flipped = b.copy()
+    flipped[:, 3:] *= -1.0
+    for fast, _ in _TWINS:
+        assert fast(flipped, a).tobytes() == fast(b, a).tobytes()
+
+
+@pytest.mark.parametrize("bad", [0.0, np.nan, np.inf])
+def test_kernels_reject_what_scipy_rejects(rng, bad):
+    poses = random_poses(rng, 5)
+    poses[3, 3:] = [bad, 0.0, 0.0, 0.0] if bad else 0.0
+    other = random_poses(rng, 5)
+    for rows in (poses, poses[3]):  # the compiled batch and the one-pose twin
+        for func in (P.compose, P.relative):
+            with pytest.raises(ValueError, match="Found zero norm quaternions"):
+                func(rows, other)
+        if bad != np.inf:  # scipy keeps an infinite quaternion it only has to invert
+            with pytest.raises(ValueError, match="Found zero norm quaternions"):
+                P.inverse(rows)
+        else:
+            assert_twins(P.inverse(rows), P.inverse_reference(rows))
+    # compose and relative read b's quaternion without scipy: NaN out, as the twins
+    for fast, slow in _TWINS[:2]:
+        np.testing.assert_array_equal(fast(other, poses), slow(other, poses))
+
+
+def test_batches_run_compiled_and_the_rest_in_the_twin(rng, monkeypatch):
+    calls = []
+    for name in ("compose_reference", "relative_reference", "inverse_reference"):
+        monkeypatch.setattr(P, name, lambda *args, _name=name: calls.append(_name))
+    a, b = random_poses(rng, 64), random_poses(rng, 64)
+    for func in (P.compose, P.relative):
+        func(a, b), func(a, b[0]), func(a[0], b), func(a[::2], b[::2])
+    P.inverse(a), P.inverse(np.broadcast_to(a[0], (3, 7)))
+    assert calls == []  # batches of rows run compiled
+    P.compose(a[0], b[0]), P.relative(a[:1], b[:1]), P.inverse(a[0])
+    P.compose(a, np.asfortranarray(b)), P.relative(np.asfortranarray(a), b)
+    # one pose (where scipy rotates with matmul) and column-major batches go to the twin
+    twins = ["compose_reference", "relative_reference", "inverse_reference"]
+    assert calls == [*twins, *twins[:2]]
