@@ -19,16 +19,18 @@ def models(box_pushes):
 
 
 @pytest.mark.filterwarnings("ignore::forward_models.KeptStillWarning")
-@pytest.mark.parametrize("name", ["KDEF-Gq", "PE-G", "Stationary"])
-@pytest.mark.parametrize("sample", [False, True])
+# sampling: KDEF draws each step afresh, as a stateless call can; the ensemble keeps a
+# member per rollout (its own test below) and Stationary has nothing to draw
+@pytest.mark.parametrize(
+    ("name", "sample"),
+    [("KDEF-Gq", False), ("PE-G", False), ("Stationary", False), ("KDEF-Gq", True)],
+)
 def test_stepping_the_dynamics_gives_the_rollout(models, box_pushes, name, sample):
     model = models[name]
     pushes = box_pushes[4:6]
     pose0 = np.stack([ep.object_poses[0] for ep in pushes])
     finger = pushes.stack("finger_poses")[:, :60]
     kwargs = {"n_samples": 1} if sample else {}
-    if sample and name != "KDEF-Gq":
-        pytest.skip(f"{name} samples whole trajectories (or nothing): no stateless twin")
     expected = model.predict_rollout(pose0, finger, random_state=3, **kwargs)
     if sample:
         expected = expected[:, 0]
