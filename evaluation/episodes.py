@@ -110,24 +110,19 @@ def run_episode(
 
 
 def goal_context(env: gym.Env[Any, Any]) -> PushContext:
-    """The :class:`PushContext` of the pushes a goal env's episodes record."""
+    """The :class:`PushContext` of the pushes a goal env's episodes record.
+
+    Raises:
+        ValueError: ``env`` is no push-to-goal env of :mod:`push_envs`.
+    """
+    from push_envs.data import context_of
     from push_envs.goal_env import PushGoalEnv
 
-    base = env.unwrapped
-    if not isinstance(base, PushGoalEnv):
-        raise ValueError(f"expected a push_envs goal environment, got {type(base).__name__}")
-    push_env = base.push_env
-    orientation = push_env.orientation
-    if orientation is not None and not isinstance(orientation, str):
-        orientation = [float(v) for v in np.asarray(orientation)]
-    return PushContext(
-        obj=push_env.obj,
-        env_id=env.spec.id if env.spec is not None else None,
-        reality=push_env.reality.name,
-        push_side=push_env.push_side,
-        terrain=push_env.terrain.name,
-        orientation=orientation,
-    )
+    if not isinstance(env.unwrapped, PushGoalEnv):
+        raise ValueError(
+            f"expected a push_envs goal environment, got {type(env.unwrapped).__name__}"
+        )
+    return context_of(env)
 
 
 def episode_push(

@@ -29,12 +29,13 @@ from evaluation.closed_loop import LoopResult, check_count, learn_by_planning
 from evaluation.plan_pictures import plan_pictures
 from evaluation.planning import (
     DEFAULT_MODELS,
+    SUMMARY_COLUMNS,
     PlanPreset,
     episode_seed,
     make_planner,
-    mean_se,
     prepare_run,
     produced_by_of,
+    summarise,
     unfitted_model,
     wilson_interval,
 )
@@ -131,24 +132,6 @@ def run_plan_loop(
     return results
 
 
-LOOP_HEADER = (
-    "model",
-    "round",
-    "training_pushes",
-    "episodes",
-    "success",
-    "success_low",
-    "success_high",
-    "position_error_mm",
-    "position_error_se_mm",
-    "yaw_error_deg",
-    "yaw_error_se_deg",
-    "ms_per_step",
-    "unsupported_percent",
-    "fit_seconds",
-)
-
-
 def write_loop_tables(results: Mapping[str, LoopResult], root: Path, title: str) -> None:
     """``loop.md`` and ``loop.csv``: one row per model and round."""
     lines = [
@@ -163,27 +146,13 @@ def write_loop_tables(results: Mapping[str, LoopResult], root: Path, title: str)
     table = []
     for label, result in results.items():
         for rnd in result.rounds:
-            rows = rnd.heldout
-            n, k = len(rows), sum(r.success for r in rows)
-            low, high = wilson_interval(k, n)
-            pos, pos_se = mean_se([1e3 * r.position_error for r in rows])
-            yaw, yaw_se = mean_se([float(np.rad2deg(r.yaw_error)) for r in rows])
-            total = max(sum(r.steps for r in rows), 1)
-            ms = 1e3 * sum(r.seconds_per_step * r.steps for r in rows) / total
-            unsupported = 100 * float(np.mean([r.unsupported_fraction for r in rows]))
-            table.append(
-                [label, rnd.round, rnd.n_pushes, n, k / n, low, high]
-                + [pos, pos_se, yaw, yaw_se, ms, unsupported, rnd.fit_seconds]
-            )
-            lines.append(
-                f"| {label} | {rnd.round} | {rnd.n_pushes} | {100 * k / n:.0f}% "
-                f"[{100 * low:.0f}, {100 * high:.0f}] | {pos:.0f} ± {pos_se:.0f} mm | "
-                f"{yaw:.1f} ± {yaw_se:.1f}° | {ms:.0f} ms | {unsupported:.1f}% |"
-            )
+            values, cells = summarise(rnd.heldout)
+            table.append([label, rnd.round, rnd.n_pushes, *values, rnd.fit_seconds])
+            lines.append(f"| {label} | {rnd.round} | {rnd.n_pushes} | {cells} |")
     (root / "loop.md").write_text("\n".join(lines) + "\n")
     with open(root / "loop.csv", "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(LOOP_HEADER)
+        writer.writerow(["model", "round", "training_pushes", *SUMMARY_COLUMNS, "fit_seconds"])
         writer.writerows(table)
 
 

@@ -418,20 +418,44 @@ def mean_se(values: Sequence[float]) -> tuple[float, float]:
     return float(np.mean(values)), standard_error(values)
 
 
+SUMMARY_COLUMNS = (
+    "episodes",
+    "success",
+    "success_low",
+    "success_high",
+    "position_error_mm",
+    "position_error_se_mm",
+    "yaw_error_deg",
+    "yaw_error_se_deg",
+    "ms_per_step",
+    "unsupported_percent",
+)
+"""The columns of :func:`summarise`, as ``plan.csv`` and ``loop.csv`` name them."""
+
+
+def summarise(rows: Sequence[EpisodeResult]) -> tuple[list[float], str]:
+    """One set of episodes as :data:`SUMMARY_COLUMNS` values and as markdown table cells.
+
+    The cells: success with its 95% Wilson interval, the final position and yaw errors
+    (mean ± standard error), the planning time per control step (over all steps) and the
+    share of unsupported candidate steps.
+    """
+    n = len(rows)
+    k = sum(r.success for r in rows)
+    low, high = wilson_interval(k, n)
+    pos, pos_se = mean_se([1e3 * r.position_error for r in rows])
+    yaw, yaw_se = mean_se([float(np.rad2deg(r.yaw_error)) for r in rows])
+    total_steps = max(sum(r.steps for r in rows), 1)
+    ms = 1e3 * sum(r.seconds_per_step * r.steps for r in rows) / total_steps
+    unsupported = 100 * float(np.mean([r.unsupported_fraction for r in rows]))
+    cells = (
+        f"{100 * k / n:.0f}% [{100 * low:.0f}, {100 * high:.0f}] | {pos:.0f} ± {pos_se:.0f} mm "
+        f"| {yaw:.1f} ± {yaw_se:.1f}° | {ms:.0f} ms | {unsupported:.1f}%"
+    )
+    return [n, k / n, low, high, pos, pos_se, yaw, yaw_se, ms, unsupported], cells
+
+
 def _write_tables(results: dict[str, list[EpisodeResult]], root: Path, title: str) -> None:
-    header = [
-        "model",
-        "episodes",
-        "success",
-        "success_low",
-        "success_high",
-        "position_error_mm",
-        "position_error_se_mm",
-        "yaw_error_deg",
-        "yaw_error_se_deg",
-        "ms_per_step",
-        "unsupported_percent",
-    ]
     lines = [
         f"{title}: success rate (95% Wilson interval), final errors of the true pose "
         "(mean ± standard error over episodes), planning wall time per control step",
@@ -442,22 +466,11 @@ def _write_tables(results: dict[str, list[EpisodeResult]], root: Path, title: st
     ]
     table = []
     for label, rows in results.items():
-        n = len(rows)
-        k = sum(r.success for r in rows)
-        low, high = wilson_interval(k, n)
-        pos, pos_se = mean_se([1e3 * r.position_error for r in rows])
-        yaw, yaw_se = mean_se([np.rad2deg(r.yaw_error) for r in rows])
-        total_steps = max(sum(r.steps for r in rows), 1)
-        ms = 1e3 * sum(r.seconds_per_step * r.steps for r in rows) / total_steps
-        unsupported = 100 * float(np.mean([r.unsupported_fraction for r in rows]))
-        table.append([label, n, k / n, low, high, pos, pos_se, yaw, yaw_se, ms, unsupported])
-        lines.append(
-            f"| {label} | {n} | {100 * k / n:.0f}% [{100 * low:.0f}, {100 * high:.0f}] | "
-            f"{pos:.0f} ± {pos_se:.0f} mm | {yaw:.1f} ± {yaw_se:.1f}° | {ms:.0f} ms | "
-            f"{unsupported:.1f}% |"
-        )
+        values, cells = summarise(rows)
+        table.append([label, *values])
+        lines.append(f"| {label} | {len(rows)} | {cells} |")
     (root / "plan.md").write_text("\n".join(lines) + "\n")
     with open(root / "plan.csv", "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(header)
+        writer.writerow(["model", *SUMMARY_COLUMNS])
         writer.writerows(table)

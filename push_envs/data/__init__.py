@@ -5,7 +5,7 @@
 and :func:`collect` records cone pushes with ``gym.make``.
 """
 
-from push_envs.data.collect import collect, episode_seeds, record_push
+from push_envs.data.collect import collect, context_of, episode_seeds, record_push
 from push_envs.data.episode import PushContext, PushDataset, PushEpisode
 from push_envs.data.hdf5 import DatasetFileError
 
@@ -15,6 +15,7 @@ __all__ = [
     "PushDataset",
     "PushEpisode",
     "collect",
+    "context_of",
     "episode_seeds",
     "record_push",
 ]

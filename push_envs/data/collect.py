@@ -17,7 +17,7 @@ from push_envs.env import push_env_of
 from push_envs.processes import pool_context
 from push_envs.validation import check_scalar
 
-__all__ = ["collect", "episode_seeds", "record_push", "resolve_env_id"]
+__all__ = ["collect", "context_of", "episode_seeds", "record_push", "resolve_env_id"]
 
 
 def episode_seeds(seed: int, n_pushes: int) -> list[int]:
@@ -30,8 +30,10 @@ def episode_seeds(seed: int, n_pushes: int) -> list[int]:
     return [int(c.generate_state(1, dtype=np.uint32)[0]) for c in children]
 
 
-def _context_of(env: gym.Env[Any, Any]) -> PushContext:
-    base = push_env_of(env)
+def context_of(env: gym.Env[Any, Any]) -> PushContext:
+    """The :class:`PushContext` of the pushes ``env`` records: a push env or a goal env."""
+    inner = getattr(env.unwrapped, "push_env", None)  # a goal env runs a push env inside
+    base = push_env_of(env) if inner is None else inner
     orientation = base.orientation
     if orientation is not None and not isinstance(orientation, str):
         orientation = [float(v) for v in np.asarray(orientation)]
@@ -51,7 +53,7 @@ def record_push(
     """Run one cone push in ``env`` from ``reset(seed=seed)`` and record it."""
     from push_envs.policy import ConePushPolicy
 
-    context = context or _context_of(env)
+    context = context or context_of(env)
     policy = ConePushPolicy(env)
     obs, info = env.reset(seed=seed)
     finger, observed, true, contacts = (
@@ -92,7 +94,7 @@ def _worker_init(env_id: str, env_kwargs: dict[str, Any]) -> None:
 
     env = gym.make(env_id, **env_kwargs)
     _WORKER["env"] = env
-    _WORKER["context"] = _context_of(env)
+    _WORKER["context"] = context_of(env)
 
 
 def _worker_push(job: tuple[int, int]) -> tuple[int, dict[str, Any]]:
@@ -216,7 +218,7 @@ def collect(
     # built first: a bad keyword is refused before any bar or worker
     probe = gym.make(env_id, **env_kwargs)
     try:
-        context = _context_of(probe)
+        context = context_of(probe)
     finally:
         probe.close()
     if done:
