@@ -32,7 +32,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from evaluation.episodes import EpisodeResult, episode_push, goal_context, run_episode
+from evaluation.episodes import (
+    EpisodeResult,
+    episode_push,
+    goal_context,
+    read_episode,
+    run_episode,
+)
 from evaluation.store import Store, result_key
 from push_envs.data import PushDataset, PushEpisode
 
@@ -324,16 +330,7 @@ class _Episodes:
             return self._memory[stem][0]
         if self.store is None:
             return None
-        data = self.store.read_json(f"{stem}.json", key=key, what="episode file")
-        if data is None or self.store.read_arrays(f"{stem}.npz", what="episode file") is None:
-            return None
-        try:
-            return EpisodeResult(**data["result"])
-        except (KeyError, TypeError) as err:
-            raise ValueError(
-                f"episode file {str(self.store.path(stem + '.json'))!r} is unreadable ({err}); "
-                "delete it to recompute it"
-            ) from err
+        return read_episode(self.store, stem, key)
 
     def missing(self, env_seeds: Sequence[int], kind: str) -> bool:
         """Whether any of these episodes is still to be planned."""

@@ -15,9 +15,10 @@ from push_envs.data import PushContext, PushEpisode
 if TYPE_CHECKING:
     import gymnasium as gym
 
+    from evaluation.store import Store
     from forward_models.planning import RecedingHorizonAgent
 
-__all__ = ["EpisodeResult", "episode_push", "goal_context", "run_episode"]
+__all__ = ["EpisodeResult", "episode_push", "goal_context", "read_episode", "run_episode"]
 
 
 @dataclass(frozen=True)
@@ -137,3 +138,17 @@ def episode_push(
         context=context,
         seed=int(seed),
     )
+
+
+def read_episode(store: Store, stem: str, key: str) -> EpisodeResult | None:
+    """A stored episode of these settings (``None``: not there, or of others)."""
+    data = store.read_json(f"{stem}.json", key=key, what="episode file")
+    if data is None or store.read_arrays(f"{stem}.npz", what="episode file") is None:
+        return None
+    try:
+        return EpisodeResult(**data["result"])
+    except (KeyError, TypeError) as err:
+        raise ValueError(
+            f"episode file {str(store.path(stem + '.json'))!r} is unreadable ({err}); "
+            "delete it to recompute it"
+        ) from err

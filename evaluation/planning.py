@@ -40,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from evaluation.blocks import GROUPS, block
-from evaluation.episodes import EpisodeResult, run_episode
+from evaluation.episodes import EpisodeResult, read_episode, run_episode
 from evaluation.plan_pictures import plan_pictures
 from evaluation.presets import NO_RESULT_SETTINGS, PRESETS, VARIANTS, model_settings, preset_named
 from evaluation.store import Store, result_key
@@ -158,20 +158,6 @@ def make_planner(
     return planners[kind](model, seed=seed, **preset.planner)
 
 
-def _read_episode(store: Store, stem: str, key: str) -> EpisodeResult | None:
-    """A stored episode of these settings (``None``: not there, or of others)."""
-    data = store.read_json(f"{stem}.json", key=key, what="episode file")
-    if data is None or store.read_arrays(f"{stem}.npz", what="episode file") is None:
-        return None
-    try:
-        return EpisodeResult(**data["result"])
-    except (KeyError, TypeError) as err:
-        raise ValueError(
-            f"episode file {str(store.path(stem + '.json'))!r} is unreadable ({err}); "
-            "delete it to recompute it"
-        ) from err
-
-
 def run_plan(
     obj: str = "box",
     reality: str = "realistic",
@@ -231,7 +217,7 @@ def run_plan(
             bar = tqdm(range(n_episodes), desc=f"plan {label}", leave=False, disable=None)
             for i in bar:
                 stem = f"{label}__{i}__{key}"
-                stored = _read_episode(store, stem, key)
+                stored = read_episode(store, stem, key)
                 if stored is not None:
                     rows.append(stored)
                     continue

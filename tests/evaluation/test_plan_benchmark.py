@@ -83,11 +83,11 @@ def test_a_corrupted_episode_file_names_itself(tmp_path):
     store.write_arrays("x.npz", {"actions": np.zeros((2, 3))})
     store.write_json("x.json", {"result": {"model": "Stationary"}}, key="k")
     with pytest.raises(ValueError, match=r"episode file '.*x.json' is unreadable.*delete it"):
-        planning._read_episode(store, "x", "k")
-    assert planning._read_episode(store, "x", "another key") is None  # other settings
+        planning.read_episode(store, "x", "k")
+    assert planning.read_episode(store, "x", "another key") is None  # other settings
     (tmp_path / "x.json").write_text("{not json")
     with pytest.raises(ValueError, match=r"episode file '.*x.json' is unreadable.*delete it"):
-        planning._read_episode(store, "x", "k")
+        planning.read_episode(store, "x", "k")
 
 
 def test_the_training_pushes_are_the_p1_pushes_of_the_object(tmp_path):
