@@ -233,10 +233,23 @@ def _plan(args: argparse.Namespace) -> None:
 def _add_report(sub: argparse._SubParsersAction) -> None:
 
     cmd = sub.add_parser(
-        "report", help="REPORT.md of a table.csv: ours beside the paper's, verdicts on H1-H3"
+        "report",
+        help="a preset's page from its stored results, or REPORT.md of a table.csv: ours "
+        "beside the paper's, verdicts on H1-H3",
     )
-    cmd.add_argument("--table", required=True, help="a run's table.csv")
-    cmd.add_argument("--out", help="where REPORT.md goes (default: the table's folder)")
+    source = cmd.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "--preset",
+        help="write the whole page of this preset's run (table, figures, pictures, REPORT.md, "
+        "timing.md, summary.md) again from its results store, as the run wrote it",
+    )
+    source.add_argument("--table", help="a run's table.csv")
+    cmd.add_argument(
+        "--out",
+        help="with --preset: the results directory of the run (default: results); with "
+        "--table: where REPORT.md goes (default: the table's folder)",
+    )
+    cmd.add_argument("--seed", type=int, default=0, help="with --preset: the run's seed")
     cmd.add_argument(
         "--title", help="the report's heading (default: the run's, else names the table)"
     )
@@ -266,6 +279,18 @@ def _report(args: argparse.Namespace) -> None:
     from evaluation.results import read_table
     from evaluation.verdicts import hypothesis_verdicts
 
+    if args.preset is not None:
+        from evaluation.presets import PRESETS, preset_named
+        from evaluation.publish import publish, run_title
+
+        label, spec = preset_named(args.preset, PRESETS)
+        root = Path(args.out or "results") / label
+        if not (root / "scores").is_dir():
+            raise ValueError(f"no results store in {root}/scores: run the preset first")
+        publish(root, spec, seed=args.seed, title=run_title(label, args.seed))
+        print((root / "summary.md").read_text())
+        print(f"page in {root}/")
+        return
     table = Path(args.table)
     rows = read_table(table)
     if (table.parent / CURVES_FILE).is_file():

@@ -7,8 +7,10 @@ come as a :class:`PushDataset`, a Ray object reference to one (resolved by Ray),
 :class:`DataSlice` (dataset files and indices, read once per process), which the local
 process pool sends instead of pickling the same pushes into every job.
 
-The result, :class:`JobOutput`, holds the rollouts and what explains them (kept-still
-steps, warnings, the tuned engine's parameters); the runner scores and stores it.
+The result, :class:`JobOutput`, holds the job's scores (:class:`evaluation.scores.PushScores`:
+the metric's per-push errors and counts, and the steps kept still), the rollouts of the
+pushes the runner pictures, and what explains them (warnings, the tuned engine's
+parameters); the runner stores it and merges a cell's jobs into its row.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ from numpy.typing import NDArray
 
 import evaluation.oracle  # noqa: F401  (registers the "oracle" predictor)
 from evaluation import progress
+from evaluation.data import terrain_of
+from evaluation.scores import PushScores, score_pushes
 from forward_models.base import BaseForwardModel
 from push_envs.data import PushDataset
 from push_envs.memory import PeakMemory
@@ -70,8 +74,9 @@ class JobOutput:
     """What a job returns.
 
     Attributes:
-        predicted: ``(K, T+1, 7)`` predicted object poses of the ``K`` test pushes.
-        unsupported_steps: ``(K,)`` steps each rollout kept still for want of support.
+        scores: the metric's figures of the ``K`` test pushes and their kept-still steps.
+        pictured: ``(P, T+1, 7)`` predicted object poses of the test pushes at the
+            positions ``keep`` of :func:`fit_and_predict` (``P = len(keep)``).
         seconds: wall-clock time of fitting and predicting, seconds.
         warnings: the distinct warning texts raised meanwhile, relabelled to ``label``.
         tuned_parameters: a tuned engine's grid-searched parameters (the fitted model's
@@ -81,16 +86,18 @@ class JobOutput:
             that fix them (the fitted model's ``selected_params_``; empty if none).
         peak_mb: the job's peak resident memory in its process (MB;
             :class:`push_envs.memory.PeakMemory`; NaN: not measured).
+        finished: the UTC day it finished (``YYYY-MM-DD``; set by the runner).
     """
 
-    predicted: NDArray[np.float64]
-    unsupported_steps: NDArray[np.int64]
+    scores: PushScores
+    pictured: NDArray[np.float64]
     seconds: float
     warnings: tuple[str, ...]
     tuned_parameters: Mapping[str, Any] | None
     n_train: int
     selected: Mapping[str, Any] = field(default_factory=dict)
     peak_mb: float = float("nan")
+    finished: str = ""
 
 
 @functools.lru_cache(maxsize=8)
@@ -109,12 +116,17 @@ def resolve(source: PushDataset | DataSlice) -> PushDataset:
 
 
 def fit_and_predict(
-    spec: JobSpec, train: PushDataset | DataSlice, test: PushDataset | DataSlice
+    spec: JobSpec,
+    train: PushDataset | DataSlice,
+    test: PushDataset | DataSlice,
+    keep: tuple[int, ...] = (),
 ) -> JobOutput:
-    """Fit ``spec``'s predictor on ``train`` and roll it out over ``test``.
+    """Fit ``spec``'s predictor on ``train``, roll it out over ``test`` and score it.
 
     Each test push is predicted from its first observed pose and its known finger
-    trajectory, with no observation after (the paper's protocol).
+    trajectory, with no observation after (the paper's protocol), and scored against its
+    true poses (:func:`evaluation.scores.score_pushes`). The rollouts of the pushes at
+    positions ``keep`` of ``test`` are returned, the others only as scores.
     """
     test_set = resolve(test)
     train_set = resolve(train)
@@ -130,12 +142,20 @@ def fit_and_predict(
         predicted, info = model.predict_rollout(
             pose0, finger, obj=test_set.obj, random_state=0, return_info=True
         )
+    seconds = time.perf_counter() - t0  # fit and rollouts; the metric is not the model's
+    predicted = np.asarray(predicted, dtype=np.float64)
+    scores = score_pushes(
+        test_set,
+        predicted,
+        np.asarray(info.unsupported_steps, dtype=np.int64),
+        terrain=terrain_of(test_set),
+    )
     names = (spec.registered, name)
     texts = tuple(sorted({relabel(str(w.message), spec.label, names) for w in caught}))
     return JobOutput(
-        predicted=np.asarray(predicted, dtype=np.float64),
-        unsupported_steps=np.asarray(info.unsupported_steps, dtype=np.int64),
-        seconds=time.perf_counter() - t0,
+        scores=scores,
+        pictured=predicted[list(keep)],
+        seconds=seconds,
         warnings=texts,
         tuned_parameters=model.tuned_params_,
         n_train=len(train_set),

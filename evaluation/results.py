@@ -189,7 +189,13 @@ def kept_still_fraction(info: RolloutInfo, predicted: NDArray[np.float64]) -> fl
 
 
 def write_score(
-    store: Store, name: str, row: ResultRow, *, key: str, produced_by: Mapping[str, Any]
+    store: Store,
+    name: str,
+    row: ResultRow,
+    *,
+    key: str,
+    produced_by: Mapping[str, Any],
+    jobs: Sequence[Mapping[str, Any]] = (),
 ) -> None:
     """Write ``row`` as the record ``name`` of ``store``, with the ``key`` of ``produced_by``.
 
@@ -200,8 +206,10 @@ def write_score(
         key: short hash of ``produced_by`` (:func:`evaluation.store.result_key`), checked
             by whoever reads the file back.
         produced_by: what produced the row (JSON-ready), kept for the reader.
+        jobs: each of its jobs' costs (fold, seconds, peak memory), kept for the reader.
     """
-    store.write_json(name, {**row.to_json(), "produced_by": produced_by}, key=key)
+    record = {**row.to_json(), "produced_by": produced_by, "jobs": list(jobs)}
+    store.write_json(name, record, key=key)
 
 
 def read_score(store: Store, name: str, *, key: str) -> ResultRow | None:

@@ -76,7 +76,11 @@ def test_a_score_file_reads_back_the_row_under_its_key(tmp_path, row):
     assert read_score(store, "absent.json", key="abc") is None
     data = json.loads((tmp_path / "P1-box__x__abc.json").read_text())
     assert data["produced_by"] == {"seed": 0}
-    assert set(data) == {f.name for f in dataclasses.fields(ResultRow)} | {"key", "produced_by"}
+    assert set(data) == {f.name for f in dataclasses.fields(ResultRow)} | {
+        "key",
+        "produced_by",
+        "jobs",
+    }
 
 
 def test_a_kept_still_fraction_not_recorded_reads_as_a_dash(tmp_path):

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import forward_models
-from evaluation import blocks, data, grid, presets, runner
+from evaluation import blocks, data, grid, jobs, presets, runner, scores
 from evaluation.cli import main
 from evaluation.results import ResultRow
 from push_envs.data import PushDataset
@@ -136,13 +136,13 @@ def test_an_unreadable_score_file_is_named(tmp_path):
 def terrains(monkeypatch):
     """The terrain of every metric call the runner makes (in this process)."""
     seen: list[str] = []
-    metric = runner.normalised_error
+    metric = scores.normalised_error
 
     def spy(*args, **kwargs):
         seen.append(kwargs["terrain"])
         return metric(*args, **kwargs)
 
-    monkeypatch.setattr(runner, "normalised_error", spy)
+    monkeypatch.setattr(scores, "normalised_error", spy)
     return seen
 
 
@@ -236,8 +236,10 @@ def test_a_failing_predictor_is_recorded_and_the_others_go_on(tmp_path, monkeypa
     (failed,) = [line for line in lines if "FAILED" in line]
     assert failed.startswith("  P1-box KDEF-Gq: FAILED while fitting (ValueError: boom)")
     assert "- P1-box KDEF-Gq: ValueError: boom" in (root / "table.md").read_text()
-    (trace,) = (root / "scores").glob("P1-box__KDEF-Gq__*.failed.txt")
-    assert "Traceback" in trace.read_text() and "boom" in trace.read_text()
+    (trace,) = (root / "scores").glob("P1-box__KDEF-Gq__*.failed.json")
+    record = json.loads(trace.read_text())
+    assert record["error"] == "ValueError: boom" and record["job"] == "P1-box KDEF-Gq"
+    assert "Traceback" in record["traceback"] and "boom" in record["traceback"]
     again = runner.run(preset, experiments=("P1-box",), out=tmp_path, pictures=False, log=quiet)
     assert [r.model for r in again] == ["KDEF-Gq", "Stationary", "oracle"]  # retried
     assert "Failed" not in (root / "table.md").read_text() and not trace.exists()
@@ -305,27 +307,53 @@ def test_job_lines_count_the_run_and_a_rerun_says_what_it_reused(tmp_path):
     assert not any("done in" in line for line in again)
 
 
-def test_cross_validation_scores_every_pool_push_once(tmp_path):
+def test_cross_validation_scores_every_pool_push_once(tmp_path, monkeypatch):
+    # (label, block, test pushes, rollouts) of every job (one worker: this process)
+    scored: list = []
+    job, score = runner.fit_and_predict, scores.score_pushes
+
+    def spy_job(spec, train, test, keep):
+        scored.append([spec.label])
+        return job(spec, train, test, keep)
+
+    def spy_score(test, predicted, unsupported, *, terrain):
+        scored[-1] += [test, predicted]
+        return score(test, predicted, unsupported, terrain=terrain)
+
+    monkeypatch.setattr(runner, "fit_and_predict", spy_job)
+    monkeypatch.setattr(jobs, "score_pushes", spy_score)
     rows = _cv_run(tmp_path)
     p1 = {r.model: r for r in rows if r.experiment == "P1-box"}
     assert set(p1) == {"Stationary", "KDEF-Gq", "oracle"}
     assert all(r.n_pushes == 10 for r in p1.values())  # 6 + 2 + 2: every push of the pool
     assert p1["KDEF-Gq"].n_train in (6, 7)  # the other folds
     # the merged row is the metric over the folds' rollouts put together
-    scores = tmp_path / "custom" / "scores"
-    (array,) = scores.glob("P1-box__KDEF-Gq__*.npy")
+    kdef = [(t, p) for label, t, p in scored if label == "KDEF-Gq"][:3]  # the curve's after
     pool = data.collect_block(
         blocks.EXPERIMENTS["P1-box"], CV, tmp_path / "custom" / "seed0" / "data", 0, 1
     ).test
-    result = runner.normalised_error(
+    np.testing.assert_array_equal(
+        np.concatenate([t.stack("object_poses_true") for t, _ in kdef]),
         pool.stack("object_poses_true"),
-        np.load(array),
+    )
+    result = scores.normalised_error(
+        pool.stack("object_poses_true"),
+        np.concatenate([p for _, p in kdef]),
         obj=pool.obj,
         finger_poses=pool.stack("finger_poses"),
         terrain="flat",
     )
-    assert result.norm == pytest.approx(p1["KDEF-Gq"].norm)
-    assert len(list((scores / "folds").glob("P1-box__KDEF-Gq__*.fold*.json"))) == 3
+    row = p1["KDEF-Gq"]
+    assert row.norm == pytest.approx(result.norm, abs=1e-12)
+    assert row.norm_se == pytest.approx(result.norm_se, abs=1e-12)
+    assert row.avg_mm == pytest.approx(1e3 * result.avg, abs=1e-9)
+    assert row.finger_inside_fraction == result.finger_inside_fraction
+    assert row.penetration_fraction == result.penetration_fraction
+    # a finished cell keeps its row and its pictured rollouts, not its folds
+    store = tmp_path / "custom" / "scores"
+    assert not list((store / "folds").glob("P1-box__KDEF-Gq__*"))
+    (pictured,) = store.glob("P1-box__KDEF-Gq__*.pictured.npy")
+    np.testing.assert_array_equal(np.load(pictured), kdef[0][1][:2])
     # the convergence block: one row per size, fold 0's test pushes, not in the table
     curve = [r for r in rows if r.experiment == "P1C-box"]
     assert [(r.model, r.n_train) for r in curve] == [("KDEF-Gq", 3), ("KDEF-Gq", 6)]
@@ -338,19 +366,20 @@ def test_a_killed_run_recomputes_nothing_that_finished(tmp_path, monkeypatch):
     real = runner.fit_and_predict
     calls: list[str] = []
 
-    def dies_on_the_fifth(spec, train, test):
+    def dies_on_the_fifth(spec, train, test, keep):
         calls.append(spec.label)
         if len(calls) == 5:
             raise KeyboardInterrupt  # what Ctrl-C raises in the middle of a job
-        return real(spec, train, test)
+        return real(spec, train, test, keep)
 
     monkeypatch.setattr(runner, "fit_and_predict", dies_on_the_fifth)
     with pytest.raises(KeyboardInterrupt):
         _cv_run(tmp_path)
     folds = tmp_path / "custom" / "scores" / "folds"
     finished = sorted(p.name.split("__")[1] + p.suffixes[-2] for p in folds.glob("*.json"))
-    # Stationary's three folds, then KDEF-Gq's first; the fifth job died
-    assert finished == ["KDEF-Gq.fold0"] + [f"Stationary.fold{k}" for k in range(3)]
+    # Stationary's three folds made its cell (their files went into its row), then
+    # KDEF-Gq's first fold finished; the fifth job died
+    assert finished == ["KDEF-Gq.fold0"]
     rows_before = {p.name for p in (tmp_path / "custom" / "scores").glob("*.json")}
     assert any(n.startswith("P1-box__Stationary__") for n in rows_before)
     calls.clear()
@@ -390,10 +419,9 @@ def test_executors_give_identical_tables(tmp_path, executor):
         return [(r.experiment, r.model, r.n_train, r.norm, r.norm_se, r.avg_mm) for r in rows]
 
     assert cells(other) == cells(sequential)
-    for name in ("P1-box__KDEF-Gq__*.npy", "P1C-box__KDEF-Gq__n3__*.npy"):
-        (a,) = (tmp_path / "one" / "custom" / "scores").glob(name)
-        (b,) = (tmp_path / "two" / "custom" / "scores").glob(name)
-        np.testing.assert_array_equal(np.load(a), np.load(b))
+    (a,) = (tmp_path / "one" / "custom" / "scores").glob("P1-box__KDEF-Gq__*.pictured.npy")
+    (b,) = (tmp_path / "two" / "custom" / "scores").glob("P1-box__KDEF-Gq__*.pictured.npy")
+    np.testing.assert_array_equal(np.load(a), np.load(b))
 
 
 def test_uneven_ground_block_scores_against_its_terrain(tmp_path, terrains):
@@ -427,9 +455,9 @@ def _spy_specs(monkeypatch):
     real = runner.fit_and_predict
     specs: list = []
 
-    def spy(spec, train, test):
+    def spy(spec, train, test, keep):
         specs.append(spec)
-        return real(spec, train, test)
+        return real(spec, train, test, keep)
 
     monkeypatch.setattr(runner, "fit_and_predict", spy)
     return specs
