@@ -257,7 +257,8 @@ def _add_report(sub: argparse._SubParsersAction) -> None:
     cmd.add_argument(
         "--models",
         nargs="+",
-        help="the predictors expected in every block, in order (default: the run's)",
+        help="with --preset: only these predictors, as the run had them; with --table: the "
+        "predictors expected in every block, in order (default: the run's)",
     )
     cmd.add_argument(
         "--z", type=float, help="standard errors a difference needs (default: the run's, else 2)"
@@ -280,10 +281,12 @@ def _report(args: argparse.Namespace) -> None:
     from evaluation.verdicts import hypothesis_verdicts
 
     if args.preset is not None:
-        from evaluation.presets import PRESETS, preset_named
+        from evaluation.presets import PRESETS, only_models, preset_named
         from evaluation.publish import publish, run_title
 
         label, spec = preset_named(args.preset, PRESETS)
+        if args.models is not None:
+            spec = only_models(spec, args.models)
         root = Path(args.out or "results") / label
         if not (root / "scores").is_dir():
             raise ValueError(f"no results store in {root}/scores: run the preset first")

@@ -57,7 +57,8 @@ def summary_markdown(rows: Sequence[ResultRow]) -> str:
         lines.append(f"| {name} | {_best(paper)} | {engine} | {_best(beyond)} | {oracle} |")
     lines.append("")
     for v in hypothesis_verdicts(list(rows)).values():
-        lines.append(f"- **{v.name}: {v.verdict}.** " + "; ".join(v.evidence))
+        lines.append(f"- **{v.name}: {v.verdict}.**")
+        lines += [f"  - {line}" for line in v.evidence]
     return "\n".join(lines) + "\n"
 
 

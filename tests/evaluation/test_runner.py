@@ -6,7 +6,11 @@ import csv
 import dataclasses
 import inspect
 import json
+import os
 import re
+import shutil
+import signal
+import sys
 
 import numpy as np
 import pytest
@@ -269,11 +273,11 @@ CV = presets.Preset(
 )
 
 
-def _cv_run(tmp_path, workers=1, log=quiet, **kwargs):
+def _cv_run(tmp_path, workers=1, log=quiet, experiments=("P1-box", "P1C-box"), **kwargs):
     # one worker unless told: the jobs run in this process, where a test's spies are
     return runner.run(
         CV,
-        experiments=("P1-box", "P1C-box"),
+        experiments=experiments,
         out=tmp_path,
         pictures=False,
         log=log,
@@ -578,3 +582,64 @@ def test_the_convergence_block_hybrid_searches_its_own_engine_grid():
     assert "Hybrid-GA" in preset.models_of(exp) and "PyBullet" in preset.models_of(exp)
     assert not grid.shares_engine_search(exp, preset, "Hybrid-GA")
     assert grid.shares_engine_search(blocks.EXPERIMENTS["P1-box"], preset, "Hybrid-GA")
+
+
+# ------------------------------------------------------------------ the published page
+def test_the_page_is_written_again_byte_for_byte_from_the_store_alone(tmp_path, capsys):
+    models = ["Stationary", "oracle"]
+    runner.run("tiny", experiments=("P1-box",), models=models, out=tmp_path / "run", log=quiet)
+    root, copy = tmp_path / "run" / "tiny", tmp_path / "copy" / "tiny"
+    shutil.copytree(root / "scores", copy / "scores")  # the store only: no datasets
+    page = sorted(p.name for p in root.iterdir() if p.is_file() and p.name != ".lock")
+    assert {"table.md", "REPORT.md", "timing.md", "summary.md", "P1-box_pictures.png"} <= set(page)
+    out = str(tmp_path / "copy")
+    assert main(["report", "--preset", "tiny", "--models", *models, "--out", out]) == 0
+    assert "page in" in capsys.readouterr().out
+    for name in page:
+        assert (copy / name).read_bytes() == (root / name).read_bytes(), name
+    assert not (copy / "seed0").exists()
+
+
+def test_the_store_keeps_small_files_only(tiny_run):
+    root, _, _ = tiny_run
+    store = root / "scores"
+    arrays = sorted(p.name.split("__")[1] for p in store.glob("*.npy"))
+    with open(root / "table.csv") as fh:
+        table = [row["model"] for row in csv.DictReader(fh)]
+    # the pictured predictors' rollouts of the two pictured pushes, nothing else
+    assert arrays == sorted(m for m in table if m in presets.PICTURE_MODELS)
+    assert all(np.load(p).shape == (2, 151, 7) for p in store.glob("*.npy"))
+    assert len(list(store.glob("pictured/*.h5"))) == 2 + 1  # P1-box, P2, P1-polyflap
+    assert sum(p.stat().st_size for p in store.rglob("*") if p.is_file()) < 1_000_000
+
+
+def test_report_of_a_preset_never_run_says_so(tmp_path, capsys):
+    assert main(["report", "--preset", "tiny", "--out", str(tmp_path)]) == 2
+    assert "no results store in" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
+
+
+def dies_on_later_folds(spec, train, test, keep):
+    """A job that the system kills (as its out-of-memory killer would) on KDEF-Gq's folds 1, 2."""
+    if spec.label == "KDEF-Gq" and 0 not in test.indices:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return jobs.fit_and_predict(spec, train, test, keep)
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="no SIGKILL")
+def test_a_job_killed_by_the_system_fails_alone_and_a_rerun_redoes_only_it(tmp_path, monkeypatch):
+    monkeypatch.setattr(runner, "fit_and_predict", dies_on_later_folds)  # runs in the pool
+    lines: list[str] = []
+    rows = _cv_run(tmp_path, workers=2, log=lines.append, experiments=("P1-box",))
+    assert sorted(r.model for r in rows) == ["Stationary", "oracle"]  # the others went on
+    (record,) = (tmp_path / "custom" / "scores").glob("P1-box__KDEF-Gq__*.failed.json")
+    assert "exit code -9" in json.loads(record.read_text())["error"]
+    assert "P1-box KDEF-Gq" in (tmp_path / "custom" / "table.md").read_text()  # listed failed
+    assert sum("FAILED" in line for line in lines) == 2
+    calls: list[str] = []
+    real = jobs.fit_and_predict
+    monkeypatch.setattr(runner, "fit_and_predict", lambda *a: calls.append(a[0].label) or real(*a))
+    again = _cv_run(tmp_path, experiments=("P1-box",))
+    assert calls == ["KDEF-Gq", "KDEF-Gq"]  # its two killed folds; fold 0 was stored
+    assert [r.model for r in again] == ["Stationary", "KDEF-Gq", "oracle"]
+    assert not record.exists()
