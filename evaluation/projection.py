@@ -21,11 +21,13 @@ memory bandwidth, and a large LWPR table does not fit in a core's cache):
   independent and many more than the workers).
 
 It prints one line per timed predictor and a table per block, and writes
-``projection.md`` beside the run's results.
+``projection.md`` beside the run's results, with ``projection.json`` (the same figures,
+the day and the workers), which the run's ``timing.md`` puts beside what the jobs took.
 """
 
 from __future__ import annotations
 
+import json
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -45,6 +47,7 @@ from evaluation.presets import (
     model_settings,
     pool_size,
 )
+from push_envs.files import atomic_write
 
 __all__ = ["project", "time_predictor"]
 
@@ -157,6 +160,11 @@ def project(
         "total": total,
     }
     _write(root / "projection.md", preset, sample, sizes, workers, result)
+    from evaluation.timing import PROJECTION_FILE, today
+
+    record = {**result, "workers": workers, "sample": sample, "day": today()}
+    with atomic_write(root / PROJECTION_FILE) as tmp:
+        tmp.write_text(json.dumps(record, indent=1) + "\n")
     log(f"projected wall time of the {preset} preset on {workers} workers: {total / 3600:.1f} h")
     return result
 

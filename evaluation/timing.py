@@ -74,6 +74,39 @@ def record_yardstick(store: Store, log: Callable[[str], object] = print) -> None
     log(f"today's yardstick: {record['seconds_per_push']:.2f} s per collected push")
 
 
+def _against_projection(
+    stored: Mapping[str, Sequence[tuple[str, StoredCell]]], path: Path
+) -> list[str]:
+    """The projection's job seconds per block beside the finished jobs' (none: no lines)."""
+    if not path.is_file():
+        return []
+    try:
+        estimate = json.loads(path.read_text())
+        blocks = {str(k): float(v) for k, v in estimate["blocks"].items()}
+        day, workers = str(estimate["day"]), int(estimate["workers"])
+    except (KeyError, TypeError, ValueError) as err:
+        raise ValueError(f"{str(path)!r} is not a projection ({err}); delete it") from None
+    lines = [
+        f"The projection (`python -m evaluation project`, {day}, {workers} workers) beside "
+        "the finished jobs:",
+        "",
+        "| block | projected job seconds | finished jobs' seconds | finished cells |",
+        "| --- | --- | --- | --- |",
+    ]
+    for name, projected in blocks.items():
+        cells = stored.get(name, ())
+        took = sum(j.seconds for _, c in cells for j in c.jobs)
+        lines.append(f"| {name} | {projected:.0f} | {took:.0f} | {len(cells)} |")
+    lines += [
+        "",
+        f"Projected in all: {sum(blocks.values()):.0f} job seconds and "
+        f"{float(estimate['collection']):.0f} s of collection, "
+        f"{float(estimate['total']) / 3600:.2f} h on {workers} workers.",
+        "",
+    ]
+    return lines
+
+
 def write_timing(
     stored: Mapping[str, Sequence[tuple[str, StoredCell]]], store: Store, folder: str | Path
 ) -> Path:
@@ -117,13 +150,7 @@ def write_timing(
             if y is not None:
                 lines.append(f"| {y['day']} | {y['host']} | {float(y['seconds_per_push']):.2f} |")
         lines.append("")
-    projection = Path(folder) / PROJECTION_FILE
-    if projection.is_file():
-        estimate = json.loads(projection.read_text())
-        lines.append(
-            f"The projection command estimated {float(estimate['job_seconds']):.0f} job seconds "
-            f"({float(estimate['job_seconds']) / 3600:.2f} job hours) for the whole grid."
-        )
+    lines += _against_projection(stored, Path(folder) / PROJECTION_FILE)
     path = Path(folder) / "timing.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -34,3 +34,19 @@ def test_bad_names_are_refused(tmp_path):
         projection.project("huge", out=tmp_path)
     with pytest.raises(ValueError, match="unknown block 'P9'"):
         projection.project("tiny", sample="P9", out=tmp_path)
+
+
+def test_the_runs_timing_puts_the_projection_beside_what_its_jobs_took(tmp_path):
+    from evaluation import runner
+
+    estimate = projection.project("tiny", out=tmp_path, workers=1, log=lambda _: None)
+    models = ["Stationary", "oracle"]
+    runner.run("tiny", experiments=("P1-box",), models=models, out=tmp_path, log=lambda _: None)
+    timing = (tmp_path / "tiny" / "timing.md").read_text()
+    assert "The projection (`python -m evaluation project`" in timing
+    projected = f"| P1-box | {estimate['blocks']['P1-box']:.0f} | "
+    assert projected in timing and timing.split(projected)[1].split("\n")[0].endswith(" | 2 |")
+    assert "| P1-box | Stationary | 1 |" in timing  # the job table, by family
+    (tmp_path / "tiny" / "projection.json").write_text("{}")
+    with pytest.raises(ValueError, match=r"projection.json' is not a projection"):
+        runner.run("tiny", experiments=("P1-box",), models=models, out=tmp_path, log=print)
