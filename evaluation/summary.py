@@ -15,7 +15,7 @@ from pathlib import Path
 from evaluation.blocks import ENGINE, ORACLE
 from evaluation.presets import BEYOND_THE_PAPER
 from evaluation.results import ResultRow
-from evaluation.verdicts import format_norm, hypothesis_verdicts
+from evaluation.verdicts import VERDICTS, format_norm, hypothesis_verdicts
 
 __all__ = ["SUMMARY_BLOCKS", "SUMMARY_FILE", "summary_markdown", "write_summary"]
 
@@ -58,7 +58,8 @@ def summary_markdown(rows: Sequence[ResultRow]) -> str:
     lines.append("")
     for v in hypothesis_verdicts(list(rows)).values():
         lines.append(f"- **{v.name}: {v.verdict}.**")
-        lines += [f"  - {line}" for line in v.evidence]
+        # the parts' verdicts (the report has the notes on the floor beside them)
+        lines += [f"  - {line}" for line in v.evidence if line.startswith(VERDICTS)]
     return "\n".join(lines) + "\n"
 
 

@@ -53,3 +53,21 @@ def test_a_page_is_its_store_written_out(preset, tmp_path):
             assert (copy / name).read_bytes() == (page / name).read_bytes(), name
     rows = read_table(page / "table.csv")
     assert (page / SUMMARY_FILE).read_text() == summary_markdown(rows)
+
+
+@pytest.mark.slow
+def test_the_quick_page_is_what_a_fresh_quick_run_gives(tmp_path):
+    """The README's main job, run afresh (about 10 minutes on 2 cores), gives the page's table."""
+    from evaluation import runner
+
+    runner.run("quick", out=tmp_path, workers=2, log=lambda _: None)
+
+    def cells(path: Path) -> list[tuple]:
+        return [
+            (r.experiment, r.model, r.norm, r.norm_se, r.avg_mm, r.n_pushes, r.n_train)
+            for r in read_table(path)
+        ]
+
+    assert cells(tmp_path / "quick" / "table.csv") == cells(PAGES / "quick" / "table.csv")
+    fresh = (tmp_path / "quick" / SUMMARY_FILE).read_text()
+    assert fresh == (PAGES / "quick" / SUMMARY_FILE).read_text()
