@@ -30,6 +30,7 @@ from __future__ import annotations
 import concurrent.futures
 import os
 import sys
+import time
 import traceback
 from collections.abc import Callable, Generator, Iterator, Sequence
 from typing import Any, NamedTuple, Protocol
@@ -266,9 +267,16 @@ class LocalExecutor:
 
 def _death(processes: Sequence[Any]) -> str:
     """Why a pool broke: the exit code of the worker process that died."""
-    for p in processes:
-        p.join(timeout=5)  # its exit code is set once it is reaped
-    codes = [p.exitcode for p in processes if p.exitcode not in (None, 0)]
+    codes: list[int] = []
+    deadline = time.monotonic() + 10
+    while not codes and time.monotonic() < deadline:
+        for p in processes:
+            p.join(timeout=1)  # its exit code is set once it is reaped
+        # the pool's own thread may be reaping it at the same moment: it reads None until
+        # that thread has set the code, so look again
+        codes = [p.exitcode for p in processes if p.exitcode not in (None, 0)]
+        if not codes:
+            time.sleep(0.1)
     # the others are terminated (-15) by the pool once one dies on its own
     code = next((c for c in codes if c != -15), codes[0] if codes else None)
     cause = (

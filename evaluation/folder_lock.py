@@ -23,12 +23,16 @@ LOCK_NAME = ".lock"
 
 
 @contextlib.contextmanager
-def holding(folder: str | Path, log: Callable[[str], object] = print) -> Iterator[None]:
+def holding(
+    folder: str | Path, log: Callable[[str], object] = print, *, what: str = ""
+) -> Iterator[None]:
     """Hold ``folder``'s lock while the block runs; first wait while another process holds it.
 
     Args:
         folder: the results folder (created if needed).
         log: where the line saying whom this run waits for goes.
+        what: what this run does (its preset, blocks and predictors), written in the lock
+            file so that a run waiting for it says which jobs it waits for.
     """
     try:
         import fcntl
@@ -52,7 +56,7 @@ def holding(folder: str | Path, log: Callable[[str], object] = print) -> Iterato
         fh.truncate()
         fh.write(
             f"pid {os.getpid()} on {socket.gethostname()}, since "
-            f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n"
+            f"{time.strftime('%Y-%m-%d %H:%M:%S')}" + (f", running {what}" if what else "") + "\n"
         )
         fh.flush()
         try:

@@ -99,7 +99,10 @@ def run(
     pool = make_executor(executor, workers=workers, address=address)
     root = Path(out) / label
     # one run at a time in a folder: a second waits, then reuses every stored result
-    with holding(root, log):
+    running = f"the {label} preset's {', '.join(blocks)}" + (
+        f" for {', '.join(models)}" if models is not None else ""
+    )
+    with holding(root, log, what=running):
         store = Store(root / "scores")
         record_yardstick(store, log)
 

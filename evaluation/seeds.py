@@ -136,7 +136,7 @@ def run_seeds(
     rows: dict[str, dict[int, ResultRow]] = {label: {} for label in preset.models_of(exp)}
     for seed in seeds:
         folder = root / f"seed{seed}"
-        with holding(folder, log):  # one study at a time in a seed's folder
+        with holding(folder, log, what=f"the seeds study of {exp.name}, seed {seed}"):
             data = collect_block(exp, preset, folder / "data", seed, workers)
             terrain_of(data.test)
             cells = cells_of(exp, preset, seed, JOB_WORKERS, data)

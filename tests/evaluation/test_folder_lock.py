@@ -24,13 +24,14 @@ def test_a_second_holder_waits_and_is_told_whom_for(tmp_path):
         with holding(tmp_path, said.append):
             entered.set()
 
-    with holding(tmp_path):
+    with holding(tmp_path, what="the tiny preset's P1-box"):
         assert f"pid {os.getpid()}" in (tmp_path / LOCK_NAME).read_text()
         thread = threading.Thread(target=second)
         thread.start()
         time.sleep(0.5)
         assert not entered.is_set()  # it waits while the first holds the folder
         assert len(said) == 1 and f"pid {os.getpid()}" in said[0] and "waiting" in said[0]
+        assert "running the tiny preset's P1-box" in said[0]  # what it waits for
     thread.join(timeout=10)
     assert entered.is_set()
 
@@ -63,6 +64,7 @@ def test_two_runs_into_one_folder_both_finish_with_one_runs_table(tmp_path):
     logs = [p.communicate(timeout=600)[0] for p in both]
     assert [p.returncode for p in both] == [0, 0], logs
     assert sum("waiting for the run holding" in log for log in logs) == 1
+    assert sum("running the tiny preset's P1-box for Stationary, oracle" in g for g in logs) == 1
     alone = subprocess.run([*cmd, "--out", str(tmp_path / "alone")], capture_output=True)
     assert alone.returncode == 0
 
