@@ -151,6 +151,12 @@ def write_timing(
                 lines.append(f"| {y['day']} | {y['host']} | {float(y['seconds_per_push']):.2f} |")
         lines.append("")
     lines += _against_projection(stored, Path(folder) / PROJECTION_FILE)
+    files = [p for p in store.root.rglob("*") if p.is_file()]
+    size = sum(p.stat().st_size for p in files)
+    lines.append(
+        f"The results store (`{store.root.name}/`, what this page is written from): "
+        f"{len(files)} files, {size / 1e6:.1f} MB."
+    )
     path = Path(folder) / "timing.md"
     path.write_text("\n".join(lines) + "\n")
     return path
