@@ -199,6 +199,10 @@ def learn_by_planning(
         label: the model's name in the results and file names.
         log: where progress lines go.
 
+    A model whose ``learns_from_pushes`` is false (``Stationary``, the oracle: more pushes
+    cannot change it) is fitted once; it plans every round's training episodes, and its
+    later rounds' held-out results are round 0's, which they would repeat.
+
     Raises:
         ValueError: before any episode runs, for a count below 1, training seeds of
             another shape or overlapping the held-out ones, no held-out goals, an empty
@@ -239,6 +243,10 @@ def learn_by_planning(
     # the training set's own object: a dataset of one object holds one ObjectSpec
     context = dataclasses.replace(context, obj=train.obj)
     refit = _refitter(model)
+    # a model that more pushes cannot change is fitted once: every round plans with it and
+    # its held-out episodes are round 0's (the same model, goals and planner seed)
+    learns = bool(getattr(model, "learns_from_pushes", True))
+    first: ForwardModel | None = None
     make_planner = planner or _default_planner(seed)
     keep = None if store is None else store if isinstance(store, Store) else Store(store)
     base_key = {
@@ -257,7 +265,11 @@ def learn_by_planning(
         model_key, _ = result_key({**base_key, "training_seeds": seeds[:r]})
         runs = _Episodes(keep, label, r, model_key, env, max_steps, log)
         fit_seconds = float("nan")
-        if runs.missing(heldout, "heldout") or (r < rounds and runs.missing(seeds[r], "train")):
+        if r > 0 and not learns:
+            if r < rounds and runs.missing(seeds[r], "train"):
+                first = refit(train) if first is None else first  # round 0 was on disk
+                runs.agent = make_planner(first)
+        elif runs.missing(heldout, "heldout") or (r < rounds and runs.missing(seeds[r], "train")):
             t0 = time.perf_counter()
             with warnings.catch_warnings():
                 # counted per candidate instead (unsupported_fraction)
@@ -265,11 +277,14 @@ def learn_by_planning(
                 fitted = refit(dataset)
             fit_seconds = time.perf_counter() - t0
             log(f"  {label} round {r}: fitted on {len(dataset)} pushes in {fit_seconds:.1f} s")
-            runs.agent = make_planner(fitted)
+            runs.agent, first = make_planner(fitted), fitted
         if keep is not None:
             _write_dataset(keep, f"{label}/data_round{r}.h5", dataset)
-        scored = tuple(runs.episode(i, s, "heldout") for i, s in enumerate(heldout))
-        trajectory = runs.trajectory(0, heldout[0], "heldout")
+        if r > 0 and not learns:
+            scored = results[0].heldout
+        else:
+            scored = tuple(runs.episode(i, s, "heldout") for i, s in enumerate(heldout))
+            trajectory = runs.trajectory(0, heldout[0], "heldout")
         results.append(RoundResult(r, len(dataset), scored, pending, fit_seconds))
         if r == rounds:
             break

@@ -111,6 +111,7 @@ class TruePhysics(BaseForwardModel):
     """
 
     accepts_several_objects = True
+    learns_from_pushes = False  # the world's physics: the pushes give only their world
 
     def __init__(self, *, reality: str | RealityProfile | None = None) -> None:
         self.reality = reality

@@ -82,6 +82,9 @@ class BaseForwardModel(Hyperparameters):
     Class attributes:
         is_density: draws ``n_samples`` stochastic rollouts.
         accepts_several_objects: ``fit`` takes a dataset of several objects (pooled).
+        learns_from_pushes: what ``fit`` learns depends on the pushes beyond their object
+            and world (``False`` for ``Stationary`` and the oracle: more pushes cannot
+            change them, so a learning loop need not refit them).
         _parameter_constraints: ``{hyperparameter: constraint}``
             (:mod:`forward_models.constraints`), checked when the model is built, in
             ``set_params`` and in ``fit``.
@@ -93,6 +96,7 @@ class BaseForwardModel(Hyperparameters):
     separate_finger: bool = False
     accepts_several_objects: ClassVar[bool] = False
     accepts_several_terrains: ClassVar[bool] = False
+    learns_from_pushes: ClassVar[bool] = True
 
     @property
     def name(self) -> str:

@@ -25,6 +25,7 @@ class Stationary(BaseForwardModel):
     """
 
     accepts_several_objects = True
+    learns_from_pushes = False
     _rollout_is_fed_back = True  # _rollout is the loop of _step, without the steps
 
     def __init__(self) -> None:

@@ -168,6 +168,29 @@ def test_a_fit_function_is_refitted_each_round(train, env):
     assert sizes == [4, 6, 8]
 
 
+def test_a_model_more_pushes_cannot_change_is_fitted_once(train, env, monkeypatch):
+    model = forward_models.make("Stationary")
+    assert not model.learns_from_pushes and _kde().learns_from_pushes
+    fits: list[int] = []
+    real = type(model).fit
+
+    def counting(self, dataset):
+        fits.append(len(dataset))
+        return real(self, dataset)
+
+    monkeypatch.setattr(type(model), "fit", counting)
+    result = _loop(train, env, model=model)
+    assert fits == [4]  # round 0 only
+    # every round still plans its training episodes, so its data grow as the others'
+    assert [rnd.n_pushes for rnd in result.rounds] == [4, 6, 8] and len(result.dataset) == 8
+    assert all(len(rnd.training) == PER_ROUND for rnd in result.rounds[1:])
+    # and its held-out episodes are round 0's, as a refit would have planned them again
+    monkeypatch.setattr(type(model), "learns_from_pushes", True)
+    again = _loop(train, env, model=forward_models.make("Stationary"))
+    assert fits == [4, 4, 6, 8]
+    assert _table(again) == _table(result)
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
