@@ -30,7 +30,7 @@ from evaluation.blocks import Experiment
 from evaluation.grid import Cell, Job, cell_key, object_digests
 from evaluation.jobs import JobOutput
 from evaluation.presets import PICTURE_MODELS, Preset
-from evaluation.results import ResultRow, read_score, write_score
+from evaluation.results import ResultRow, write_score
 from evaluation.scores import PushScores
 from evaluation.store import Store, result_key
 from push_envs.data import PushDataset
@@ -81,7 +81,11 @@ class StoredCell:
 
 def pictured_here(cell: Cell) -> bool:
     """Whether ``cell``'s rollouts of the pictured pushes are kept."""
-    return cell.label in PICTURE_MODELS and not cell.exp.curve
+    return _pictured(cell.exp, cell.label)
+
+
+def _pictured(exp: Experiment, label: str) -> bool:
+    return label in PICTURE_MODELS and not exp.curve
 
 
 def kept_positions(cell: Cell, job: Job) -> tuple[int, ...]:
@@ -185,18 +189,25 @@ def stored_cell(
     Raises:
         ValueError: naming the file, if it is unreadable.
     """
-    row = read_score(store, f"{stem}.json", key=key)
-    if row is None:
+    name = f"{stem}.json"
+    record = store.read_json(name, key=key, what="score file")
+    if record is None:
         return None
-    record = store.read_json(f"{stem}.json", key=key, what="score file") or {}
-    jobs = tuple(
-        JobFigures(
-            int(j["fold"]), float(j["seconds"]), _read_float(j["peak_mb"]), str(j["finished"])
+    try:
+        row = ResultRow.from_json(record)
+        jobs = tuple(
+            JobFigures(
+                int(j["fold"]), float(j["seconds"]), _read_float(j["peak_mb"]), str(j["finished"])
+            )
+            for j in record.get("jobs", [])
         )
-        for j in record.get("jobs", [])
-    )
+    except (KeyError, TypeError, ValueError) as err:
+        path = str(store.path(name))
+        raise ValueError(
+            f"score file {path!r} is unreadable ({err}); delete it to recompute it"
+        ) from None
     pictured = None
-    if label in PICTURE_MODELS and not exp.curve:
+    if _pictured(exp, label):
         pictured = store.read_array(f"{stem}.pictured.npy", what="rollout file")
         if pictured is None:
             return None  # written first: a row without it is of an older layout
@@ -213,10 +224,12 @@ def stored_rows(
     out = []
     for label in preset.models_of(exp):
         if exp.curve:
-            sizes = sorted(
-                int(name.split("__")[2][1:])
-                for name in store.names(f"{exp.name}__{label}__n*__*.json")
-                if not name.endswith(".failed.json")
+            sizes = sorted(  # (other settings' files of a size too: one cell each)
+                {
+                    int(name.split("__")[2][1:])
+                    for name in store.names(f"{exp.name}__{label}__n*__*.json")
+                    if not name.endswith(".failed.json")
+                }
             )
             for n in sizes:
                 key, _ = cell_key(exp, preset, seed, label, n_train=n)
