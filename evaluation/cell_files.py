@@ -41,6 +41,7 @@ __all__ = [
     "JobFigures",
     "StoredCell",
     "failed_cells",
+    "finished_folds",
     "kept_positions",
     "load_fold",
     "load_selection",
@@ -241,6 +242,26 @@ def stored_rows(
         stem = f"{exp.name}__{label}__{key}"
         found = stored_cell(store, exp, label, stem, key)
         out += [] if found is None else [(stem, found)]
+    return out
+
+
+def finished_folds(
+    exp: Experiment, preset: Preset, seed: int, store: Store
+) -> list[tuple[str, JobFigures]]:
+    """``(label, job)`` of the finished folds of ``exp``'s unfinished cells (these settings)."""
+    out = []
+    for label in preset.models_of(exp) if not exp.curve else ():
+        key, _ = cell_key(exp, preset, seed, label)
+        for name in store.names(f"folds/{exp.name}__{label}__{key}.fold*.json"):
+            meta = store.read_json(name, key=key, what="fold file")
+            if meta is not None:
+                figures = JobFigures(
+                    int(meta["fold"]),
+                    float(meta["seconds"]),
+                    _read_float(meta.get("peak_mb")),
+                    str(meta.get("finished", "")),
+                )
+                out.append((label, figures))
     return out
 
 

@@ -102,6 +102,10 @@ def publish(
         folder=root,
     )
     report = write_run_report(every, root, settings)
-    timing = write_timing(stored, store, root)
+    folds = {
+        name: cell_files.finished_folds(exp, preset, seed, store)
+        for name, exp in EXPERIMENTS.items()
+    }
+    timing = write_timing(stored, folds, store, root)
     summary = write_summary(table, root)
     return [root / "table.md", root / "table.csv", *figures, report, timing, summary]

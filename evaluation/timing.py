@@ -22,7 +22,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from evaluation.blocks import EXPERIMENTS
-from evaluation.cell_files import StoredCell
+from evaluation.cell_files import JobFigures, StoredCell
 from evaluation.store import Store
 
 __all__ = [
@@ -108,24 +108,41 @@ def _against_projection(
 
 
 def write_timing(
-    stored: Mapping[str, Sequence[tuple[str, StoredCell]]], store: Store, folder: str | Path
+    stored: Mapping[str, Sequence[tuple[str, StoredCell]]],
+    folds: Mapping[str, Sequence[tuple[str, JobFigures]]],
+    store: Store,
+    folder: str | Path,
 ) -> Path:
-    """Write ``folder/timing.md`` from the finished cells of each block; returns its path."""
+    """Write ``folder/timing.md``; returns its path.
+
+    Args:
+        stored: per block, its finished cells (:func:`evaluation.cell_files.stored_rows`).
+        folds: per block, the finished folds of its unfinished cells, by label
+            (:func:`evaluation.cell_files.finished_folds`): a run in progress counts them.
+        store: the results store (its yardsticks, its size).
+        folder: the page's folder (``projection.json`` is read from it).
+    """
     lines = [
         "# What the study cost",
         "",
         "Job seconds are wall-clock seconds of fitting and predicting, one core per job; "
         "peak memory is the largest of a job's process.",
         "",
-        "| block | family | jobs | job seconds | job hours | peak memory | days |",
-        "| --- | --- | --- | --- | --- | --- | --- |",
+        "| block | family | cells finished | jobs finished | job seconds | job hours "
+        "| peak memory | days |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
     total = 0.0
     days: set[str] = set()
     for name in EXPERIMENTS:
-        by_family: dict[str, list] = {}
+        by_family: dict[str, list[JobFigures]] = {}
+        cells: dict[str, int] = {}
         for _, cell in stored.get(name, ()):
-            by_family.setdefault(family(cell.row.model), []).extend(cell.jobs)
+            fam = family(cell.row.model)
+            by_family.setdefault(fam, []).extend(cell.jobs)
+            cells[fam] = cells.get(fam, 0) + 1
+        for label, job in folds.get(name, ()):  # the finished folds of unfinished cells
+            by_family.setdefault(family(label), []).append(job)
         for fam, jobs in by_family.items():
             seconds = sum(j.seconds for j in jobs)
             peaks = [j.peak_mb for j in jobs if j.peak_mb == j.peak_mb]
@@ -134,8 +151,8 @@ def write_timing(
             total += seconds
             peak = f"{max(peaks):.0f} MB" if peaks else "-"
             lines.append(
-                f"| {name} | {fam} | {len(jobs)} | {seconds:.0f} | {seconds / 3600:.2f} | "
-                f"{peak} | {', '.join(ran) or '-'} |"
+                f"| {name} | {fam} | {cells.get(fam, 0)} | {len(jobs)} | {seconds:.0f} | "
+                f"{seconds / 3600:.2f} | {peak} | {', '.join(ran) or '-'} |"
             )
     lines += ["", f"All jobs: {total:.0f} job seconds ({total / 3600:.2f} job hours).", ""]
     yardsticks = [store.read_json(n) for n in store.names("yardsticks/*.json")]

@@ -48,7 +48,7 @@ def test_the_runs_timing_puts_the_projection_beside_what_its_jobs_took(tmp_path)
     assert "The projection (`python -m evaluation project`" in timing
     projected = f"| P1-box | {estimate['blocks']['P1-box']:.0f} | "
     assert projected in timing and timing.split(projected)[1].split("\n")[0].endswith(" | 2 |")
-    assert "| P1-box | Stationary | 1 |" in timing  # the job table, by family
+    assert "| P1-box | Stationary | 1 | 1 |" in timing  # the job table, by family
     assert re.search(r"The results store \(`scores/`.*\): \d+ files, \d+\.\d MB\.", timing)
     (tmp_path / "tiny" / "projection.json").write_text("{}")
     with pytest.raises(ValueError, match=r"projection.json' is not a projection"):
