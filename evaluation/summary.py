@@ -1,8 +1,8 @@
 """The one-screen summary of a run: per block the best learned model, the engine, the floor.
 
 :func:`summary_markdown` gives, for the P1 objects, P2, P3.A and P3.B, the best of the
-paper's learners, the tuned engine, the best of the predictors beyond the paper (hybrid,
-ensemble) and the oracle floor, then the verdicts on H1-H3. :func:`write_summary` puts it
+paper's learners, the tuned engine, the best of each family beyond the paper (the hybrid,
+the ensemble) and the oracle floor, then the verdicts on H1-H3. :func:`write_summary` puts it
 in ``summary.md`` beside the run's table; the README quotes the published pages' summaries
 between ``<!-- summary:<preset> -->`` markers, and a test checks that the two agree.
 """
@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from evaluation.blocks import ENGINE, ORACLE
-from evaluation.presets import BEYOND_THE_PAPER
+from evaluation.presets import BEYOND_THE_PAPER, ENSEMBLES, HYBRIDS
 from evaluation.results import ResultRow
 from evaluation.verdicts import VERDICTS, format_norm, hypothesis_verdicts
 
@@ -41,9 +41,9 @@ def _one(row: ResultRow | None) -> str:
 def summary_markdown(rows: Sequence[ResultRow]) -> str:
     """The summary of a table's rows (E_av^norm, mean ± standard error over test pushes)."""
     lines = [
-        "| block | best of the paper's learners | tuned engine | best beyond the paper "
-        "| oracle floor |",
-        "| --- | --- | --- | --- | --- |",
+        "| block | best of the paper's learners | tuned engine | best hybrid (engine + "
+        "residual) | best ensemble (PE) | oracle floor |",
+        "| --- | --- | --- | --- | --- | --- |",
     ]
     for name in SUMMARY_BLOCKS:
         mine = [r for r in rows if r.experiment == name]
@@ -51,10 +51,14 @@ def summary_markdown(rows: Sequence[ResultRow]) -> str:
             continue
         by_model = {r.model: r for r in mine}
         paper = [r for r in mine if r.model not in (*_NOT_LEARNED, *BEYOND_THE_PAPER)]
-        beyond = [r for r in mine if r.model in BEYOND_THE_PAPER]
+        hybrids = [r for r in mine if r.model in HYBRIDS]
+        ensembles = [r for r in mine if r.model in ENSEMBLES]
 
         engine, oracle = (_one(by_model.get(label)) for label in (ENGINE, ORACLE))
-        lines.append(f"| {name} | {_best(paper)} | {engine} | {_best(beyond)} | {oracle} |")
+        lines.append(
+            f"| {name} | {_best(paper)} | {engine} | {_best(hybrids)} | {_best(ensembles)} "
+            f"| {oracle} |"
+        )
     lines.append("")
     for v in hypothesis_verdicts(list(rows)).values():
         lines.append(f"- **{v.name}: {v.verdict}.**")
