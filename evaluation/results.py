@@ -22,17 +22,14 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from evaluation import blocks
 from evaluation.store import Store
-from forward_models.contract import RolloutInfo
 from forward_models.metrics import ErrorResult, standard_error
 
 __all__ = [
     "TABLE_COLUMNS",
     "ResultRow",
-    "kept_still_fraction",
     "mean_over_seeds",
     "read_score",
     "read_table",
@@ -180,12 +177,6 @@ _SCALARS: dict[str, type] = {
 }
 """Each plain field of :class:`ResultRow` and its type (every field of a table column);
 a new field of another type fails here, at import, until it is given a reader."""
-
-
-def kept_still_fraction(info: RolloutInfo, predicted: NDArray[np.float64]) -> float:
-    """Share of the predicted steps of ``predicted`` ``(B, T+1, 7)`` kept still (``info``)."""
-    steps = predicted.shape[0] * (predicted.shape[1] - 1)
-    return float(np.sum(info.unsupported_steps) / steps) if steps else 0.0
 
 
 def write_score(

@@ -88,15 +88,6 @@ def test_a_kept_still_fraction_not_recorded_reads_as_a_dash(tmp_path):
     assert "| - |" in (tmp_path / "table.md").read_text()
 
 
-def test_kept_still_fraction_is_the_share_of_predicted_steps():
-    from evaluation.results import kept_still_fraction
-    from forward_models import RolloutInfo
-
-    predicted = np.zeros((2, 11, 7))  # 2 rollouts of 10 predicted steps
-    info = RolloutInfo(unsupported_steps=np.array([3, 2]))
-    assert kept_still_fraction(info, predicted) == pytest.approx(5 / 20)
-
-
 @pytest.mark.parametrize(
     "text",
     [

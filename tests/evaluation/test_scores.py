@@ -118,3 +118,10 @@ def test_bad_scores_are_refused_naming_the_problem(pushes):
         PushScores.from_json({**data, "per_push_avg": [0.1, 0.2]})
     with pytest.raises(ValueError, match="no scores to merge"):
         merge_scores([])
+
+
+def test_the_kept_still_fraction_is_the_share_of_all_predicted_steps():
+    two = PushScores.without_contact(np.array([3, 2]), n_predicted_steps=20)  # 2 x 10 steps
+    one = PushScores.without_contact(np.array([5]), n_predicted_steps=10)
+    assert kept_still_of([two]) == 5 / 20 and kept_still_of([two, one]) == 10 / 30
+    assert kept_still_of([]) == 0.0
