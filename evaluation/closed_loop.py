@@ -334,6 +334,7 @@ class _Episodes:
         self.model_key, self.env, self.max_steps, self.log = model_key, env, max_steps, log
         self.agent: RecedingHorizonAgent | None = None
         self._memory: dict[str, tuple[EpisodeResult, dict[str, NDArray[Any]]]] = {}
+        self._read_rows: dict[str, EpisodeResult] = {}  # stored records read once
 
     def _stem(self, kind: str, index: int, env_seed: int) -> tuple[str, str]:
         key, _ = result_key({"model": self.model_key, "kind": kind, "env_seed": env_seed})
@@ -345,7 +346,12 @@ class _Episodes:
             return self._memory[stem][0]
         if self.store is None:
             return None
-        return read_episode(self.store, stem, key)
+        if stem not in self._read_rows:
+            row = read_episode(self.store, stem, key)
+            if row is None:
+                return None
+            self._read_rows[stem] = row
+        return self._read_rows[stem]
 
     def missing(self, env_seeds: Sequence[int], kind: str) -> bool:
         """Whether any of these episodes is still to be planned."""

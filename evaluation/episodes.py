@@ -141,9 +141,13 @@ def episode_push(
 
 
 def read_episode(store: Store, stem: str, key: str) -> EpisodeResult | None:
-    """A stored episode of these settings (``None``: not there, or of others)."""
+    """A stored episode of these settings (``None``: not there, or of others).
+
+    Its arrays (``.npz``, written before the record) must be there; they are read, and
+    checked, where they are used.
+    """
     data = store.read_json(f"{stem}.json", key=key, what="episode file")
-    if data is None or store.read_arrays(f"{stem}.npz", what="episode file") is None:
+    if data is None or not store.path(f"{stem}.npz").is_file():
         return None
     try:
         return EpisodeResult(**data["result"])
